@@ -1,0 +1,85 @@
+"""Order measures of the paper: phi, d_theta, the target sets S1, S2, S3, and `lem2`'s bound."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "order_parameter",
+    "covering_arc",
+    "covering_arc_center",
+    "mean_heading",
+    "in_S1",
+    "in_S2",
+    "in_S3",
+    "lem2_threshold",
+]
+
+TWO_PI = 2.0 * math.pi
+
+
+def order_parameter(headings: np.ndarray) -> np.ndarray:
+    """phi = |mean_i (cos theta_i, sin theta_i)|. headings: (..., n) -> (...)."""
+    h = np.asarray(headings, dtype=float)
+    return np.hypot(np.cos(h).mean(axis=-1), np.sin(h).mean(axis=-1))
+
+
+def mean_heading(headings: np.ndarray) -> np.ndarray:
+    """atan2 of the summed unit vectors: (..., n) -> (...), in (-pi, pi]."""
+    h = np.asarray(headings, dtype=float)
+    return np.arctan2(np.sin(h).sum(axis=-1), np.cos(h).sum(axis=-1))
+
+
+def _largest_gap(headings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Largest empty arc between circularly consecutive headings and its end (the arc's start).
+
+    headings: (..., n). Returns (gap (...), start of the covering arc (...)).
+    """
+    h = np.sort(np.asarray(headings, dtype=float), axis=-1)
+    n = h.shape[-1]
+    gaps = np.empty_like(h)
+    gaps[..., :-1] = np.diff(h, axis=-1)
+    gaps[..., -1] = h[..., 0] + TWO_PI - h[..., -1]
+    k = np.argmax(gaps, axis=-1)
+    gap = np.take_along_axis(gaps, k[..., None], axis=-1)[..., 0]
+    start = np.take_along_axis(h, ((k + 1) % n)[..., None], axis=-1)[..., 0]
+    return gap, start
+
+
+def covering_arc(headings: np.ndarray) -> np.ndarray:
+    """d_theta: length of the shortest arc covering all headings, exact. (..., n) -> (...).
+
+    It is 2 pi minus the largest gap between circularly consecutive headings, so it lies in
+    [0, 2 pi (1 - 1/n)] subset of [0, 2 pi).
+    """
+    gap, _ = _largest_gap(headings)
+    return np.maximum(TWO_PI - gap, 0.0)
+
+
+def covering_arc_center(headings: np.ndarray) -> np.ndarray:
+    """Midpoint of the shortest covering arc (the theta* of `lem1_2`), wrapped into [-pi, pi)."""
+    gap, start = _largest_gap(headings)
+    c = start + 0.5 * (TWO_PI - gap)
+    return (c + math.pi) % TWO_PI - math.pi
+
+
+def in_S1(headings: np.ndarray, alpha: float) -> np.ndarray:
+    """S1_alpha = {max_i |theta_i| <= alpha / 2}. (..., n) -> (...) bool."""
+    return np.max(np.abs(headings), axis=-1) <= alpha / 2.0
+
+
+def in_S2(headings: np.ndarray, eps: float) -> np.ndarray:
+    """S2_eps = {phi <= eps} (disordered)."""
+    return order_parameter(headings) <= eps
+
+
+def in_S3(headings: np.ndarray, alpha: float) -> np.ndarray:
+    """S3_alpha = {d_theta < alpha}; its complement for alpha = pi is the spread target."""
+    return covering_arc(headings) < alpha
+
+
+def lem2_threshold(eps: float) -> float:
+    """`lem2`: d_theta <= arccos((1 - eps)^2) implies phi >= 1 - eps."""
+    return math.acos((1.0 - eps) ** 2)

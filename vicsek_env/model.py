@@ -1,0 +1,284 @@
+"""The dynamics of Systems I and II as pure functions on batched arrays.
+
+    thetã_i(t)   = atan2(sum_j f_ij sin theta_j, sum_j f_ij cos theta_j)   System I  (`m1_new`)
+    thetã_i(t)   = sum_j f_ij theta_j / sum_j f_ij                        System II (`model1`)
+    theta_i(t+1) = wrap(thetã_i(t) + increment_i(t))      increment = xi (noise) or u + b
+    X_i(t+1)     = X_i(t) + v (cos theta_i(t+1), sin theta_i(t+1))   (mod L when periodic)
+
+The increment is the noise xi for the noisy systems and u + b for the control protocols
+(`model2_new`, `model2`); the position update uses the *new* heading. Shapes: B copies of n
+agents; headings (B, n), positions (B, n, 2), radii (B, n). Nothing here knows about
+PettingZoo; ``VicsekModel`` is a small stateful convenience over these functions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vicsek_env.neighbors import Method, neighbor_lists, neighbor_sums
+from vicsek_env.params import CustomWeights, DefaultWeights, LeaderFollowerWeights, VicsekParams
+from vicsek_env.validation import check_array
+
+__all__ = [
+    "VicsekState",
+    "wrap_angle",
+    "wrap_position",
+    "aligned_headings",
+    "weighted_sums",
+    "advance",
+    "step",
+    "noisy_step",
+    "initial_state",
+    "VicsekModel",
+]
+
+PI = math.pi
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class VicsekState:
+    """State of B copies. positions: (B, n, 2); headings: (B, n) in [-pi, pi); radii: (B, n)."""
+
+    positions: np.ndarray
+    headings: np.ndarray
+    radii: np.ndarray
+    t: int = 0
+
+    @property
+    def B(self) -> int:
+        return self.headings.shape[0]
+
+    @property
+    def n(self) -> int:
+        return self.headings.shape[1]
+
+    def copy(self) -> VicsekState:
+        return VicsekState(self.positions.copy(), self.headings.copy(), self.radii.copy(), self.t)
+
+    def validate(self, params: VicsekParams | None = None) -> VicsekState:
+        """Check shapes, finiteness and ranges; return self. Raises ValueError naming the field."""
+        B, n = np.shape(self.headings) if np.ndim(self.headings) == 2 else (None, None)
+        if B is None:
+            raise ValueError(
+                f"VicsekState.headings has shape {np.shape(self.headings)}: expected (B, n)"
+            )
+        if params is not None and n != params.n:
+            raise ValueError(f"VicsekState.headings has n = {n} agents: expected {params.n}")
+        h = check_array("VicsekState.headings", self.headings, (B, n))
+        check_array("VicsekState.positions", self.positions, (B, n, 2))
+        r = check_array("VicsekState.radii", self.radii, (B, n))
+        if np.any(r < 0):
+            raise ValueError("VicsekState.radii is invalid: radii must be >= 0")
+        if np.any(h < -PI) or np.any(h >= PI):
+            raise ValueError("VicsekState.headings is invalid: every heading must lie in [-pi, pi)")
+        if params is not None and params.periodic:
+            p = np.asarray(self.positions)
+            if np.any(p < 0) or np.any(p >= params.L):
+                raise ValueError(
+                    f"VicsekState.positions is invalid: must lie in [0, L) = [0, {params.L})"
+                )
+        return self
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    """Map angles into [-pi, pi) modulo 2 pi (the paper's convention, pi itself goes to -pi)."""
+    w = np.mod(np.asarray(theta, dtype=float) + PI, TWO_PI) - PI
+    # np.mod can return exactly 2 pi for a tiny negative argument; keep the interval half-open.
+    return np.where(w >= PI, -PI, w)
+
+
+def wrap_position(x: np.ndarray, L: float) -> np.ndarray:
+    """Map coordinates into [0, L)."""
+    w = np.mod(x, L)
+    return np.where(w >= L, 0.0, w)
+
+
+def _leader_follower_sums(
+    headings: np.ndarray, nb, weights: LeaderFollowerWeights
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    B, n = headings.shape
+    rows = nb.rows
+    i = rows % n
+    j = nb.indices
+    leader = np.asarray(weights.leader_of, dtype=np.int64)[i]
+    follower = leader >= 0
+    is_leader = follower & (j == leader)
+    w = np.ones(rows.shape[0])
+    if weights.exclusive:
+        w[follower & (j != i)] = 0.0
+    w[is_leader] = weights.gain
+    flat = headings.reshape(-1)[nb.global_indices]
+    size = B * n
+    sc = np.bincount(rows, w * np.cos(flat), minlength=size).reshape(B, n)
+    ss = np.bincount(rows, w * np.sin(flat), minlength=size).reshape(B, n)
+    st = np.bincount(rows, w * flat, minlength=size).reshape(B, n)
+    sw = np.bincount(rows, w, minlength=size).reshape(B, n)
+    return sc, ss, st / sw
+
+
+def _custom_sums(headings, positions, radii, box, weights: CustomWeights, method):
+    B, n = headings.shape
+    nb = neighbor_lists(positions, radii, box, method)
+    sc = np.empty((B, n))
+    ss = np.empty((B, n))
+    mean = np.empty((B, n))
+    for b in range(B):
+        mask = nb.dense_mask(b)
+        f = np.asarray(weights.fn(positions[b], headings[b], radii[b], mask), dtype=float)
+        if f.shape != (n, n):
+            raise ValueError(f"CustomWeights.fn returned shape {f.shape}: expected ({n}, {n})")
+        if not np.all(np.isfinite(f)) or np.any(f < 0):
+            raise ValueError("CustomWeights.fn returned a negative, NaN or inf weight: f_ij >= 0")
+        if np.any(np.diag(f) <= 0):
+            i = int(np.argmax(np.diag(f) <= 0))
+            raise ValueError(
+                f"CustomWeights.fn breaks (i): f_ii > 0, but f[{i}, {i}] = {f[i, i]!r}"
+            )
+        outside = (f != 0) & ~mask
+        if np.any(outside):
+            i, j = (int(x) for x in np.argwhere(outside)[0])
+            raise ValueError(
+                f"CustomWeights.fn breaks (ii): f_ij = 0 when |X_i - X_j| > r_i, but "
+                f"f[{i}, {j}] = {f[i, j]!r}"
+            )
+        c, s = np.cos(headings[b]), np.sin(headings[b])
+        sc[b] = f @ c
+        ss[b] = f @ s
+        mean[b] = (f @ headings[b]) / f.sum(axis=1)
+    return sc, ss, mean
+
+
+def weighted_sums(
+    headings: np.ndarray,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    box: float | None,
+    weights=None,
+    method: Method = "auto",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sum_j f_ij cos theta_j, sum_j f_ij sin theta_j, weighted mean of theta_j): each (B, n)."""
+    weights = weights or DefaultWeights()
+    if isinstance(weights, DefaultWeights):
+        acc = neighbor_sums(headings, positions, radii, box, method)
+        return acc[..., 0], acc[..., 1], acc[..., 2] / acc[..., 3]
+    if isinstance(weights, LeaderFollowerWeights):
+        return _leader_follower_sums(headings, neighbor_lists(positions, radii, box, method),
+                                     weights)
+    if isinstance(weights, CustomWeights):
+        return _custom_sums(headings, positions, radii, box, weights, method)
+    raise ValueError(f"weights = {weights!r} is invalid: unknown weight specification")
+
+
+def aligned_headings(
+    headings: np.ndarray,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    *,
+    system: str,
+    box: float | None,
+    weights=None,
+    method: Method = "auto",
+) -> np.ndarray:
+    """thetã_i(t): (B, n), in [-pi, pi).
+
+    System I: atan2 of the weighted sums (atan2(0, 0) = 0, numpy's convention, for the
+    measure-zero case of exactly cancelling headings). System II: weighted mean of the
+    headings themselves, which lies between their min and max, so in [-pi, pi).
+    """
+    sc, ss, mean = weighted_sums(headings, positions, radii, box, weights, method)
+    if system == "I":
+        return wrap_angle(np.arctan2(ss, sc))
+    if system == "II":
+        # Rounding of a mean of values just below pi must not reach pi itself.
+        return np.minimum(mean, np.nextafter(PI, 0.0))
+    raise ValueError(f"system = {system!r} is invalid: must be 'I' or 'II'")
+
+
+def advance(
+    aligned: np.ndarray, increments: np.ndarray, positions: np.ndarray, v: float,
+    box: float | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """New headings wrap(thetã + increment) and positions moved with them: ((B, n), (B, n, 2))."""
+    theta = wrap_angle(aligned + increments)
+    pos = positions + v * np.stack((np.cos(theta), np.sin(theta)), axis=-1)
+    if box is not None:
+        pos = wrap_position(pos, box)
+    return theta, pos
+
+
+def step(
+    state: VicsekState, increments: np.ndarray, params: VicsekParams, method: Method = "auto"
+) -> tuple[VicsekState, np.ndarray]:
+    """One step with given heading increments (B, n). Returns (new state, thetã (B, n))."""
+    inc = check_array("increments", increments, state.headings.shape)
+    tilde = aligned_headings(state.headings, state.positions, state.radii, system=params.system,
+                             box=params.box, weights=params.weights, method=method)
+    theta, pos = advance(tilde, inc, state.positions, params.v, params.box)
+    return VicsekState(pos, theta, state.radii, state.t + 1), tilde
+
+
+def noisy_step(
+    state: VicsekState, params: VicsekParams, rng: np.random.Generator, method: Method = "auto"
+) -> VicsekState:
+    """One step of the noisy System I or II, noise from ``params.noise`` through ``rng``."""
+    xi = params.noise.sample(rng, state.headings.shape)
+    return step(state, xi, params, method)[0]
+
+
+def initial_state(params: VicsekParams, rng: np.random.Generator, batch: int = 1) -> VicsekState:
+    """Draw the initial state of ``batch`` copies (radii first, then positions, then headings)."""
+    if not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch = {batch!r} is invalid: must be an integer >= 1")
+    B, n = int(batch), params.n
+    radii = params.sample_radii(rng, B)
+    ini = params.initial
+    if ini.kind == "given":
+        pos = np.broadcast_to(np.asarray(ini.positions, float), (B, n, 2)).copy()
+        hd = np.broadcast_to(np.asarray(ini.headings, float), (B, n)).copy()
+    else:
+        region = ini.region if ini.region is not None else params.L
+        if params.periodic:
+            region = min(region, params.L)
+        pos = rng.uniform(0.0, region, size=(B, n, 2))
+        if params.periodic:
+            pos = wrap_position(pos, params.L)
+        hd = wrap_angle(rng.uniform(-PI, PI, size=(B, n)))
+    return VicsekState(pos, hd, radii, 0)
+
+
+class VicsekModel:
+    """Stateful convenience: the noisy model with its own seeded generator.
+
+    >>> m = VicsekModel(VicsekParams(n=10), batch=4, seed=0)
+    >>> m.step(); m.state.headings.shape
+    (4, 10)
+    """
+
+    def __init__(self, params: VicsekParams, batch: int = 1, seed: int | None = None,
+                 method: Method = "auto") -> None:
+        self.params = params
+        self.batch = batch
+        self.method = method
+        self.reset(seed)
+
+    def reset(self, seed: int | None = None) -> VicsekState:
+        self.rng = np.random.default_rng(seed)
+        self.state = initial_state(self.params, self.rng, self.batch)
+        return self.state
+
+    def aligned(self) -> np.ndarray:
+        s = self.state
+        return aligned_headings(s.headings, s.positions, s.radii, system=self.params.system,
+                                box=self.params.box, weights=self.params.weights,
+                                method=self.method)
+
+    def step(self, increments: np.ndarray | None = None) -> VicsekState:
+        """Advance one step: with the model's noise, or with the given increments (B, n)."""
+        if increments is None:
+            increments = self.params.noise.sample(self.rng, self.state.headings.shape)
+        self.state = step(self.state, increments, self.params, self.method)[0]
+        return self.state

@@ -1,0 +1,147 @@
+"""Neighbour search: N_i(t) = {j : |X_i - X_j| <= r_i}, i included, minimal image when periodic.
+
+One interface, two paths: a dense O(n^2) loop for small n and an O(n) cell list (cell side
+>= r_max) for large n, chosen automatically per copy (``method="auto"``). Both share the same
+distance test, so they give identical neighbour sets. The cell list handles per-agent radii,
+L not a multiple of the cell size (the cell side is L / floor(L / r_max)), the open plane
+(a grid over the copy's bounding box) and L < 3 r_max (then the periodic grid would wrap
+onto itself, so the dense path is used).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from vicsek_env import _kernels as K
+
+__all__ = ["Neighbors", "neighbor_sums", "neighbor_lists", "choose_cells", "DENSE_MAX_N"]
+
+Method = Literal["auto", "dense", "cells"]
+
+#: Below this n the dense loop beats building a grid.
+DENSE_MAX_N = 64
+
+
+def _max_cells_per_axis(n: int) -> int:
+    # Caps the grid at about 4 n cells, so memory stays O(n) when radii are tiny.
+    return max(1, int(2 * np.sqrt(n)))
+
+
+def choose_cells(radii: np.ndarray, box: float | None, method: Method = "auto") -> np.ndarray:
+    """Per copy, whether the cell list is used: (B,) bool. radii: (B, n)."""
+    B, n = radii.shape
+    if method not in ("auto", "dense", "cells"):
+        raise ValueError(f"method = {method!r} is invalid: must be 'auto', 'dense' or 'cells'")
+    if method == "dense":
+        return np.zeros(B, bool)
+    if box is not None:
+        # A periodic grid of fewer than 3 cells per axis would visit a cell twice.
+        ok = K.periodic_grid_size(np.ascontiguousarray(radii, float), float(box),
+                                  _max_cells_per_axis(n)) >= 3
+    else:
+        ok = np.ones(B, bool)
+    if method == "cells":
+        return ok
+    return ok & (n > DENSE_MAX_N)
+
+
+def _split(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return (np.ascontiguousarray(positions[..., 0], dtype=float),
+            np.ascontiguousarray(positions[..., 1], dtype=float))
+
+
+_EMPTY1 = np.zeros(1, np.int64)
+_EMPTYOFF = np.zeros((1, 2))
+
+
+def neighbor_sums(
+    headings: np.ndarray,
+    positions: np.ndarray,
+    radii: np.ndarray,
+    box: float | None,
+    method: Method = "auto",
+) -> np.ndarray:
+    """Unweighted sums over N_i: (B, n, 4) = (sum cos theta_j, sum sin theta_j, sum theta_j, |N_i|).
+
+    headings: (B, n); positions: (B, n, 2); radii: (B, n); box: L or None (open plane).
+    """
+    B, n = headings.shape
+    X, Y = _split(positions)
+    TH = np.ascontiguousarray(headings, dtype=float)
+    R = np.ascontiguousarray(radii, dtype=float)
+    acc = np.empty((B, n, 4))
+    K.visit_all(X, Y, TH, np.cos(TH), np.sin(TH), R, float(box or 0.0), box is not None,
+                choose_cells(R, box, method), _max_cells_per_axis(n), K.MODE_SUM, acc,
+                _EMPTY1, _EMPTY1, _EMPTY1, _EMPTYOFF)
+    return acc
+
+
+@dataclass(frozen=True)
+class Neighbors:
+    """Neighbour lists of B copies in CSR form over the B*n rows (row = b*n + i).
+
+    indptr: (B*n + 1,) int64; indices: (nnz,) int64, local agent index j of each neighbour;
+    offsets: (nnz, 2), the displacement X_j - X_i (minimal image when periodic).
+    Row order within a row is unspecified (it depends on the path).
+    """
+
+    B: int
+    n: int
+    indptr: np.ndarray
+    indices: np.ndarray
+    offsets: np.ndarray
+
+    @property
+    def counts(self) -> np.ndarray:
+        """|N_i|: (B, n)."""
+        return np.diff(self.indptr).reshape(self.B, self.n)
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Row (b*n + i) of every entry: (nnz,)."""
+        return np.repeat(np.arange(self.B * self.n), np.diff(self.indptr))
+
+    @property
+    def global_indices(self) -> np.ndarray:
+        """Flat index b*n + j of every neighbour: (nnz,)."""
+        return (self.rows // self.n) * self.n + self.indices
+
+    def sets(self, b: int, i: int) -> set[int]:
+        r = b * self.n + i
+        return set(self.indices[self.indptr[r]: self.indptr[r + 1]].tolist())
+
+    def dense_mask(self, b: int) -> np.ndarray:
+        """neighbours[i, j] = j in N_i for copy b: (n, n) bool."""
+        m = np.zeros((self.n, self.n), bool)
+        lo, hi = self.indptr[b * self.n], self.indptr[(b + 1) * self.n]
+        rows = np.repeat(np.arange(self.n), np.diff(self.indptr[b * self.n: (b + 1) * self.n + 1]))
+        m[rows, self.indices[lo:hi]] = True
+        return m
+
+
+def neighbor_lists(
+    positions: np.ndarray,
+    radii: np.ndarray,
+    box: float | None,
+    method: Method = "auto",
+) -> Neighbors:
+    """All neighbour lists of B copies. positions: (B, n, 2); radii: (B, n)."""
+    B, n = radii.shape
+    X, Y = _split(positions)
+    R = np.ascontiguousarray(radii, dtype=float)
+    use_cells = choose_cells(R, box, method)
+    L = float(box or 0.0)
+    counts = np.zeros(B * n, np.int64)
+    dummy = np.zeros((1, 1, 4))
+    K.visit_all(X, Y, X, X, X, R, L, box is not None, use_cells, _max_cells_per_axis(n),
+                K.MODE_COUNT, dummy, counts, _EMPTY1, _EMPTY1, _EMPTYOFF)
+    indptr = np.zeros(B * n + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    idx = np.empty(indptr[-1], np.int64)
+    off = np.empty((indptr[-1], 2))
+    K.visit_all(X, Y, X, X, X, R, L, box is not None, use_cells, _max_cells_per_axis(n),
+                K.MODE_FILL, dummy, counts, indptr, idx, off)
+    return Neighbors(B, n, indptr, idx, off)

@@ -1,0 +1,353 @@
+"""The one frozen, validated parameter object of the model: ``VicsekParams``.
+
+Units: positions and lengths (L, v, radii) in the same arbitrary length unit; headings and
+noise in radians; time in steps. Every invalid value is rejected at construction with a
+``ValueError`` naming the field, the value and the allowed range.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from vicsek_env.noise import CustomNoise, GaussianNoise, Noise, UniformNoise, ZeroNoise
+from vicsek_env.validation import check_array, check_int, check_nonneg_finite, check_positive_finite
+
+__all__ = [
+    "VicsekParams",
+    "UniformRadius",
+    "DefaultWeights",
+    "LeaderFollowerWeights",
+    "CustomWeights",
+    "InitialCondition",
+    "noise_from_dict",
+]
+
+System = Literal["I", "II"]
+Boundary = Literal["periodic", "open"]
+
+
+@dataclass(frozen=True)
+class UniformRadius:
+    """Per-agent radii drawn uniformly on [low, high] at every reset (the paper's Fig. 3: [0, 2])."""
+
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        check_nonneg_finite("UniformRadius.low", self.low)
+        check_nonneg_finite("UniformRadius.high", self.high)
+        if self.high < self.low:
+            raise ValueError(
+                f"UniformRadius.high = {self.high!r} is invalid: must be >= low = {self.low!r}"
+            )
+
+    def sample(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+        return rng.uniform(self.low, self.high, size=shape)
+
+    def to_dict(self) -> dict:
+        return {"kind": "uniform", "low": self.low, "high": self.high}
+
+
+@dataclass(frozen=True)
+class DefaultWeights:
+    """f_ij = 1 when |X_i - X_j| <= r_i (i is its own neighbour), else 0."""
+
+    def to_dict(self) -> dict:
+        return {"kind": "default"}
+
+
+@dataclass(frozen=True)
+class LeaderFollowerWeights:
+    """Leader-follower weights (the paper, after System II).
+
+    ``leader_of[i]`` is agent i's leader (-1: i follows nobody and uses default weights).
+    A follower i has f_ii = 1 and f_ij = ``gain`` for its leader j when j is inside r_i;
+    with ``exclusive`` (the paper's rule) f_ik = 0 for every other k, otherwise the other
+    neighbours keep weight 1.
+    """
+
+    leader_of: tuple[int, ...]
+    gain: float = 10.0
+    exclusive: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "leader_of", tuple(int(x) for x in self.leader_of))
+        check_positive_finite("LeaderFollowerWeights.gain", self.gain)
+        for i, j in enumerate(self.leader_of):
+            if j != -1 and not (0 <= j < len(self.leader_of)) or j == i:
+                raise ValueError(
+                    f"LeaderFollowerWeights.leader_of[{i}] = {j!r} is invalid: must be -1 or "
+                    f"another agent's index in [0, {len(self.leader_of) - 1}]"
+                )
+
+    @classmethod
+    def single_leader(cls, n: int, leader: int = 0, gain: float = 10.0, exclusive: bool = True):
+        """Every agent but ``leader`` follows ``leader``."""
+        return cls(tuple(-1 if i == leader else leader for i in range(n)), gain, exclusive)
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": "leader_follower",
+            "leader_of": list(self.leader_of),
+            "gain": self.gain,
+            "exclusive": self.exclusive,
+        }
+
+
+@dataclass(frozen=True)
+class CustomWeights:
+    """A user weight function, called per copy:
+
+    ``fn(positions (n, 2), headings (n,), radii (n,), neighbours (n, n) bool) -> (n, n)``
+    with ``neighbours[i, j]`` true when |X_i - X_j| <= r_i. The result is checked every step
+    against (i) f_ii > 0 and (ii) f_ij = 0 outside r_i, and f_ij >= 0 finite. Dense: O(n^2).
+    """
+
+    fn: Callable[..., np.ndarray]
+    label: str = "custom"
+
+    def __post_init__(self) -> None:
+        if not callable(self.fn):
+            raise ValueError(f"CustomWeights.fn = {self.fn!r} is invalid: must be callable")
+
+    def to_dict(self) -> dict:
+        return {"kind": "custom", "label": self.label}
+
+
+@dataclass(frozen=True)
+class InitialCondition:
+    """How ``reset`` draws the state.
+
+    ``kind="uniform"``: the paper's, positions uniform in [0, region)^2 (region defaults to L
+    for the periodic box and is required on the open plane) and headings uniform on [-pi, pi).
+    ``kind="given"``: ``positions`` (n, 2) and ``headings`` (n,) as given, the same for every copy.
+    """
+
+    kind: Literal["uniform", "given"] = "uniform"
+    region: float | None = None
+    positions: tuple[tuple[float, float], ...] | None = None
+    headings: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("uniform", "given"):
+            raise ValueError(
+                f"InitialCondition.kind = {self.kind!r} is invalid: must be 'uniform' or 'given'"
+            )
+        if self.region is not None:
+            check_positive_finite("InitialCondition.region", self.region)
+        if self.kind == "given":
+            if self.positions is None or self.headings is None:
+                raise ValueError(
+                    "InitialCondition(kind='given') needs both positions and headings"
+                )
+            pos = check_array("InitialCondition.positions", self.positions, (None, 2))
+            hd = check_array("InitialCondition.headings", self.headings, (pos.shape[0],))
+            if np.any(hd < -math.pi) or np.any(hd >= math.pi):
+                raise ValueError(
+                    "InitialCondition.headings is invalid: every heading must lie in [-pi, pi)"
+                )
+            object.__setattr__(self, "positions", tuple(map(tuple, pos.tolist())))
+            object.__setattr__(self, "headings", tuple(hd.tolist()))
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {"kind": self.kind, "region": self.region}
+        if self.kind == "given":
+            d["positions"] = [list(p) for p in self.positions]
+            d["headings"] = list(self.headings)
+        return d
+
+
+RadiusSpec = float | tuple[float, ...] | UniformRadius
+WeightSpec = DefaultWeights | LeaderFollowerWeights | CustomWeights
+
+
+@dataclass(frozen=True)
+class VicsekParams:
+    """All constants of Systems I and II (`m1`, `m1_new`, `model1`).
+
+    Fields (units):
+        n: number of agents, >= 2.
+        system: "I" (atan2 of weighted sums of sin/cos, the original Vicsek rule) or "II"
+            (weighted linear mean of the headings).
+        boundary: "periodic" (box [0, L)^2, minimal-image distances) or "open" (the plane).
+        L: box side (length). On the open plane it is only the default initial region.
+        v: speed (length / step), > 0.
+        radius: interaction radius r_i (length, >= 0): one value, one per agent, or a
+            ``UniformRadius`` sampled at each reset.
+        weights: f_ij, see ``DefaultWeights``, ``LeaderFollowerWeights``, ``CustomWeights``.
+        noise: the heading noise xi_i(t) (``UniformNoise(eta)`` half-width eta, the default
+            eta = 0.5; ``GaussianNoise``; ``CustomNoise``; ``ZeroNoise``).
+        initial: the initial condition (``InitialCondition``).
+    """
+
+    n: int = 40
+    system: System = "I"
+    boundary: Boundary = "periodic"
+    L: float = 5.0
+    v: float = 0.03
+    radius: RadiusSpec = 1.0
+    weights: WeightSpec = field(default_factory=DefaultWeights)
+    noise: Noise = field(default_factory=lambda: UniformNoise(0.5))
+    initial: InitialCondition = field(default_factory=InitialCondition)
+
+    def __post_init__(self) -> None:
+        check_int("VicsekParams.n", self.n, 2, "an integer >= 2")
+        if self.system not in ("I", "II"):
+            raise ValueError(f"VicsekParams.system = {self.system!r} is invalid: must be 'I' or 'II'")
+        if self.boundary not in ("periodic", "open"):
+            raise ValueError(
+                f"VicsekParams.boundary = {self.boundary!r} is invalid: must be 'periodic' or 'open'"
+            )
+        check_positive_finite("VicsekParams.L", self.L, "a finite box side > 0")
+        check_positive_finite("VicsekParams.v", self.v, "a finite speed > 0")
+        r = self.radius
+        if isinstance(r, UniformRadius):
+            pass
+        elif isinstance(r, (list, tuple, np.ndarray)):
+            arr = check_array("VicsekParams.radius", r, (self.n,))
+            if np.any(arr < 0):
+                i = int(np.argmax(arr < 0))
+                raise ValueError(
+                    f"VicsekParams.radius[{i}] = {arr[i]!r} is invalid: radii must be >= 0"
+                )
+            object.__setattr__(self, "radius", tuple(arr.tolist()))
+        else:
+            check_nonneg_finite("VicsekParams.radius", r, "a finite radius >= 0")
+            object.__setattr__(self, "radius", float(r))
+        if not isinstance(self.weights, (DefaultWeights, LeaderFollowerWeights, CustomWeights)):
+            raise ValueError(
+                f"VicsekParams.weights = {self.weights!r} is invalid: must be DefaultWeights, "
+                "LeaderFollowerWeights or CustomWeights"
+            )
+        if isinstance(self.weights, LeaderFollowerWeights) and len(self.weights.leader_of) != self.n:
+            raise ValueError(
+                f"VicsekParams.weights.leader_of has {len(self.weights.leader_of)} entries: "
+                f"expected n = {self.n}"
+            )
+        if not isinstance(self.noise, Noise):
+            raise ValueError(
+                f"VicsekParams.noise = {self.noise!r} is invalid: must be a vicsek_env.noise.Noise"
+            )
+        if not isinstance(self.initial, InitialCondition):
+            raise ValueError(
+                f"VicsekParams.initial = {self.initial!r} is invalid: must be an InitialCondition"
+            )
+        if self.initial.kind == "given" and len(self.initial.headings) != self.n:
+            raise ValueError(
+                f"VicsekParams.initial has {len(self.initial.headings)} agents: expected n = {self.n}"
+            )
+        if self.initial.kind == "given" and self.boundary == "periodic":
+            pos = np.asarray(self.initial.positions)
+            if np.any(pos < 0) or np.any(pos >= self.L):
+                raise ValueError(
+                    f"VicsekParams.initial.positions is invalid: must lie in [0, L) = [0, {self.L})"
+                )
+
+    # ---- derived quantities -------------------------------------------------------------
+    @property
+    def periodic(self) -> bool:
+        return self.boundary == "periodic"
+
+    @property
+    def box(self) -> float | None:
+        """L for the periodic box, None on the open plane (the core's convention)."""
+        return float(self.L) if self.periodic else None
+
+    @property
+    def eta(self) -> float:
+        return float(self.noise.eta)
+
+    @property
+    def r_max(self) -> float:
+        r = self.radius
+        if isinstance(r, UniformRadius):
+            return float(r.high)
+        if isinstance(r, tuple):
+            return float(max(r))
+        return float(r)
+
+    def sample_radii(self, rng: np.random.Generator, batch: int) -> np.ndarray:
+        """radii: (B, n)."""
+        r = self.radius
+        if isinstance(r, UniformRadius):
+            return r.sample(rng, (batch, self.n))
+        return np.broadcast_to(np.asarray(r, dtype=float), (batch, self.n)).copy()
+
+    def replace(self, **changes: Any) -> VicsekParams:
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        r = self.radius
+        return {
+            "n": self.n,
+            "system": self.system,
+            "boundary": self.boundary,
+            "L": self.L,
+            "v": self.v,
+            "radius": r.to_dict() if isinstance(r, UniformRadius) else r,
+            "weights": self.weights.to_dict(),
+            "noise": self.noise.to_dict(),
+            "initial": self.initial.to_dict(),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> VicsekParams:
+        """Inverse of ``to_dict`` (custom noise and weights cannot be rebuilt from JSON)."""
+        r = d.get("radius", 1.0)
+        if isinstance(r, dict):
+            r = UniformRadius(r["low"], r["high"])
+        elif isinstance(r, list):
+            r = tuple(r)
+        w = d.get("weights", {"kind": "default"})
+        if w["kind"] == "default":
+            weights: WeightSpec = DefaultWeights()
+        elif w["kind"] == "leader_follower":
+            weights = LeaderFollowerWeights(tuple(w["leader_of"]), w["gain"], w["exclusive"])
+        else:
+            raise ValueError(f"weights of kind {w['kind']!r} cannot be rebuilt from a dict")
+        ini = d.get("initial", {"kind": "uniform"})
+        initial = InitialCondition(
+            kind=ini["kind"],
+            region=ini.get("region"),
+            positions=tuple(map(tuple, ini["positions"])) if ini.get("positions") else None,
+            headings=tuple(ini["headings"]) if ini.get("headings") else None,
+        )
+        return cls(
+            n=d["n"],
+            system=d["system"],
+            boundary=d["boundary"],
+            L=d["L"],
+            v=d["v"],
+            radius=r,
+            weights=weights,
+            noise=noise_from_dict(d["noise"]),
+            initial=initial,
+        )
+
+
+def noise_from_dict(d: dict) -> Noise:
+    kind = d.get("kind")
+    if kind == "uniform":
+        return UniformNoise(d["eta"])
+    if kind == "gaussian":
+        return GaussianNoise(std=d["std"], eta=d.get("eta"))
+    if kind == "zero":
+        return ZeroNoise()
+    if kind == "custom":
+        raise ValueError("custom noise cannot be rebuilt from a dict")
+    raise ValueError(f"noise kind = {kind!r} is invalid: must be uniform, gaussian or zero")
+
+
+# Re-exported for convenience: the noise classes live in vicsek_env.noise.
+__all__ += ["UniformNoise", "GaussianNoise", "CustomNoise", "ZeroNoise"]

@@ -1,0 +1,63 @@
+"""Input checks shared by the parameter object, the core and the env.
+
+Every failure is a ``ValueError`` whose message names the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "check_positive_finite",
+    "check_nonneg_finite",
+    "check_int",
+    "check_array",
+]
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def check_positive_finite(field: str, value: Any, allowed: str = "a finite number > 0") -> None:
+    if not _is_real(value) or not math.isfinite(float(value)) or float(value) <= 0:
+        raise ValueError(f"{field} = {value!r} is invalid: must be {allowed}")
+
+
+def check_nonneg_finite(field: str, value: Any, allowed: str = "a finite number >= 0") -> None:
+    if not _is_real(value) or not math.isfinite(float(value)) or float(value) < 0:
+        raise ValueError(f"{field} = {value!r} is invalid: must be {allowed}")
+
+
+def check_int(field: str, value: Any, minimum: int, allowed: str | None = None) -> None:
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
+        raise ValueError(
+            f"{field} = {value!r} is invalid: must be {allowed or f'an integer >= {minimum}'}"
+        )
+
+
+def check_array(
+    field: str,
+    value: Any,
+    shape: tuple[int | None, ...],
+    *,
+    finite: bool = True,
+) -> np.ndarray:
+    """Return ``value`` as a float64 array of ``shape`` (None = any size), or raise."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field} is invalid: cannot be read as a float array ({exc})") from None
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{field} has shape {arr.shape}: expected {want}")
+    if finite and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(
+            f"{field} contains {arr[tuple(bad)]!r} at index {tuple(int(i) for i in bad)}: "
+            "all entries must be finite"
+        )
+    return arr
