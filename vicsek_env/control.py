@@ -47,6 +47,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
+from numba import njit
 from scipy import sparse
 from scipy.sparse import csgraph
 
@@ -60,8 +61,8 @@ from vicsek_env.model import (
     wrap_angle,
 )
 from vicsek_env.neighbors import Method, Neighbors, neighbor_lists
-from vicsek_env.noise import Noise, ZeroNoise
-from vicsek_env.params import VicsekParams
+from vicsek_env.noise import Noise, UniformNoise, ZeroNoise
+from vicsek_env.params import DefaultWeights, VicsekParams
 from vicsek_env.validation import check_int, check_positive_finite
 
 __all__ = [
@@ -287,7 +288,7 @@ def clip_actions(
         delta = np.full(actions.shape[:2], cfg.delta)
         raw_u = actions[..., 0]
         m = eta - cfg.delta
-        u = np.clip(raw_u, -m, m)
+        u = np.minimum(np.maximum(raw_u, -m), m)
         clipped = np.abs(raw_u) > m + tol
         return u, delta, clipped
     raw_u, raw_d = actions[..., 0], actions[..., 1]
@@ -323,8 +324,9 @@ def sample_uncertainty(
             )
         return np.clip(b, -delta, delta)
     if kind == "uniform":
-        # rng.uniform(-delta, delta) with delta = eta draws exactly UniformNoise(eta).sample.
-        return rng.uniform(-delta, delta)
+        # numpy's uniform(low, high) is low + (high - low) * random(): written out (faster
+        # with array bounds), and with delta = eta it is draw for draw UniformNoise(eta).sample.
+        return -delta + (delta + delta) * rng.random(delta.shape)
     if kind == "zero":
         return np.zeros_like(u)
     if kind == "extreme":
@@ -336,7 +338,11 @@ def sample_uncertainty(
 
 
 def log_prob_agents(noise: Noise, u: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """log P(xi_i in [u_i - delta_i, u_i + delta_i]) per agent: (B, n) (Lemma `robust`)."""
+    """log P(xi_i in [u_i - delta_i, u_i + delta_i]) per agent: (B, n) (Lemma `robust`).
+
+    Admissible (|u| <= eta - delta) uniform noise: exactly log(delta / eta)."""
+    if isinstance(noise, UniformNoise):
+        return np.log(delta / noise.eta)
     return noise.log_prob_interval(u - delta, u + delta)
 
 
@@ -465,53 +471,108 @@ def k_nearest(nb: Neighbors, K: int) -> tuple[np.ndarray, np.ndarray]:
     return entry, cnt
 
 
-def observe(
-    state: VicsekState,
-    tilde: np.ndarray,
-    nb: Neighbors,
-    cfg: ControlConfig,
-    params: VicsekParams,
-    t: np.ndarray | None = None,
-) -> np.ndarray:
-    """Local observations of all B*n agents: (B, n, obs_dim) float32, layout
-    ``observation_layout``. tilde: thetã (B, n) of ``state``; nb: its neighbour lists;
-    t: (B,) step counters (for ``obs_time``)."""
+@njit(cache=True)
+def _local_kernel(indptr, indices, offsets, n, theta, cos_t, sin_t, radii, K, ego,
+                  sums, feat, others):
+    """One pass over the CSR lists of all R = B*n rows.
+
+    sums (R, 4): sum cos, sum sin, sum theta, |N_i| over N_i in list order (the order and the
+    terms of the core's MODE_SUM loop, so thetã computed from them is bitwise the core's);
+    feat (R, K, 5): the K nearest others (insertion into a sorted buffer: nearest first, ties
+    by list order), (dx / r_i, dy / r_i, cos, sin, 1), egocentric if ``ego``; others (R,).
+    """
+    R = theta.shape[0]
+    bd = np.empty(max(K, 1))
+    be = np.empty(max(K, 1), np.int64)
+    for r in range(R):
+        base = (r // n) * n
+        i = r - base
+        sc = 0.0
+        ss = 0.0
+        st = 0.0
+        m = 0
+        for e in range(indptr[r], indptr[r + 1]):
+            g = base + indices[e]
+            sc += cos_t[g]
+            ss += sin_t[g]
+            st += theta[g]
+            if indices[e] == i or K == 0:
+                continue
+            d = offsets[e, 0] * offsets[e, 0] + offsets[e, 1] * offsets[e, 1]
+            if m < K:
+                pos = m
+                m += 1
+            elif d < bd[K - 1]:
+                pos = K - 1
+            else:
+                continue
+            while pos > 0 and bd[pos - 1] > d:
+                bd[pos] = bd[pos - 1]
+                be[pos] = be[pos - 1]
+                pos -= 1
+            bd[pos] = d
+            be[pos] = e
+        deg = indptr[r + 1] - indptr[r]
+        sums[r, 0] = sc
+        sums[r, 1] = ss
+        sums[r, 2] = st
+        sums[r, 3] = deg
+        others[r] = deg - 1
+        inv = 1.0 / radii[r] if radii[r] > 0 else 0.0
+        ci = cos_t[r]
+        si = sin_t[r]
+        for k in range(m):
+            e = be[k]
+            g = base + indices[e]
+            dx = offsets[e, 0] * inv
+            dy = offsets[e, 1] * inv
+            cj = cos_t[g]
+            sj = sin_t[g]
+            if ego:
+                dx, dy = dx * ci + dy * si, dy * ci - dx * si
+                cj, sj = cj * ci + sj * si, sj * ci - cj * si
+            feat[r, k, 0] = min(max(dx, -1.0), 1.0)
+            feat[r, k, 1] = min(max(dy, -1.0), 1.0)
+            feat[r, k, 2] = cj
+            feat[r, k, 3] = sj
+            feat[r, k, 4] = 1.0
+
+
+def _local_pass(state: VicsekState, nb: Neighbors, K: int, ego: bool):
+    """(sums (B*n, 4), feat (B*n, K, 5), others (B*n,), cos, sin) of the state's headings."""
+    theta = np.ascontiguousarray(state.headings, float).reshape(-1)
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    R = theta.shape[0]
+    sums = np.empty((R, 4))
+    feat = np.zeros((R, K, 5))
+    others = np.empty(R, np.int64)
+    _local_kernel(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), nb.n, theta,
+                  cos_t, sin_t, np.ascontiguousarray(state.radii, float).reshape(-1), K,
+                  bool(ego), sums, feat, others)
+    return sums, feat, others, cos_t, sin_t
+
+
+def _aligned_from_sums(sums: np.ndarray, system: str, B: int, n: int) -> np.ndarray:
+    """thetã from the default-weight sums, the same formulas as ``model.aligned_headings``."""
+    if system == "I":
+        return wrap_angle(np.arctan2(sums[:, 1], sums[:, 0])).reshape(B, n)
+    return np.minimum(sums[:, 2] / sums[:, 3], np.nextafter(PI, 0.0)).reshape(B, n)
+
+
+def _assemble(state, tilde, feat, others, cos_t, sin_t, cfg, params, t) -> np.ndarray:
     B, n = state.headings.shape
     R = B * n
-    theta = state.headings.reshape(R)
-    out = np.zeros((R, obs_dim(cfg)), np.float32)
-    c, s = np.cos(theta), np.sin(theta)
-    out[:, 0] = c
-    out[:, 1] = s
+    K = cfg.K
+    out = np.empty((R, obs_dim(cfg)), np.float32)
+    out[:, 0] = cos_t
+    out[:, 1] = sin_t
     tl = tilde.reshape(R)
     if cfg.egocentric:
-        tl = tl - theta
+        tl = tl - state.headings.reshape(R)
     out[:, 2] = np.cos(tl)
     out[:, 3] = np.sin(tl)
-    K = cfg.K
-    entry, cnt = k_nearest(nb, K)
-    out[:, 4] = cnt / max(n - 1, 1)
-    if K:
-        valid = entry >= 0
-        e = np.where(valid, entry, 0)
-        off = nb.offsets[e]                                     # (R, K, 2)
-        r = state.radii.reshape(R, 1)
-        inv = np.divide(1.0, r, out=np.zeros_like(r), where=r > 0)
-        dx, dy = off[..., 0] * inv, off[..., 1] * inv
-        hj = state.headings.reshape(R)[(np.arange(R) // n * n)[:, None] + nb.indices[e]]
-        if cfg.egocentric:
-            ci, si = c[:, None], s[:, None]
-            dx, dy = dx * ci + dy * si, dy * ci - dx * si
-            hj = hj - theta[:, None]
-        blk = np.empty((R, K, 5))
-        blk[..., 0] = dx
-        blk[..., 1] = dy
-        blk[..., 2] = np.cos(hj)
-        blk[..., 3] = np.sin(hj)
-        blk[..., 4] = 1.0
-        blk *= valid[..., None]
-        np.clip(blk[..., :2], -1.0, 1.0, out=blk[..., :2])
-        out[:, 5: 5 + 5 * K] = blk.reshape(R, 5 * K)
+    out[:, 4] = others / max(n - 1, 1)
+    out[:, 5: 5 + 5 * K] = feat.reshape(R, 5 * K)
     col = 5 + 5 * K
     if cfg.obs_position:
         p = state.positions.reshape(R, 2) / params.L
@@ -525,7 +586,31 @@ def observe(
     return out.reshape(B, n, -1)
 
 
+def observe(
+    state: VicsekState,
+    tilde: np.ndarray,
+    nb: Neighbors,
+    cfg: ControlConfig,
+    params: VicsekParams,
+    t: np.ndarray | None = None,
+) -> np.ndarray:
+    """Local observations of all B*n agents: (B, n, obs_dim) float32, layout
+    ``observation_layout``. tilde: thetã (B, n) of ``state``; nb: its neighbour lists;
+    t: (B,) step counters (for ``obs_time``). One compiled pass over the lists (no per-agent
+    Python loop); ``k_nearest`` is the same selection in plain numpy."""
+    _, feat, others, c, s = _local_pass(state, nb, cfg.K, cfg.egocentric)
+    return _assemble(state, tilde, feat, others, c, s, cfg, params, t)
+
+
 # ---- measures, rewards and targets ---------------------------------------------------------
+
+def _covering_arc(headings: np.ndarray) -> np.ndarray:
+    """``metrics.covering_arc`` (the same numbers), without its arc-start bookkeeping."""
+    h = np.sort(headings, axis=-1)
+    gap = np.maximum(np.diff(h, axis=-1).max(axis=-1, initial=0.0),
+                     h[..., 0] + TWO_PI - h[..., -1])
+    return np.maximum(TWO_PI - gap, 0.0)
+
 
 def _row_sums(nb: Neighbors, values: np.ndarray) -> np.ndarray:
     """sum over j in N_i (self included) of values[b, j]: (B, n)."""
@@ -710,11 +795,17 @@ class ControlledVicsek:
     # -- state
     def _refresh(self) -> None:
         s = self.state
-        p = self.params
-        self.neighbors = neighbor_lists(s.positions, s.radii, p.box, self.method)
-        self.aligned = aligned_headings(s.headings, s.positions, s.radii, system=p.system,
-                                        box=p.box, weights=p.weights, method=self.method)
-        self.obs = observe(s, self.aligned, self.neighbors, self.config, p, self.t)
+        p, cfg = self.params, self.config
+        self.neighbors = nb = neighbor_lists(s.positions, s.radii, p.box, self.method)
+        sums, feat, others, c, sn = _local_pass(s, nb, cfg.K, cfg.egocentric)
+        if isinstance(p.weights, DefaultWeights):
+            self.aligned = _aligned_from_sums(sums, p.system, self.B, self.n)
+        else:
+            self.aligned = aligned_headings(s.headings, s.positions, s.radii, system=p.system,
+                                            box=p.box, weights=p.weights, method=self.method)
+        self._cos = c.reshape(self.B, self.n)
+        self._sin = sn.reshape(self.B, self.n)
+        self.obs = _assemble(s, self.aligned, feat, others, c, sn, cfg, p, self.t)
 
     def _draw(self, rng: np.random.Generator, k: int) -> VicsekState:
         s = initial_state(self.params, rng, k)
@@ -796,9 +887,17 @@ class ControlledVicsek:
         self.log_prob_agents = self.log_prob_agents + lp_agents
         self._refresh()
         h = new.headings
-        rew = reward(cfg.reward_name, cfg.reward_scope, h, self.neighbors, cfg)
-        hit = self.in_target()
+        phi = np.hypot(self._cos.sum(axis=1), self._sin.sum(axis=1)) / self.n
+        if cfg.reward_scope == "shared" and cfg.reward_name in ("order", "disorder"):
+            v = phi if cfg.reward_name == "order" else 1.0 - phi
+            rew = np.repeat(v[:, None], self.n, axis=1)
+        else:
+            rew = reward(cfg.reward_name, cfg.reward_scope, h, self.neighbors, cfg)
+        if cfg.task == "disorder":
+            hit = phi <= cfg.eps
+        else:
+            hit = self.in_target()
         term = hit & bool(cfg.terminate_on_target)
         trunc = (self.t >= cfg.max_steps) & ~term
-        return StepResult(self.obs, rew, hit, term, trunc, order_parameter(h), covering_arc(h),
+        return StepResult(self.obs, rew, hit, term, trunc, phi, _covering_arc(h),
                           clipped, lp, u, delta, b)
