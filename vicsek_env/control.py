@@ -859,6 +859,11 @@ class ControlledVicsek:
         """(B,) bool for the current state."""
         return target_reached(self.config.task, self.state.headings, self.neighbors, self.config)
 
+    def measures(self) -> tuple[np.ndarray, np.ndarray]:
+        """(phi (B,), d_theta (B,)) of the current state."""
+        phi = np.hypot(self._cos.sum(axis=1), self._sin.sum(axis=1)) / self.n
+        return phi, _covering_arc(self.state.headings)
+
     def global_state(self) -> np.ndarray:
         """(B, 5 n) float32: positions (x, y per agent), headings, radii; see env.state()."""
         s = self.state

@@ -1,0 +1,407 @@
+"""The PettingZoo parallel environment of the controlled Systems I and II.
+
+A thin dict layer over ``vicsek_env.control`` with one copy (B = 1); the specification is the
+docstring of ``VicsekParallelEnv``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from vicsek_env.control import ControlConfig, ControlledVicsek, observation_layout
+from vicsek_env.model import VicsekState
+from vicsek_env.neighbors import Method
+from vicsek_env.noise import UniformNoise
+from vicsek_env.params import LeaderFollowerWeights, VicsekParams
+
+__all__ = ["VicsekParallelEnv", "ResetNeeded", "parallel_env", "aec_env", "env",
+           "split_overrides"]
+
+_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(VicsekParams))
+_CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(ControlConfig))
+_SHORTHANDS = ("eta", "leader", "leader_gain", "max_cycles")
+
+
+class ResetNeeded(RuntimeError):
+    """step() was called before reset() or after the episode ended."""
+
+
+def split_overrides(
+    params: VicsekParams | None, config: ControlConfig | None, overrides: dict[str, Any]
+) -> tuple[VicsekParams, ControlConfig]:
+    """Apply keyword overrides to (params, config): each key is a ``VicsekParams`` field, a
+    ``ControlConfig`` field or a shorthand: ``eta`` (uniform noise half-width: noise =
+    UniformNoise(eta)), ``leader`` (index of the single leader every other agent follows,
+    or None: default weights; built after n is known), ``leader_gain`` (its f_ij, default
+    10), ``max_cycles`` (PettingZoo's name for ``max_steps``)."""
+    params = VicsekParams() if params is None else params
+    config = ControlConfig() if config is None else config
+    if not isinstance(params, VicsekParams):
+        raise ValueError(f"params = {params!r} is invalid: must be a VicsekParams or None")
+    if not isinstance(config, ControlConfig):
+        raise ValueError(f"config = {config!r} is invalid: must be a ControlConfig or None")
+    p_kw: dict[str, Any] = {}
+    c_kw: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key in _PARAM_FIELDS:
+            p_kw[key] = value
+        elif key in _CONFIG_FIELDS:
+            c_kw[key] = value
+        elif key not in _SHORTHANDS:
+            raise ValueError(
+                f"{key} = {value!r} is not an option: allowed are the VicsekParams fields "
+                f"{_PARAM_FIELDS}, the ControlConfig fields {_CONFIG_FIELDS} and {_SHORTHANDS}"
+            )
+    if overrides.get("max_cycles") is not None:
+        if "max_steps" in c_kw and c_kw["max_steps"] != overrides["max_cycles"]:
+            raise ValueError(
+                f"max_cycles = {overrides['max_cycles']!r} and max_steps = {c_kw['max_steps']!r}"
+                " disagree: give one of them"
+            )
+        c_kw["max_steps"] = overrides["max_cycles"]
+    if "eta" in overrides:
+        if "noise" in p_kw:
+            raise ValueError("eta and noise are both given: eta is short for "
+                             "noise=UniformNoise(eta), give one of them")
+        p_kw["noise"] = UniformNoise(overrides["eta"])
+    if p_kw:
+        params = params.replace(**p_kw)
+    leader = overrides.get("leader")
+    if leader is not None:
+        if isinstance(leader, bool) or not isinstance(leader, (int, np.integer)) \
+                or not 0 <= leader < params.n:
+            raise ValueError(
+                f"leader = {leader!r} is invalid: must be an agent index in [0, {params.n - 1}]"
+            )
+        params = params.replace(weights=LeaderFollowerWeights.single_leader(
+            params.n, int(leader), float(overrides.get("leader_gain", 10.0))))
+    if c_kw:
+        config = config.replace(**c_kw)
+    return params, config
+
+
+class VicsekParallelEnv(ParallelEnv):
+    """The controlled Vicsek model (`model2_new`: System I, `model2`: System II) for n agents.
+
+    Summary (defaults: ``VicsekParams()``, ``ControlConfig()``, so n = 40, K = 8)
+
+    | Item              | Value                                                        |
+    |-------------------|--------------------------------------------------------------|
+    | Agents            | agent_0 ... agent_{n-1}, all acting every step               |
+    | Action space      | Box(-(eta - delta), eta - delta, (1,), float32)              |
+    | Action (adaptive) | Box([-(eta - delta_min), delta_min], [eta - delta_min, eta], (2,), float32) |
+    | Observation space | Box(low, high, (5 + 5 K,), float32), (45,) for K = 8         |
+    | State space       | Box(low, high, (5 n,), float32), (200,) for n = 40           |
+    | Rewards           | order, disorder, spread, turn, disconnect; shared or local   |
+    | Render modes      | rgb_array, human; render_fps 20                              |
+    | Make              | vicsek_env.make("vicsek/order-v0", n=20, ...)                |
+
+    Dynamics. Each step applies, for every agent i,
+    theta_i(t+1) = wrap(thetã_i(t) + u_i(t) + b_i(t)) into [-pi, pi), then moves
+    X_i(t+1) = X_i(t) + v (cos, sin)(theta_i(t+1)) (mod L when periodic), through the core.
+    thetã_i is the System I (atan2) or System II (linear mean) alignment of the weights f_ij.
+
+    Action. u_i, clipped into [-(eta - delta_i), eta - delta_i]. ``action_mode="fixed"``:
+    delta_i = ``delta`` (default eta / 4) for all i and t. ``action_mode="adaptive"``: the
+    action is (u_i, delta_i); delta_i is clipped into [delta_min, eta] first, then u_i into
+    +-(eta - delta_i). A component outside its range by more than 1e-6 eta is counted in
+    ``infos[agent]["clipped"]`` (episode total); a component barely outside (float32
+    rounding of the bounds) is clipped silently. NaN or inf, a wrong shape, a non-numeric
+    dtype, a missing or an extra agent key raise ``ValueError`` and leave the state as it
+    was. delta = eta forces u = 0.
+
+    Uncertainty b_i in [-delta_i, delta_i] (``uncertainty``): "uniform" (default), "zero",
+    "extreme" (+-delta_i, random sign), "noise" (xi from the model's noise conditioned on
+    [u_i - delta_i, u_i + delta_i], b = xi - u: the env then samples the uncontrolled noisy
+    model conditioned on the controller's event), or ``fn(state, u, delta) -> b`` (an
+    adversary; |b| <= delta is checked). With u = 0, delta = eta and uniform b the env is
+    the original noisy model, draw for draw the same as ``VicsekModel`` with the same seed.
+
+    Observation of agent i (columns; k = 0 ... K - 1; p = 1 if obs_position else 0)
+
+    | columns     | field         | low | high | meaning                                     |
+    |-------------|---------------|-----|------|---------------------------------------------|
+    | 0-1         | heading       | -1  | 1    | own heading theta_i: (cos, sin)             |
+    | 2-3         | aligned       | -1  | 1    | thetã_i: (cos, sin)                         |
+    | 4           | n_neighbors   | 0   | 1    | other agents inside r_i, / (n - 1)          |
+    | 5+5k-6+5k   | nb{k}_offset  | -1  | 1    | k-th nearest: (X_j - X_i) / r_i, min. image |
+    | 7+5k-8+5k   | nb{k}_heading | -1  | 1    | k-th nearest: heading (cos, sin)            |
+    | 9+5k        | nb{k}_mask    | 0   | 1    | 1 if slot k holds a neighbour, else 0       |
+    | 5+5K-6+5K   | position      | 0   | 1    | obs_position: X_i / L (open plane: +-inf)   |
+    | 5+5K+2p     | time          | 0   | 1    | obs_time: t / max_steps                     |
+
+    Neighbours are the agents j != i with |X_i - X_j| <= r_i, nearest first; empty slots are
+    all zero. With ``egocentric=True``, thetã, the offsets and the neighbour headings are
+    rotated by -theta_i (own heading stays absolute, so heading targets stay observable).
+
+    State (``state()``, ``state_space``): float32 (5 n,) = positions (x_0, y_0, ..., x_{n-1},
+    y_{n-1}), headings (n), radii (n); bounds [0, L] (periodic; open: +-inf), [-pi, pi],
+    [0, r_max].
+
+    Rewards (float; ``reward`` default = the task's, ``reward_scope`` "shared" or "local"),
+    on the new state: order phi(t+1) / local phi of N_i; disorder 1 - phi(t+1) / 1 - local
+    phi; spread min(d_theta / pi, 1) / the same on N_i; turn mean_i cos(theta_i - psi) /
+    cos(theta_i - psi); disconnect 1 if G(t+1) is not weakly connected / 1 - |C_i| / n
+    (C_i: i's weak component). See ``control.reward``.
+
+    Starting state. ``reset(seed)`` draws the params' initial condition (default: positions
+    uniform on [0, L)^2, headings uniform on [-pi, pi)); with ``start="ordered"`` the
+    headings are redrawn uniform on [-alpha/2, alpha/2] (inside S1_alpha).
+    ``reset(options={"state": VicsekState | dict(positions, headings[, radii])})`` starts
+    from a given state instead; other option keys are ignored.
+
+    Episode end. Truncation at ``max_steps`` (PettingZoo's ``max_cycles`` is an alias).
+    With ``terminate_on_target`` the episode terminates when the task's target set is
+    reached: order S1_alpha (max |theta_i| <= alpha/2, alpha default eta), disorder S2_eps
+    (phi <= eps), spread (S3_pi)^c (d_theta >= pi), turn (max |theta_i - psi| <= alpha/2),
+    disconnect (G not weakly connected). All agents end together; ``agents`` is then empty
+    and ``step`` raises ``ResetNeeded`` until ``reset``. ``step`` before ``reset`` too.
+
+    Infos (every agent, every step and at reset): ``phi``, ``d_theta``, ``in_target``
+    (the current state is in the target set), ``clipped`` (this agent's clipped actions
+    so far), ``log_path_prob`` (sum over agents and steps so far of
+    log P(xi in [u_i - delta_i, u_i + delta_i]): the log of the Lemma `robust` lower bound on
+    the probability that the uncontrolled noisy model follows this path; log(delta_i / eta)
+    per agent and step for uniform noise), ``log_path_prob_agent`` (this agent's part).
+
+    Arguments: ``params`` (VicsekParams), ``config`` (ControlConfig), ``render_mode``,
+    ``render_options`` (dict for ``vicsek_env.render.Renderer``), ``method`` (neighbour
+    search), and keyword overrides of any VicsekParams / ControlConfig field or the
+    shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles``.
+
+    Randomness: only the env's generator, seeded by ``reset(seed=...)`` (reset without a
+    seed continues the stream). Pickles (a user adversary must be picklable).
+
+    Version history: v0, the first version.
+    """
+
+    metadata = {
+        "name": "vicsek_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 20,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        params: VicsekParams | None = None,
+        config: ControlConfig | None = None,
+        *,
+        render_mode: str | None = None,
+        render_options: dict | None = None,
+        method: Method = "auto",
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode = {render_mode!r} is invalid: must be None, 'human' or 'rgb_array'"
+            )
+        params, config = split_overrides(params, config, overrides)
+        self.core = ControlledVicsek(params, config, batch=1, method=method)
+        self.params = params
+        self.config = self.core.config
+        self.render_mode = render_mode
+        self.render_options = dict(render_options or {})
+        n = params.n
+        self.possible_agents = [f"agent_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._agent_set = frozenset(self.possible_agents)
+        olow, ohigh = self.core.obs_low, self.core.obs_high
+        alow = self.core.action_low.astype(np.float32)
+        ahigh = self.core.action_high.astype(np.float32)
+        self.observation_spaces = {
+            a: spaces.Box(olow, ohigh, dtype=np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {
+            a: spaces.Box(alow, ahigh, dtype=np.float32) for a in self.possible_agents
+        }
+        self.state_space = self._make_state_space()
+        self._rng: np.random.Generator | None = None
+        self._done = True
+        self._renderer = None
+        self.max_cycles = self.config.max_steps
+
+    # -- spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    def _make_state_space(self) -> spaces.Box:
+        p = self.params
+        n = p.n
+        pos_hi = p.L if p.periodic else np.inf
+        pos_lo = 0.0 if p.periodic else -np.inf
+        low = np.concatenate([np.full(2 * n, pos_lo), np.full(n, -math.pi), np.zeros(n)])
+        high = np.concatenate([np.full(2 * n, pos_hi), np.full(n, math.pi),
+                               np.full(n, p.r_max)])
+        return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+    def observation_layout(self):
+        """The observation columns, block by block (``control.ObsField`` list)."""
+        return observation_layout(self.config, self.params)
+
+    # -- episode
+    def reset(
+        self, seed: int | None = None, options: dict | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        given = (options or {}).get("state")
+        if given is not None:
+            self.core.set_state(self._as_state(given))
+        else:
+            self.core.reset(self._rng)
+        self.agents = self.possible_agents[:]
+        self._done = False
+        obs = dict(zip(self.agents, self.core.obs[0]))
+        hit = bool(self.core.in_target()[0])
+        phi, d_theta = self.core.measures()
+        infos = self._infos(float(phi[0]), float(d_theta[0]), hit)
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def _as_state(self, given: Any) -> VicsekState:
+        n = self.params.n
+        if isinstance(given, VicsekState):
+            s = given
+            if s.headings.ndim == 1:
+                s = VicsekState(s.positions[None], s.headings[None], s.radii[None])
+        elif isinstance(given, dict):
+            unknown = set(given) - {"positions", "headings", "radii"}
+            if unknown:
+                raise ValueError(f"options['state'] has unknown keys {sorted(unknown)}: "
+                                 "allowed are positions, headings, radii")
+            pos = np.asarray(given["positions"], float).reshape(1, n, 2)
+            hd = np.asarray(given["headings"], float).reshape(1, n)
+            if "radii" in given:
+                rad = np.asarray(given["radii"], float).reshape(1, n)
+            else:
+                rad = self.params.sample_radii(self._rng, 1)
+            s = VicsekState(pos, hd, rad)
+        else:
+            raise ValueError(f"options['state'] = {given!r} is invalid: must be a VicsekState "
+                             "or a dict with positions, headings and optionally radii")
+        return s
+
+    def _infos(self, phi: float, d_theta: float, hit: bool) -> dict[str, dict]:
+        lp = float(self.core.log_prob[0])
+        return {
+            a: {"phi": phi, "d_theta": d_theta, "in_target": hit, "clipped": c,
+                "log_path_prob": lp, "log_path_prob_agent": la}
+            for a, c, la in zip(self.agents, self.core.clip_counts[0].tolist(),
+                                self.core.log_prob_agents[0].tolist())
+        }
+
+    def _actions_array(self, actions: dict) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions = {type(actions).__name__} is invalid: must be a dict "
+                             "{agent: action}")
+        if actions.keys() != self._agent_set:
+            missing = [a for a in self.agents if a not in actions]
+            extra = [a for a in actions if a not in self._agent_set]
+            raise ValueError(
+                f"actions must have exactly one entry per agent: missing {missing[:5]}"
+                f"{' ...' if len(missing) > 5 else ''}, unknown {extra[:5]}"
+            )
+        adim = self.core.action_dim
+        try:
+            arr = np.array([actions[a] for a in self.agents])
+        except (ValueError, TypeError):
+            arr = None
+        if arr is None or arr.shape != (len(self.agents), adim) or arr.dtype.kind not in "fiu":
+            for a in self.agents:
+                x = np.asarray(actions[a])
+                if x.dtype.kind not in "fiu":
+                    raise ValueError(f"actions[{a!r}] = {actions[a]!r} has dtype {x.dtype}: "
+                                     "expected float or int")
+                if x.shape != (adim,):
+                    raise ValueError(f"actions[{a!r}] has shape {x.shape}: expected ({adim},)")
+            raise ValueError("actions could not be stacked into an array")  # pragma: no cover
+        if not np.isfinite(arr).all():
+            i = int(np.argwhere(~np.isfinite(arr))[0][0])
+            raise ValueError(f"actions[{self.agents[i]!r}] = {arr[i]!r} contains NaN or inf")
+        return arr[None]
+
+    def step(self, actions: dict[str, np.ndarray]):
+        if self._done:
+            if self._rng is None:
+                raise ResetNeeded("step() called before reset(): call reset() first")
+            raise ResetNeeded("step() called after the episode ended: call reset() first")
+        r = self.core.step(self._actions_array(actions), self._rng)
+        agents = self.agents
+        obs = dict(zip(agents, r.obs[0]))
+        rewards = dict(zip(agents, r.rewards[0].tolist()))
+        term = bool(r.terminated[0])
+        trunc = bool(r.truncated[0])
+        terminations = dict.fromkeys(agents, term)
+        truncations = dict.fromkeys(agents, trunc)
+        infos = self._infos(float(r.phi[0]), float(r.d_theta[0]), bool(r.in_target[0]))
+        if term or trunc:
+            self.agents = []
+            self._done = True
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    # -- global state, rendering, lifecycle
+    def state(self) -> np.ndarray:
+        if self.core.state is None:
+            raise ResetNeeded("state() called before reset(): call reset() first")
+        return self.core.global_state()[0]
+
+    def render(self):
+        if self.render_mode is None:
+            import warnings
+
+            warnings.warn("render() called with render_mode=None: nothing to render",
+                          stacklevel=2)
+            return None
+        if self.core.state is None:
+            raise ResetNeeded("render() called before reset(): call reset() first")
+        if self._renderer is None:
+            from vicsek_env.render import Renderer
+
+            self._renderer = Renderer(self.params, mode=self.render_mode,
+                                      fps=self.metadata["render_fps"], **self.render_options)
+        s = self.core.state
+        return self._renderer.draw(s.positions[0], s.headings[0], s.radii[0],
+                                   t=int(self.core.t[0]))
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        d = self.__dict__.copy()
+        d["_renderer"] = None  # a matplotlib figure does not pickle; rebuilt on demand
+        return d
+
+    def __repr__(self) -> str:
+        return (f"VicsekParallelEnv(task={self.config.task!r}, n={self.params.n}, "
+                f"system={self.params.system!r}, boundary={self.params.boundary!r})")
+
+
+def parallel_env(**kwargs: Any) -> VicsekParallelEnv:
+    """The parallel env; keyword arguments as ``VicsekParallelEnv``."""
+    return VicsekParallelEnv(**kwargs)
+
+
+def aec_env(**kwargs: Any):
+    """The AEC form (``pettingzoo.utils.parallel_to_aec``) of the parallel env."""
+    return parallel_to_aec(VicsekParallelEnv(**kwargs))
+
+
+#: PettingZoo's module convention: ``env`` is the AEC constructor.
+env = aec_env
