@@ -1,7 +1,20 @@
-"""Runs of the noisy model, and the ``vicsek simulate`` command.
+"""Runs of the noisy model, long ones included, and the ``vicsek simulate`` command.
 
-The output ``.npz`` holds ``phi`` and ``d_theta`` per step (shape ``(steps + 1,)`` for one
-copy, ``(B, steps + 1)`` for B copies) and ``params_json``, the parameters as JSON.
+The output ``.npz`` holds ``phi`` and ``d_theta`` (shape ``(R,)`` for one copy, ``(B, R)`` for B
+copies, R = steps // record_stride + 1, the values at t = 0, s, 2s, ...) and ``params_json``,
+the parameters as JSON, plus ``seed``, ``steps``, ``record_stride``, the final state
+(``final_positions``, ``final_headings``, ``radii``) and, when asked for, ``n_components`` (weakly
+connected components of G(t) every ``components_every`` steps) and state snapshots
+(``snapshot_t``, ``snapshot_positions``, ``snapshot_headings`` every ``snapshot_every`` steps).
+Every array with a copy axis drops it when B = 1.
+
+Long runs: the noise is drawn in chunks of shape (T, B, n) from the run's one Generator, which
+consumes the same stream whatever the chunk size (tested), and the chunk runs in one fused
+numba call (``vicsek_env.model.run_steps``). Working memory is one chunk; the records are
+``R x B`` values (use ``record_stride`` and ``record_dtype="float32"`` for 10^7+ steps). With
+``checkpoint_every`` the records of each interval go to disk with the state and the
+generator state (``vicsek_env.checkpoint``), and ``resume=True`` continues a killed run so the
+output file is byte-for-byte the one an uninterrupted run writes.
 """
 
 from __future__ import annotations
@@ -10,44 +23,172 @@ import argparse
 import json
 import math
 import os
-from dataclasses import dataclass
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from vicsek_env import checkpoint as ck
+from vicsek_env import model as _model
+from vicsek_env.graph import n_weak_components_batch
 from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import VicsekModel
+from vicsek_env.model import VicsekModel, VicsekState, initial_state, step
 from vicsek_env.noise import GaussianNoise, UniformNoise
 from vicsek_env.params import UniformRadius, VicsekParams
 
-__all__ = ["SimulationResult", "simulate", "params_from_args", "register_cli"]
+__all__ = ["SimulationResult", "simulate", "add_model_arguments", "params_from_args",
+           "register_cli", "run_steps", "DEFAULT_CHUNK"]
+
+#: Steps per fused call: big enough to amortise the call, small enough for ~MBs of noise.
+DEFAULT_CHUNK = 8192
+_FORMAT = 1  # bump when the meaning of a checkpoint changes
+_DTYPES = ("float64", "float32")
+
+
+def _run_steps_loop(state: VicsekState, params: VicsekParams, increments: np.ndarray
+                    ) -> tuple[VicsekState, np.ndarray, np.ndarray]:
+    """Fallback with ``run_steps``' contract: a loop of ``step``. increments: (T, B, n)."""
+    T = increments.shape[0]
+    heads = np.empty((T,) + state.headings.shape)
+    for t in range(T):
+        state = step(state, increments[t], params)[0]
+        heads[t] = state.headings
+    return state, order_parameter(heads), covering_arc(heads)
+
+
+def run_steps(state: VicsekState, params: VicsekParams, increments: np.ndarray
+              ) -> tuple[VicsekState, np.ndarray, np.ndarray]:
+    """T steps: (final state, phi (T, B), d_theta (T, B)), measured after each step.
+
+    Uses the core's fused kernel ``vicsek_env.model.run_steps`` when it exists.
+    """
+    fused = getattr(_model, "run_steps", None)
+    if fused is not None:
+        return fused(state, params, increments)
+    return _run_steps_loop(state, params, increments)
+
+
+def _engine() -> str:
+    return "run_steps" if getattr(_model, "run_steps", None) is not None else "step-loop"
 
 
 @dataclass
 class SimulationResult:
-    """phi, d_theta: (B, steps + 1); final state of the model."""
+    """Records of a run. phi, d_theta: (B, R) at t = 0, s, 2s, ... (s = record_stride)."""
 
     params: VicsekParams
     seed: int | None
     phi: np.ndarray
     d_theta: np.ndarray
-    model: VicsekModel
+    model: VicsekModel  # final state and generator (continue with model.step())
+    steps: int = 0
+    record_stride: int = 1
+    components_every: int = 0
+    n_components: np.ndarray | None = None  # (B, C), C = steps // components_every + 1
+    snapshot_every: int = 0
+    snapshot_t: np.ndarray | None = None  # (S,)
+    snapshot_positions: np.ndarray | None = None  # (S, B, n, 2)
+    snapshot_headings: np.ndarray | None = None  # (S, B, n)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def state(self) -> VicsekState:
+        return self.model.state
+
+    @property
+    def times(self) -> np.ndarray:
+        """The times of the phi / d_theta records: (R,)."""
+        return np.arange(self.phi.shape[1], dtype=np.int64) * self.record_stride
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The output file's arrays (the copy axis dropped when B = 1)."""
+        sq = self.phi.shape[0] == 1
+
+        def b(a: np.ndarray, axis: int = 0) -> np.ndarray:
+            return np.take(a, 0, axis=axis) if sq else a
+
+        s = self.model.state
+        out = {
+            "phi": b(self.phi),
+            "d_theta": b(self.d_theta),
+            "params_json": np.array(self.params.to_json()),
+            "seed": np.array(-1 if self.seed is None else self.seed, dtype=np.int64),
+            "steps": np.array(self.steps, dtype=np.int64),
+            "record_stride": np.array(self.record_stride, dtype=np.int64),
+            "final_positions": b(s.positions),
+            "final_headings": b(s.headings),
+            "radii": b(s.radii),
+        }
+        if self.n_components is not None:
+            out["components_every"] = np.array(self.components_every, dtype=np.int64)
+            out["n_components"] = b(self.n_components)
+        if self.snapshot_t is not None:
+            out["snapshot_every"] = np.array(self.snapshot_every, dtype=np.int64)
+            out["snapshot_t"] = self.snapshot_t
+            out["snapshot_positions"] = b(self.snapshot_positions, 1)
+            out["snapshot_headings"] = b(self.snapshot_headings, 1)
+        return out
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the .npz atomically (a temporary file renamed into place)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        squeeze = self.phi.shape[0] == 1
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(
-            tmp,
-            phi=self.phi[0] if squeeze else self.phi,
-            d_theta=self.d_theta[0] if squeeze else self.d_theta,
-            params_json=np.array(self.params.to_json()),
-            seed=np.array(-1 if self.seed is None else self.seed),
-        )
-        os.replace(tmp, path)
-        return path
+        """Write the .npz atomically (tmp + fsync + rename), byte-for-byte deterministic."""
+        return ck.atomic_write_npz(path, self.to_arrays())
+
+
+class _Records:
+    """Records of the current checkpoint interval (time-major), spooled to disk segments."""
+
+    def __init__(self, dtype: str, components: bool, snapshots: bool) -> None:
+        self.dtype = np.dtype(dtype)
+        self.components = components
+        self.snapshots = snapshots
+        self.segments: list[dict[str, np.ndarray]] = []  # kept in memory when not spooled
+        self._reset()
+
+    def _reset(self) -> None:
+        self.phi: list[np.ndarray] = []
+        self.dth: list[np.ndarray] = []
+        self.comp: list[np.ndarray] = []
+        self.snap_t: list[int] = []
+        self.snap_pos: list[np.ndarray] = []
+        self.snap_head: list[np.ndarray] = []
+
+    def add_series(self, phi: np.ndarray, dth: np.ndarray) -> None:  # (T', B) each
+        self.phi.append(np.asarray(phi, self.dtype))
+        self.dth.append(np.asarray(dth, self.dtype))
+
+    def add_components(self, c: np.ndarray) -> None:  # (B,)
+        self.comp.append(np.asarray(c, np.int32)[None])
+
+    def add_snapshot(self, t: int, s: VicsekState) -> None:
+        self.snap_t.append(t)
+        self.snap_pos.append(np.asarray(s.positions, self.dtype)[None])
+        self.snap_head.append(np.asarray(s.headings, self.dtype)[None])
+
+    def take(self, B: int, n: int) -> dict[str, np.ndarray]:
+        """The interval's records as arrays; the buffer is emptied."""
+        def cat(xs, shape, dtype):
+            return np.concatenate(xs) if xs else np.empty((0,) + shape, dtype)
+
+        seg = {"phi": cat(self.phi, (B,), self.dtype), "d_theta": cat(self.dth, (B,), self.dtype)}
+        if self.components:
+            seg["n_components"] = cat(self.comp, (B,), np.int32)
+        if self.snapshots:
+            seg["snapshot_t"] = np.asarray(self.snap_t, np.int64)
+            seg["snapshot_positions"] = cat(self.snap_pos, (B, n, 2), self.dtype)
+            seg["snapshot_headings"] = cat(self.snap_head, (B, n), self.dtype)
+        self._reset()
+        return seg
+
+
+def _check_stride(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} = {value!r} is invalid: must be an integer >= 0 (0: off)")
+    return int(value)
+
+
+def _next_multiple(t: int, k: int) -> int:
+    return (t // k + 1) * k
 
 
 def simulate(
@@ -57,25 +198,165 @@ def simulate(
     batch: int = 1,
     seed: int | None = 0,
     progress: bool = False,
+    record_stride: int = 1,
+    record_dtype: str = "float64",
+    components_every: int = 0,
+    snapshot_every: int = 0,
+    chunk: int = DEFAULT_CHUNK,
+    checkpoint_dir: str | os.PathLike | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+    out: str | os.PathLike | None = None,
 ) -> SimulationResult:
-    """Run ``steps`` noisy steps of ``batch`` copies and record phi and d_theta at every step."""
-    if not isinstance(steps, (int, np.integer)) or steps < 0:
+    """Run ``steps`` noisy steps of ``batch`` copies from ``initial_state(params, rng)``.
+
+    Args:
+        params: the model.
+        steps: number of steps (>= 0).
+        batch: number of independent copies B (one generator for all of them).
+        seed: seed of ``np.random.default_rng``; None draws one, recorded in the result.
+        progress: show a tqdm progress bar.
+        record_stride: record phi and d_theta at t = 0, s, 2s, ... (s >= 1).
+        record_dtype: "float64" or "float32" for the records (the dynamics stay float64).
+        components_every: record the number of weakly connected components of G(t) every
+            that many steps (0: off).
+        snapshot_every: record positions and headings every that many steps (0: off).
+        chunk: steps per fused call; does not change the result.
+        checkpoint_dir: directory of the checkpoint (needed for ``checkpoint_every``/``resume``).
+        checkpoint_every: write a checkpoint every that many steps (0: off). Does not change
+            the result either.
+        resume: continue from the checkpoint in ``checkpoint_dir`` when there is one; a
+            checkpoint written with other settings raises ``CheckpointMismatch`` (a
+            ValueError). Without ``resume`` an existing checkpoint there is discarded.
+        out: if given, the result is also written there atomically.
+
+    The result does not depend on ``chunk``, ``checkpoint_every`` or on being resumed: the
+    noise of step t is always the t-th (B, n) block of the generator's stream.
+    """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
         raise ValueError(f"steps = {steps!r} is invalid: must be an integer >= 0")
-    model = VicsekModel(params, batch=batch, seed=seed)
-    phi = np.empty((batch, steps + 1))
-    dth = np.empty((batch, steps + 1))
-    phi[:, 0] = order_parameter(model.state.headings)
-    dth[:, 0] = covering_arc(model.state.headings)
-    it = range(1, steps + 1)
+    steps = int(steps)
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch = {batch!r} is invalid: must be an integer >= 1")
+    B, n = int(batch), params.n
+    stride = _check_stride("record_stride", record_stride)
+    if stride < 1:
+        raise ValueError(f"record_stride = {record_stride!r} is invalid: must be an integer >= 1")
+    if record_dtype not in _DTYPES:
+        raise ValueError(f"record_dtype = {record_dtype!r} is invalid: must be one of {_DTYPES}")
+    comp_every = _check_stride("components_every", components_every)
+    snap_every = _check_stride("snapshot_every", snapshot_every)
+    ck_every = _check_stride("checkpoint_every", checkpoint_every)
+    chunk = _check_stride("chunk", chunk)
+    if chunk < 1:
+        raise ValueError("chunk = 0 is invalid: must be an integer >= 1")
+    if (ck_every or resume) and checkpoint_dir is None:
+        raise ValueError("checkpoint_every / resume need checkpoint_dir (a directory path)")
+    if seed is None:
+        seed = int(np.random.SeedSequence().entropy % (2**63))
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r} is invalid: must be an integer >= 0 or None")
+    seed = int(seed)
+
+    key = {"format": _FORMAT, "params": params.to_dict(), "seed": seed, "batch": B,
+           "record_stride": stride, "record_dtype": record_dtype,
+           "components_every": comp_every, "snapshot_every": snap_every, "engine": _engine()}
+    rec = _Records(record_dtype, comp_every > 0, snap_every > 0)
+    cdir = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    seg_ends: list[int] = []
+    saved = ck.load_checkpoint(cdir) if (resume and cdir is not None) else None
+    if saved is not None:
+        ck.check_compatible(saved.key, key, str(cdir))
+        if saved.t > steps:
+            raise ck.CheckpointMismatch(
+                f"cannot resume from {cdir}: it is at t = {saved.t}, past steps = {steps}"
+            )
+        rng = saved.rng()
+        state = VicsekState(saved.positions, saved.headings, saved.radii, saved.t)
+        seg_ends = list(saved.segments)
+    else:
+        if cdir is not None:
+            ck.clear_checkpoint_dir(cdir)
+        rng = np.random.default_rng(seed)
+        state = initial_state(params, rng, B)
+        h0 = state.headings
+        rec.add_series(order_parameter(h0)[None], covering_arc(h0)[None])
+        if comp_every:
+            rec.add_components(n_weak_components_batch(state.positions, state.radii, params.box))
+        if snap_every:
+            rec.add_snapshot(0, state)
+
+    def commit(t: int) -> None:
+        """Spool the interval's records to disk, then the state that lists them."""
+        ck.write_segment(cdir, t, rec.take(B, n))
+        seg_ends.append(t)
+        ck.save_checkpoint(cdir, ck.Checkpoint(key, t, state.positions, state.headings,
+                                               state.radii, rng.bit_generator.state, seg_ends))
+
+    t = state.t
+    if ck_every and saved is None:
+        commit(0)
+    bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        it = tqdm(it, desc="simulate", unit="step", mininterval=0.5)
-    for t in it:
-        h = model.step().headings
-        phi[:, t] = order_parameter(h)
-        dth[:, t] = covering_arc(h)
-    return SimulationResult(params, seed, phi, dth, model)
+        bar = tqdm(total=steps, initial=t, desc="simulate", unit="step", mininterval=0.5)
+    try:
+        while t < steps:
+            t_next = min(t + chunk, steps)
+            for k in (ck_every, comp_every, snap_every):
+                if k:
+                    t_next = min(t_next, _next_multiple(t, k))
+            T = t_next - t
+            inc = params.noise.sample(rng, (T, B, n))
+            state, phi, dth = run_steps(state, params, inc)  # phi, dth: (T, B)
+            first = _next_multiple(t, stride) - (t + 1)  # index of the first recorded time
+            if first < T:
+                rec.add_series(phi[first::stride], dth[first::stride])
+            t = t_next
+            if comp_every and t % comp_every == 0:
+                rec.add_components(n_weak_components_batch(state.positions, state.radii,
+                                                           params.box))
+            if snap_every and t % snap_every == 0:
+                rec.add_snapshot(t, state)
+            if ck_every and (t % ck_every == 0 or t == steps):
+                commit(t)
+            if bar is not None:
+                bar.update(T)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    if cdir is not None and (ck_every or seg_ends):
+        if seg_ends and seg_ends[-1] != t:
+            commit(t)
+        segments = ck.read_segments(cdir, seg_ends)
+    else:
+        segments = [rec.take(B, n)]
+    res = _assemble(params, seed, steps, stride, comp_every, snap_every, segments, state, rng, B)
+    if out is not None:
+        res.save(out)
+    return res
+
+
+def _assemble(params, seed, steps, stride, comp_every, snap_every, segments, state, rng, B
+              ) -> SimulationResult:
+    def cat(name):
+        return np.concatenate([s[name] for s in segments])
+
+    m = VicsekModel.__new__(VicsekModel)  # wrap the final state without a reset
+    m.params, m.batch, m.method, m.rng, m.state = params, B, "auto", rng, state
+    res = SimulationResult(params, seed, cat("phi").T.copy(), cat("d_theta").T.copy(), m,
+                           steps=steps, record_stride=stride)
+    if comp_every:
+        res.components_every = comp_every
+        res.n_components = cat("n_components").T.copy()
+    if snap_every:
+        res.snapshot_every = snap_every
+        res.snapshot_t = cat("snapshot_t")
+        res.snapshot_positions = cat("snapshot_positions")
+        res.snapshot_headings = cat("snapshot_headings")
+    return res
 
 
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
@@ -112,13 +393,23 @@ def params_from_args(args: argparse.Namespace) -> VicsekParams:
 def _run(args: argparse.Namespace) -> int:
     try:
         params = params_from_args(args)
+        ckdir = args.checkpoint or (str(args.out) + ".ckpt")
+        use_ck = bool(args.checkpoint_every or args.resume)
+        if args.resume and not (Path(ckdir) / ck.STATE_FILE).exists():
+            print(f"vicsek simulate: no checkpoint in {ckdir}; starting afresh", file=sys.stderr)
+        res = simulate(
+            params, args.steps, batch=args.batch, seed=args.seed,
+            progress=not args.quiet and args.steps * args.batch * params.n > 10**6,
+            record_stride=args.record_stride, record_dtype=args.record_dtype,
+            components_every=args.components_every, snapshot_every=args.snapshot_every,
+            chunk=args.chunk, checkpoint_dir=ckdir if use_ck else None,
+            checkpoint_every=args.checkpoint_every, resume=args.resume, out=args.out,
+        )
     except ValueError as exc:
         raise SystemExit(f"vicsek simulate: {exc}") from None
-    res = simulate(params, args.steps, batch=args.batch, seed=args.seed,
-                   progress=not args.quiet and args.steps * args.batch * params.n > 10**6)
-    path = res.save(args.out)
     phi = res.phi[:, -1]
-    print(json.dumps({"out": str(path), "steps": args.steps, "batch": args.batch,
+    print(json.dumps({"out": str(args.out), "steps": args.steps, "batch": args.batch,
+                      "seed": res.seed, "record_stride": res.record_stride,
                       "final_phi_mean": float(phi.mean()),
                       "mean_phi": float(res.phi.mean()),
                       "final_d_theta_mean": float(res.d_theta[:, -1].mean()),
@@ -127,11 +418,29 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register_cli(sub) -> None:
-    p = sub.add_parser("simulate", help="run the noisy model and write phi, d_theta to .npz")
+    p = sub.add_parser("simulate", help="run the noisy model and write phi, d_theta to .npz",
+                       description="Run the noisy model; long runs can be checkpointed and "
+                                   "resumed bit-for-bit (see docs/long_runs.md).")
     add_model_arguments(p)
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--batch", type=int, default=1, help="number of independent copies B")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/simulate.npz")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--record-stride", type=int, default=1,
+                   help="record phi and d_theta every that many steps (default 1)")
+    p.add_argument("--record-dtype", choices=list(_DTYPES), default="float64",
+                   help="dtype of the records (float32 halves their memory)")
+    p.add_argument("--components-every", type=int, default=0,
+                   help="record the number of weakly connected components every K steps (0: off)")
+    p.add_argument("--snapshot-every", type=int, default=0,
+                   help="record positions and headings every K steps (0: off)")
+    p.add_argument("--checkpoint-every", type=int, default=0,
+                   help="write a checkpoint every K steps (0: off)")
+    p.add_argument("--checkpoint", default=None,
+                   help="checkpoint directory (default: OUT.ckpt)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the checkpoint (refused if its settings differ)")
+    p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
+                   help="steps per fused kernel call (does not change the result)")
     p.set_defaults(func=_run)

@@ -1,0 +1,610 @@
+"""``vicsek reproduce``: the paper's Section `sim` (Figs 1-4) rerun, summarised and checked.
+
+Settings (the text of `sim`): periodic box L = 5, v = 0.01, positions uniform on [0, 5)^2,
+headings uniform on [-pi, pi), f_ij = 1 inside r_i.
+
+* Fig 1: System I, r = 1, noise uniform on [-0.6, 0.6], n = 10, 25, 40.
+* Fig 2: System II, otherwise as Fig 1.
+* Fig 3: System I, r_i uniform on [0, 2], noise as Fig 1, n = 40, 55, 80.
+* Fig 4: System I, r = 1, Gaussian noise with "variance delta" = 0.06, 0.12, 0.18. The paper
+  gives no n: ``fig4_n`` (default 40, the n at which the paper compares Figs 1 and 3), and
+  whether delta is the variance or the standard deviation: ``fig4_noise`` (default
+  "variance", the caption's word).
+
+Each run: B = 1, ``steps`` steps (10^5 by default, the paper's 10^6 with ``full``), seed
+``1000 * seed + index`` (recorded). The runs go in parallel over the cores (spawned worker
+processes). Outputs in ``out_dir``: ``fig1.png`` ... ``fig4.png`` (one panel per setting:
+phi(t) as its per-bin min-max band and mean), ``survival.png`` (the survival functions of the
+switching cycles and of the d_theta >= pi gaps, log scale, with the fitted geometric tails),
+``summary.csv``, ``claims.json`` and ``run_info.json`` (options, seeds, timings).
+
+The four claims of `sim`, each evaluated from the summary numbers:
+
+(a) every setting shows ordered moments (phi >= ``ordered``) and disordered moments
+    (phi < ``disordered``), at least ``min_moments`` samples of each;
+(b) higher density, smaller fluctuations: within Figs 1, 2 and 3, std(phi) strictly
+    decreases as n grows;
+(c) at n = 40 homogeneous radii order better: mean phi of Fig 1's n = 40 run exceeds Fig 3's;
+(d) larger Gaussian noise, larger fluctuations: in Fig 4 std(phi) strictly increases with
+    the noise level.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from vicsek_env.noise import GaussianNoise, UniformNoise
+from vicsek_env.params import UniformRadius, VicsekParams
+from vicsek_env.switching import (
+    count_excursions,
+    geometric_tail_fit,
+    recurrence_stats,
+    survival,
+    switching_stats,
+)
+
+__all__ = [
+    "Setting",
+    "paper_settings",
+    "ReproduceOptions",
+    "summarize_series",
+    "Claim",
+    "evaluate_claims",
+    "run_settings",
+    "ReproduceReport",
+    "format_table",
+    "reproduce",
+    "register_cli",
+    "DEFAULT_STEPS",
+    "FULL_STEPS",
+]
+
+DEFAULT_STEPS = 10**5
+FULL_STEPS = 10**6
+FIG_TITLES = {
+    1: "Fig 1: homogeneous System I (r = 1, uniform noise on [-0.6, 0.6])",
+    2: "Fig 2: homogeneous System II (r = 1, uniform noise on [-0.6, 0.6])",
+    3: "Fig 3: heterogeneous System I (r_i uniform on [0, 2], uniform noise on [-0.6, 0.6])",
+    4: "Fig 4: homogeneous System I, Gaussian noise",
+}
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One run of the paper's simulations."""
+
+    key: str  # e.g. "fig1_n10"
+    figure: int
+    label: str  # the panel title
+    params: VicsekParams
+    seed: int
+    level: float  # the quantity the figure varies: n for Figs 1-3, delta for Fig 4
+
+    def row_info(self) -> dict:
+        p = self.params
+        r = p.radius
+        return {"setting": self.key, "figure": self.figure, "system": p.system, "n": p.n,
+                "radius": f"U[{r.low:g},{r.high:g}]" if isinstance(r, UniformRadius) else f"{r:g}",
+                "noise": _noise_label(p), "level": self.level, "seed": self.seed}
+
+
+def _noise_label(p: VicsekParams) -> str:
+    z = p.noise
+    if isinstance(z, UniformNoise):
+        return f"U[-{z.eta:g},{z.eta:g}]"
+    if isinstance(z, GaussianNoise):
+        return f"N(0,var={z.variance:.4g})"
+    return z.name
+
+
+def paper_settings(*, seed: int = 0, fig4_n: int = 40,
+                   fig4_noise: Literal["variance", "std"] = "variance",
+                   figures: tuple[int, ...] = (1, 2, 3, 4), L: float = 5.0, v: float = 0.01,
+                   eta: float = 0.6) -> list[Setting]:
+    """The twelve settings of `sim` (or those of the chosen ``figures``), in figure order."""
+    if fig4_noise not in ("variance", "std"):
+        raise ValueError(f"fig4_noise = {fig4_noise!r} is invalid: must be 'variance' or 'std'")
+    bad = [f for f in figures if f not in (1, 2, 3, 4)]
+    if bad or not figures:
+        raise ValueError(f"figures = {figures!r} is invalid: must be a non-empty subset of 1-4")
+    base = VicsekParams(n=10, system="I", boundary="periodic", L=L, v=v, radius=1.0,
+                        noise=UniformNoise(eta))
+    out: list[tuple[int, str, VicsekParams, float]] = []
+    for n in (10, 25, 40):
+        out.append((1, f"System I, n = {n}", base.replace(n=n), n))
+    for n in (10, 25, 40):
+        out.append((2, f"System II, n = {n}", base.replace(n=n, system="II"), n))
+    for n in (40, 55, 80):
+        out.append((3, f"System I, r_i ~ U[0, 2], n = {n}",
+                    base.replace(n=n, radius=UniformRadius(0.0, 2.0)), n))
+    for d in (0.06, 0.12, 0.18):
+        noise = GaussianNoise(variance=d) if fig4_noise == "variance" else GaussianNoise(std=d)
+        out.append((4, f"System I, n = {fig4_n}, Gaussian {fig4_noise} = {d:g}",
+                    base.replace(n=fig4_n, noise=noise), d))
+    settings = []
+    for i, (fig, label, p, level) in enumerate(out):
+        if fig in figures:
+            key = f"fig{fig}_n{p.n}" if fig != 4 else f"fig4_{fig4_noise}{level:g}"
+            settings.append(Setting(key, fig, label, p, 1000 * seed + i, float(level)))
+    return settings
+
+
+@dataclass
+class ReproduceOptions:
+    """Options of ``vicsek reproduce`` (the CLI flags and scripts/reproduce_paper.py)."""
+
+    full: bool = False  # the paper's 10^6 steps instead of 10^5
+    steps: int | None = None  # overrides the steps of full / default
+    seed: int = 0  # base seed; run i gets 1000 * seed + i
+    jobs: int | None = None  # worker processes (None: all cores)
+    out_dir: str = "runs/reproduce"
+    fig4_n: int = 40
+    fig4_noise: Literal["variance", "std"] = "variance"
+    figures: tuple[int, ...] = (1, 2, 3, 4)
+    eps: float = 0.1  # switching thresholds phi >= 1 - eps and phi <= eps (`result_1`)
+    ordered: float = 0.9  # claim (a): an ordered moment is phi >= this
+    disordered: float = 0.5  # claim (a): a disordered moment is phi < this
+    min_moments: int = 1  # claim (a): samples of each kind needed per setting
+    excursion_thresholds: tuple[float, ...] = (0.5, 0.3)
+    spread_threshold: float = math.pi  # recurrences of d_theta >= this (`result_org_1`)
+    tail_quantile: float = 0.5  # switching cycles: geometric tail fitted beyond this quantile
+    spread_tail_quantile: float = 0.9  # d_theta gaps (mostly 1-step gaps inside one excursion)
+    burn_in: int | None = None  # steps left out of the statistics (None: the first 10%)
+    plots: bool = True
+    save_runs: bool = False  # also write each run's .npz under out_dir/runs
+    quiet: bool = False
+
+    @property
+    def n_burn_in(self) -> int:
+        """Steps left out of the statistics: the transient from the random initial state."""
+        return self.n_steps // 10 if self.burn_in is None else self.burn_in
+
+    @property
+    def n_steps(self) -> int:
+        if self.steps is not None:
+            return self.steps
+        return FULL_STEPS if self.full else DEFAULT_STEPS
+
+    def validate(self) -> ReproduceOptions:
+        if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
+            raise ValueError(f"steps = {self.steps!r} is invalid: must be an integer >= 1")
+        if self.jobs is not None and (not isinstance(self.jobs, int) or self.jobs < 1):
+            raise ValueError(f"jobs = {self.jobs!r} is invalid: must be an integer >= 1 or None")
+        if not (0 < self.eps < 0.5):
+            raise ValueError(f"eps = {self.eps!r} is invalid: must lie in (0, 0.5)")
+        if not (0 <= self.disordered <= 1 and 0 <= self.ordered <= 1):
+            raise ValueError("ordered and disordered must lie in [0, 1]")
+        if not isinstance(self.n_burn_in, int) or not (0 <= self.n_burn_in < self.n_steps):
+            raise ValueError(
+                f"burn_in = {self.burn_in!r} is invalid: must be an integer in [0, steps)"
+            )
+        if self.fig4_n < 2:
+            raise ValueError(f"fig4_n = {self.fig4_n!r} is invalid: must be an integer >= 2")
+        return self
+
+
+# ---- statistics of one series ------------------------------------------------------------
+
+def summarize_series(phi: np.ndarray, d_theta: np.ndarray, *, eps: float = 0.1,
+                     ordered: float = 0.9, disordered: float = 0.5,
+                     excursion_thresholds: tuple[float, ...] = (0.5, 0.3),
+                     spread_threshold: float = math.pi, tail_quantile: float = 0.5,
+                     spread_tail_quantile: float = 0.9, t0: int = 0) -> dict:
+    """The summary row of one run. phi, d_theta: (T,) samples at times t0, t0 + 1, ..."""
+    phi = np.asarray(phi, dtype=float)
+    d = np.asarray(d_theta, dtype=float)
+    if phi.ndim != 1 or phi.shape != d.shape or phi.size == 0:
+        raise ValueError(f"phi {phi.shape} and d_theta {d.shape}: expected equal shapes (T,)")
+    times = t0 + np.arange(phi.size, dtype=np.int64)
+    row = {
+        "phi_mean": float(phi.mean()),
+        "phi_std": float(phi.std()),
+        "frac_phi_lt_0.5": float(np.mean(phi < 0.5)),
+        "n_ordered": int(np.count_nonzero(phi >= ordered)),
+        "n_disordered": int(np.count_nonzero(phi < disordered)),
+        "frac_ordered": float(np.mean(phi >= ordered)),
+        "frac_disordered": float(np.mean(phi < disordered)),
+        "phi_min": float(phi.min()),
+        "phi_max": float(phi.max()),
+    }
+    for c in excursion_thresholds:
+        row[f"excursions_lt_{c:g}"] = count_excursions(phi, c)
+    sw, _ = switching_stats(phi, eps, times, tail_quantile=tail_quantile)
+    row.update(sw.to_dict("switch"))
+    rc, _ = recurrence_stats(d, spread_threshold, times, tail_quantile=spread_tail_quantile)
+    row.update(rc.to_dict("spread"))
+    row["frac_spread"] = float(np.mean(d >= spread_threshold))
+    return row
+
+
+# ---- the claims --------------------------------------------------------------------------
+
+@dataclass
+class Claim:
+    """A claim of `sim` and what the numbers say. agrees is None when not evaluable."""
+
+    name: str
+    statement: str
+    measured: str
+    agrees: bool | None
+    details: dict = field(default_factory=dict)
+
+
+def _strictly(values: list[float], decreasing: bool) -> bool:
+    d = np.diff(values)
+    return bool(np.all(d < 0) if decreasing else np.all(d > 0))
+
+
+def evaluate_claims(rows: list[dict], *, ordered: float = 0.9, disordered: float = 0.5,
+                    min_moments: int = 1) -> list[Claim]:
+    """Evaluate claims (a)-(d) from summary rows (keys: setting, figure, n, level, phi_mean,
+    phi_std, n_ordered, n_disordered)."""
+    by_fig: dict[int, list[dict]] = {}
+    for r in rows:
+        by_fig.setdefault(int(r["figure"]), []).append(r)
+    for f in by_fig:
+        by_fig[f].sort(key=lambda r: r["level"])
+    claims = []
+
+    # (a)
+    if rows:
+        bad = [r["setting"] for r in rows
+               if r["n_ordered"] < min_moments or r["n_disordered"] < min_moments]
+        meas = "; ".join(f"{r['setting']}: {r['n_ordered']} ordered, {r['n_disordered']} "
+                         f"disordered" for r in rows)
+        claims.append(Claim(
+            "a", f"every setting shows ordered (phi >= {ordered:g}) and disordered "
+                 f"(phi < {disordered:g}) moments, >= {min_moments} samples each",
+            meas + (f" (missing in: {', '.join(bad)})" if bad else ""), not bad,
+            {"failing": bad}))
+    else:
+        claims.append(Claim("a", "every setting shows ordered and disordered moments",
+                            "no runs", None))
+
+    # (b)
+    parts, ok, det = [], [], {}
+    for f in (1, 2, 3):
+        rs = by_fig.get(f, [])
+        if len(rs) < 2:
+            continue
+        stds = [r["phi_std"] for r in rs]
+        mono = _strictly(stds, decreasing=True)
+        ok.append(mono)
+        det[f"fig{f}"] = {"n": [r["n"] for r in rs], "phi_std": stds, "decreasing": mono}
+        parts.append(f"Fig {f}: std(phi) = " + ", ".join(
+            f"{s:.4f} (n={r['n']})" for s, r in zip(stds, rs)) + (" decreasing" if mono
+                                                                 else " NOT decreasing"))
+    claims.append(Claim("b", "higher density gives smaller fluctuations of phi "
+                             "(std(phi) strictly decreasing in n within Figs 1, 2, 3)",
+                        "; ".join(parts) or "Figs 1-3 not run", all(ok) if ok else None, det))
+
+    # (c)
+    hom = [r for r in by_fig.get(1, []) if r["n"] == 40]
+    het = [r for r in by_fig.get(3, []) if r["n"] == 40]
+    if hom and het:
+        a, b = hom[0]["phi_mean"], het[0]["phi_mean"]
+        claims.append(Claim("c", "at n = 40 homogeneous radii order better than heterogeneous "
+                                 "(mean phi of Fig 1 n = 40 > Fig 3 n = 40)",
+                            f"mean phi homogeneous {a:.4f} vs heterogeneous {b:.4f}", a > b,
+                            {"homogeneous": a, "heterogeneous": b}))
+    else:
+        claims.append(Claim("c", "at n = 40 homogeneous radii order better than heterogeneous",
+                            "Fig 1 or Fig 3 (n = 40) not run", None))
+
+    # (d)
+    rs = by_fig.get(4, [])
+    if len(rs) >= 2:
+        stds = [r["phi_std"] for r in rs]
+        mono = _strictly(stds, decreasing=False)
+        claims.append(Claim("d", "larger Gaussian noise gives larger fluctuations "
+                                 "(std(phi) strictly increasing with delta in Fig 4)",
+                            "Fig 4: std(phi) = " + ", ".join(
+                                f"{s:.4f} (delta={r['level']:g})" for s, r in zip(stds, rs)),
+                            mono, {"delta": [r["level"] for r in rs], "phi_std": stds}))
+    else:
+        claims.append(Claim("d", "larger Gaussian noise gives larger fluctuations",
+                            "Fig 4 not run", None))
+    return claims
+
+
+# ---- running -----------------------------------------------------------------------------
+
+def _run_one(setting: Setting, steps: int, save_path: str | None) -> dict:
+    """Worker: one run, B = 1. Returns the series as float32 and the run's seconds."""
+    from vicsek_env.simulate import simulate
+
+    t = time.perf_counter()
+    res = simulate(setting.params, steps, batch=1, seed=setting.seed, record_dtype="float32",
+                   out=save_path)
+    return {"key": setting.key, "phi": res.phi[0], "d_theta": res.d_theta[0],
+            "seconds": time.perf_counter() - t}
+
+
+def run_settings(settings: list[Setting], steps: int, jobs: int | None = None,
+                 save_dir: str | os.PathLike | None = None) -> dict[str, dict]:
+    """Run every setting (in parallel over ``jobs`` spawned processes; 1: in this process)."""
+    jobs = jobs or os.cpu_count() or 1
+    # Biggest runs first, so the last to finish is short (the cost grows with n).
+    order = sorted(settings, key=lambda s: -s.params.n)
+    paths = {s.key: (str(Path(save_dir) / f"{s.key}.npz") if save_dir else None) for s in order}
+    if jobs == 1 or len(order) == 1:
+        return {s.key: _run_one(s, steps, paths[s.key]) for s in order}
+    with ProcessPoolExecutor(max_workers=min(jobs, len(order)),
+                             mp_context=get_context("spawn")) as pool:
+        futs = [pool.submit(_run_one, s, steps, paths[s.key]) for s in order]
+        out = [f.result() for f in futs]
+    return {r["key"]: r for r in out}
+
+
+@dataclass
+class ReproduceReport:
+    settings: list[Setting]
+    rows: list[dict]
+    claims: list[Claim]
+    series: dict[str, dict]
+    wall_seconds: float
+    files: list[str]
+
+
+def reproduce(opts: ReproduceOptions) -> ReproduceReport:
+    """Run the settings, write figures, summary.csv, claims.json, run_info.json."""
+    opts.validate()
+    t_start = time.perf_counter()
+    settings = paper_settings(seed=opts.seed, fig4_n=opts.fig4_n, fig4_noise=opts.fig4_noise,
+                              figures=tuple(opts.figures))
+    out = Path(opts.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    series = run_settings(settings, opts.n_steps, opts.jobs,
+                          out / "runs" if opts.save_runs else None)
+    t_runs = time.perf_counter() - t_start
+    rows = []
+    for s in settings:
+        r = series[s.key]
+        b = opts.n_burn_in
+        row = s.row_info() | {"steps": opts.n_steps, "burn_in": b}
+        row |= summarize_series(r["phi"][b:], r["d_theta"][b:], eps=opts.eps,
+                                ordered=opts.ordered, disordered=opts.disordered,
+                                excursion_thresholds=tuple(opts.excursion_thresholds),
+                                spread_threshold=opts.spread_threshold,
+                                tail_quantile=opts.tail_quantile,
+                                spread_tail_quantile=opts.spread_tail_quantile, t0=b)
+        row["run_seconds"] = round(r["seconds"], 2)
+        rows.append(row)
+    claims = evaluate_claims(rows, ordered=opts.ordered, disordered=opts.disordered,
+                             min_moments=opts.min_moments)
+    files = [str(_write_csv(out / "summary.csv", rows))]
+    (out / "claims.json").write_text(json.dumps([asdict(c) for c in claims], indent=2))
+    files.append(str(out / "claims.json"))
+    if opts.plots:
+        files += _plot_all(settings, series, opts, out)
+    wall = time.perf_counter() - t_start
+    info = {"options": _jsonable(asdict(opts)), "steps": opts.n_steps,
+            "seeds": {s.key: s.seed for s in settings},
+            "params": {s.key: s.params.to_dict() for s in settings},
+            "wall_seconds": round(wall, 2), "runs_wall_seconds": round(t_runs, 2),
+            "jobs": opts.jobs or os.cpu_count()}
+    (out / "run_info.json").write_text(json.dumps(info, indent=2))
+    files.append(str(out / "run_info.json"))
+    return ReproduceReport(settings, rows, claims, series, wall, files)
+
+
+def _jsonable(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def _write_csv(path: Path, rows: list[dict]) -> Path:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return path
+
+
+TABLE_COLUMNS = [("setting", "{}"), ("phi_mean", "{:.3f}"), ("phi_std", "{:.3f}"),
+                 ("frac_phi_lt_0.5", "{:.3f}"), ("excursions_lt_0.5", "{}"),
+                 ("excursions_lt_0.3", "{}"), ("switch_count", "{}"),
+                 ("switch_mean_duration", "{:.0f}"), ("switch_tail_rate", "{:.2e}"),
+                 ("spread_count", "{}"), ("spread_tail_rate", "{:.2e}")]
+
+
+def format_table(rows: list[dict]) -> str:
+    cols = [(k, f) for k, f in TABLE_COLUMNS if any(k in r for r in rows)]
+    cells = [[k for k, _ in cols]]
+    for r in rows:
+        cells.append([f.format(r[k]) if k in r else "-" for k, f in cols])
+    widths = [max(len(c[i]) for c in cells) for i in range(len(cols))]
+    return "\n".join("  ".join(c[i].rjust(widths[i]) for i in range(len(cols))) for c in cells)
+
+
+def _envelope(x: np.ndarray, bins: int = 2000):
+    """Per-bin min, max, mean of a long series (so short excursions stay visible)."""
+    T = x.shape[0]
+    k = max(1, math.ceil(T / bins))
+    m = T // k
+    xs = x[: m * k].reshape(m, k)
+    t = (np.arange(m) * k + k / 2.0)
+    return t, xs.min(1), xs.max(1), xs.mean(1)
+
+
+def _plot_all(settings, series, opts: ReproduceOptions, out: Path) -> list[str]:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:  # pragma: no cover - matplotlib is a dependency
+        raise ImportError("figures need matplotlib: pip install matplotlib") from exc
+    files = []
+    for fig_no in sorted({s.figure for s in settings}):
+        ss = [s for s in settings if s.figure == fig_no]
+        fig, axes = plt.subplots(len(ss), 1, figsize=(9, 2.3 * len(ss)), sharex=True,
+                                 squeeze=False)
+        for ax, s in zip(axes[:, 0], ss):
+            t, lo, hi, mean = _envelope(np.asarray(series[s.key]["phi"], float))
+            ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.3, lw=0, label="min-max")
+            ax.plot(t, mean, color="tab:blue", lw=0.6, label="mean")
+            ax.set_ylim(0, 1.02)
+            if opts.n_burn_in:
+                ax.axvline(opts.n_burn_in, color="grey", ls=":", lw=0.8)
+            ax.set_ylabel(r"$\varphi(t)$")
+            ax.set_title(f"{s.label} (seed {s.seed})", fontsize=9)
+        axes[-1, 0].set_xlabel("t (steps)")
+        title = FIG_TITLES[fig_no]
+        if fig_no == 4:
+            title += f" ({opts.fig4_noise} delta = 0.06, 0.12, 0.18)"
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        p = out / f"fig{fig_no}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        files.append(str(p))
+    # survival functions of the switching cycles and of the spread recurrences
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    b = opts.n_burn_in
+    floor: dict = {}
+    for s in settings:
+        r = series[s.key]
+        times = b + np.arange(len(r["phi"]) - b)
+        for ax, (_, dur), q in zip(axes, (
+                switching_stats(np.asarray(r["phi"][b:], float), opts.eps, times),
+                recurrence_stats(np.asarray(r["d_theta"][b:], float), opts.spread_threshold,
+                                 times)), (opts.tail_quantile, opts.spread_tail_quantile)):
+            if dur.size < 2:
+                continue
+            t, sf = survival(dur)
+            line, = ax.step(t[:-1], sf[:-1], where="post", lw=0.9, label=s.key)
+            floor[ax] = min(floor.get(ax, 1.0), float(sf[-2]))
+            fit = geometric_tail_fit(dur, q)
+            if math.isfinite(fit.rate):
+                p0 = float(np.mean(dur > fit.t0))
+                tt = np.linspace(fit.t0, t[-1], 200)
+                ft = fit.sf(tt, p0)
+                keep = ft >= 0.5 * float(sf[-2])  # the fit only where the data can see it
+                ax.plot(tt[keep], ft[keep], ls="--", lw=0.8, color=line.get_color())
+    axes[0].set_title(rf"switching cycles $\tau_{{2k+2}}-\tau_{{2k}}$ ($\epsilon$ = {opts.eps:g})",
+                      fontsize=9)
+    axes[1].set_title(r"gaps between $d_\theta \geq \pi$ recurrences", fontsize=9)
+    for ax in axes:
+        ax.set_yscale("log")
+        if ax in floor:
+            ax.set_ylim(0.3 * floor[ax], 1.5)
+        ax.set_xlabel("t (steps)")
+        ax.set_ylabel("P(D > t)")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
+    fig.suptitle("Empirical survival functions, dashed: fitted geometric tails", fontsize=10)
+    fig.tight_layout()
+    p = out / "survival.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    files.append(str(p))
+    return files
+
+
+# ---- CLI ---------------------------------------------------------------------------------
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    d = ReproduceOptions()
+    p.add_argument("--full", action="store_true",
+                   help=f"the paper's {FULL_STEPS:.0e} steps (default {DEFAULT_STEPS:.0e})")
+    p.add_argument("--steps", type=int, default=None, help="steps per run (overrides --full)")
+    p.add_argument("--seed", type=int, default=d.seed, help="base seed; run i: 1000*seed + i")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--out-dir", default=d.out_dir)
+    p.add_argument("--fig4-n", type=int, default=d.fig4_n,
+                   help="n of Fig 4, which the paper does not give (default 40)")
+    p.add_argument("--fig4-noise", choices=["variance", "std"], default=d.fig4_noise,
+                   help="read Fig 4's delta as the variance (default, the caption) or the std")
+    p.add_argument("--figures", type=int, nargs="+", default=list(d.figures),
+                   choices=[1, 2, 3, 4])
+    p.add_argument("--eps", type=float, default=d.eps,
+                   help="switching thresholds phi >= 1 - eps and phi <= eps")
+    p.add_argument("--ordered", type=float, default=d.ordered,
+                   help="claim (a): ordered moment phi >= this")
+    p.add_argument("--disordered", type=float, default=d.disordered,
+                   help="claim (a): disordered moment phi < this")
+    p.add_argument("--min-moments", type=int, default=d.min_moments)
+    p.add_argument("--excursion-thresholds", type=float, nargs="+",
+                   default=list(d.excursion_thresholds))
+    p.add_argument("--spread-threshold", type=float, default=d.spread_threshold,
+                   help="recurrences of d_theta >= this (default pi)")
+    p.add_argument("--tail-quantile", type=float, default=d.tail_quantile,
+                   help="switching cycles: fit the geometric tail beyond this quantile")
+    p.add_argument("--spread-tail-quantile", type=float, default=d.spread_tail_quantile,
+                   help="d_theta >= pi gaps: fit the geometric tail beyond this quantile")
+    p.add_argument("--burn-in", type=int, default=None,
+                   help="steps left out of the statistics, the transient from the random "
+                        "initial state (default: the first 10%%)")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--save-runs", action="store_true", help="write each run's .npz too")
+    p.add_argument("--quiet", action="store_true")
+
+
+def options_from_args(args: argparse.Namespace) -> ReproduceOptions:
+    return ReproduceOptions(
+        full=args.full, steps=args.steps, seed=args.seed, jobs=args.jobs, out_dir=args.out_dir,
+        fig4_n=args.fig4_n, fig4_noise=args.fig4_noise, figures=tuple(args.figures),
+        eps=args.eps, ordered=args.ordered, disordered=args.disordered,
+        min_moments=args.min_moments, excursion_thresholds=tuple(args.excursion_thresholds),
+        spread_threshold=args.spread_threshold, tail_quantile=args.tail_quantile,
+        spread_tail_quantile=args.spread_tail_quantile,
+        burn_in=args.burn_in, plots=not args.no_plots, save_runs=args.save_runs,
+        quiet=args.quiet)
+
+
+def print_report(rep: ReproduceReport, opts: ReproduceOptions, file=sys.stdout) -> None:
+    print(f"vicsek reproduce: {len(rep.settings)} runs x {opts.n_steps} steps, B = 1, "
+          f"seeds {', '.join(f'{s.key}={s.seed}' for s in rep.settings)}", file=file)
+    print(format_table(rep.rows), file=file)
+    print("\nclaims of the paper's Section sim, from these numbers:", file=file)
+    for c in rep.claims:
+        verdict = {True: "AGREES", False: "DISAGREES", None: "NOT EVALUATED"}[c.agrees]
+        print(f"  ({c.name}) {c.statement}\n      measured: {c.measured}\n      -> {verdict}",
+              file=file)
+    print(f"\nwrote {', '.join(rep.files)}", file=file)
+    print(f"wall time {rep.wall_seconds:.1f} s", file=file)
+
+
+def main_options(opts: ReproduceOptions) -> int:
+    """Run and print; the return code is 0 (claims that disagree are a finding, not an error)."""
+    try:
+        rep = reproduce(opts)
+    except ValueError as exc:
+        raise SystemExit(f"vicsek reproduce: {exc}") from None
+    if not opts.quiet:
+        print_report(rep, opts)
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    return main_options(options_from_args(args))
+
+
+def register_cli(sub) -> None:
+    p = sub.add_parser("reproduce", help="rerun the paper's Figs 1-4 and check its claims",
+                       description=__doc__.split("\n\n")[0])
+    add_arguments(p)
+    p.set_defaults(func=_run)
