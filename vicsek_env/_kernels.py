@@ -1,12 +1,14 @@
-"""Numba kernels of the neighbour search: one dense double loop and one cell list.
+"""Numba kernels of the neighbour search and of the fused step: a dense loop and a cell list.
 
 Both visit, for every copy b and agent i, the agents j with |X_i - X_j| <= r_i (minimal image
-in the periodic box, i included) and do one of three things with each pair, by ``mode``:
-0 accumulate (sum cos, sum sin, sum theta, count) into ``acc``; 1 count pairs into ``counts``;
-2 write j and the displacement X_j - X_i into the CSR arrays. Sharing one loop per path keeps
-the fused alignment sums and the explicit neighbour lists on the same distance test, so the
-neighbour sets are identical by construction. Arrays are (B, n), float64, C-contiguous.
-Serial on purpose: numba's threading layers stall on a loaded 2-core machine.
+in the periodic box, i included) and do one thing with each pair, by ``mode``:
+MODE_SUM accumulates (sum cos, sum sin, sum theta, count); MODE_SUM_I / MODE_SUM_II only the
+half a step of System I / II needs; MODE_COUNT counts pairs; MODE_FILL writes j and the
+displacement X_j - X_i into CSR arrays. Sharing one loop per path keeps the fused step and the
+explicit neighbour lists on the same distance test, and the two paths compute the displacement
+with the same operations (difference, then one shift of L), so their neighbour sets agree.
+Arrays are (B, n) float64. Serial on purpose: numba's threading layers stall on a loaded 2-core
+machine, and the batch dimension already gives the caller a natural unit of parallelism.
 """
 
 from __future__ import annotations
@@ -15,97 +17,151 @@ import numpy as np
 from numba import njit
 
 MODE_SUM, MODE_COUNT, MODE_FILL = 0, 1, 2
+# The step needs only half the sums: (sum cos, sum sin) for System I, (sum theta, count) for II.
+MODE_SUM_I, MODE_SUM_II = 3, 4
+PI = np.pi
+TWO_PI = 2.0 * np.pi
+_BELOW_PI = np.nextafter(np.pi, 0.0)  # System II's mean must stay in [-pi, pi) under rounding
 
 
 @njit(cache=True, inline="always")
-def _min_image(d, L):
-    return d - L * np.floor(d / L + 0.5)
+def _min_image(d, L, half):
+    # Positions lie in [0, L), so |d| < L and one shift of L is the minimal image. Written as
+    # a select (no branch) so the dense loop pipelines; the shift is subtracted after the
+    # difference, exactly as in the cell list, so both paths round identically.
+    return d - L * ((d > half) * 1.0 - (d < -half) * 1.0)
+
+
+@njit(cache=True, inline="always")
+def _wrap_angle(x):
+    # One shift covers |x| < 3 pi (thetã in [-pi, pi] plus an increment below 2 pi); the
+    # general modulo is the fallback. The result is in [-pi, pi).
+    if x >= PI:
+        x -= TWO_PI
+    elif x < -PI:
+        x += TWO_PI
+    if x >= PI or x < -PI:
+        x = (x + PI) % TWO_PI - PI
+    return -PI if x >= PI else x
+
+
+@njit(cache=True, inline="always")
+def _wrap_pos(x, L):
+    if x >= L:
+        x -= L
+    elif x < 0.0:
+        x += L
+    if x >= L or x < 0.0:
+        x = x % L
+    return 0.0 if x >= L else x
+
+
+# ---- dense path ------------------------------------------------------------------------------
 
 
 @njit(cache=True)
 def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, idx, off):
     n = X.shape[1]
+    half = 0.5 * L
+    xs = X[b].copy()
+    ys = Y[b].copy()
+    summing = mode == MODE_SUM or mode == MODE_SUM_I or mode == MODE_SUM_II
+    if summing:
+        cs = C[b].copy()
+        ss = S[b].copy()
+        ts = TH[b].copy()
+    else:
+        cs = ss = ts = xs
     for i in range(n):
-        xi = X[b, i]
-        yi = Y[b, i]
+        xi = xs[i]
+        yi = ys[i]
         r2 = R[b, i] * R[b, i]
-        k = indptr[b * n + i] if mode == MODE_FILL else 0
-        sc = 0.0
-        ss = 0.0
-        st = 0.0
-        cnt = 0
-        for j in range(n):
-            dx = X[b, j] - xi
-            dy = Y[b, j] - yi
-            if periodic:
-                dx = _min_image(dx, L)
-                dy = _min_image(dy, L)
-            if dx * dx + dy * dy <= r2:
-                if mode == MODE_SUM:
-                    sc += C[b, j]
-                    ss += S[b, j]
-                    st += TH[b, j]
-                elif mode == MODE_FILL:
-                    idx[k] = j
-                    off[k, 0] = dx
-                    off[k, 1] = dy
-                    k += 1
-                cnt += 1
-        if mode == MODE_SUM:
+        if summing:
+            sc = 0.0
+            sn = 0.0
+            st = 0.0
+            cnt = 0.0
+            for j in range(n):
+                dx = xs[j] - xi
+                dy = ys[j] - yi
+                if periodic:
+                    dx = _min_image(dx, L, half)
+                    dy = _min_image(dy, L, half)
+                # Branch-free: a random accept/reject branch mispredicts a third of the time.
+                w = (dx * dx + dy * dy <= r2) * 1.0
+                if mode != MODE_SUM_II:
+                    sc += w * cs[j]
+                    sn += w * ss[j]
+                if mode != MODE_SUM_I:
+                    st += w * ts[j]
+                    cnt += w
             acc[b, i, 0] = sc
-            acc[b, i, 1] = ss
+            acc[b, i, 1] = sn
             acc[b, i, 2] = st
             acc[b, i, 3] = cnt
-        elif mode == MODE_COUNT:
-            counts[b * n + i] = cnt
+        else:
+            k = indptr[b * n + i] if mode == MODE_FILL else 0
+            cnt_i = 0
+            for j in range(n):
+                dx = xs[j] - xi
+                dy = ys[j] - yi
+                if periodic:
+                    dx = _min_image(dx, L, half)
+                    dy = _min_image(dy, L, half)
+                if dx * dx + dy * dy <= r2:
+                    if mode == MODE_FILL:
+                        idx[k] = j
+                        off[k, 0] = dx
+                        off[k, 1] = dy
+                        k += 1
+                    cnt_i += 1
+            if mode == MODE_COUNT:
+                counts[b * n + i] = cnt_i
+
+
+# ---- cell list -------------------------------------------------------------------------------
 
 
 @njit(cache=True)
-def _grid(b, X, Y, R, L, periodic, max_cells_per_axis):
-    """Cell size h >= r_max (a hair above, so rounding cannot lose a pair) and the grid shape."""
-    n = X.shape[1]
+def _grid(xs, ys, rs, L, periodic, max_cells_per_axis):
+    """Cell side h >= r_max (a hair above, so rounding cannot lose a pair) and grid shape.
+
+    Periodic: m = floor(L / r_max) cells per axis of side L / m (capped). Open plane: a grid
+    over the bounding box. Returns (x0, y0, h, mx, my).
+    """
     rmax = 0.0
-    for i in range(R.shape[1]):
-        if R[b, i] > rmax:
-            rmax = R[b, i]
+    for i in range(rs.shape[0]):
+        if rs[i] > rmax:
+            rmax = rs[i]
     rcell = rmax * (1.0 + 1e-9) + 1e-300
     if periodic:
-        m = int(np.floor(L / rcell)) if L / rcell < 1e9 else 1_000_000_000
-        if m > max_cells_per_axis:
-            m = max_cells_per_axis
-        if m < 1:
-            m = 1
+        q = L / rcell
+        m = max_cells_per_axis if q > max_cells_per_axis else int(np.floor(q))
+        m = max(m, 1)
         return 0.0, 0.0, L / m, m, m
-    x0 = X[b, 0]
-    x1 = X[b, 0]
-    y0 = Y[b, 0]
-    y1 = Y[b, 0]
-    for i in range(n):
-        x0 = min(x0, X[b, i])
-        x1 = max(x1, X[b, i])
-        y0 = min(y0, Y[b, i])
-        y1 = max(y1, Y[b, i])
-    ext = max(x1 - x0, y1 - y0)
-    h = max(rcell, ext / max_cells_per_axis)
-    mx = int((x1 - x0) / h) + 1
-    my = int((y1 - y0) / h) + 1
-    return x0, y0, h, mx, my
+    x0 = xs[0]
+    x1 = xs[0]
+    y0 = ys[0]
+    y1 = ys[0]
+    for i in range(xs.shape[0]):
+        x0 = min(x0, xs[i])
+        x1 = max(x1, xs[i])
+        y0 = min(y0, ys[i])
+        y1 = max(y1, ys[i])
+    h = max(rcell, max(x1 - x0, y1 - y0) / max_cells_per_axis)
+    return x0, y0, h, int((x1 - x0) / h) + 1, int((y1 - y0) / h) + 1
 
 
 @njit(cache=True)
-def _visit_cells(
-    b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, acc, counts, indptr, idx, off
-):
-    n = X.shape[1]
-    x0, y0, h, mx, my = _grid(b, X, Y, R, L, periodic, max_cells_per_axis)
+def _cell_order(xs, ys, x0, y0, h, mx, my):
+    """Counting sort by cell: (order (n,), start (mx*my + 1,)); order[k] = k-th agent."""
+    n = xs.shape[0]
     ncell = mx * my
     cell = np.empty(n, np.int64)
     start = np.zeros(ncell + 1, np.int64)
     for i in range(n):
-        cx = int((X[b, i] - x0) / h)
-        cy = int((Y[b, i] - y0) / h)
-        cx = min(max(cx, 0), mx - 1)
-        cy = min(max(cy, 0), my - 1)
+        cx = min(max(int((xs[i] - x0) / h), 0), mx - 1)
+        cy = min(max(int((ys[i] - y0) / h), 0), my - 1)
         c = cx * my + cy
         cell[i] = c
         start[c + 1] += 1
@@ -117,72 +173,163 @@ def _visit_cells(
         c = cell[i]
         order[fillp[c]] = i
         fillp[c] += 1
-    # Sorted copies: the inner loop then streams through contiguous memory.
-    xs = np.empty(n)
-    ys = np.empty(n)
-    for p in range(n):
-        xs[p] = X[b, order[p]]
-        ys[p] = Y[b, order[p]]
-    if mode == MODE_SUM:
-        cs = np.empty(n)
-        ss_ = np.empty(n)
-        ts = np.empty(n)
-        for p in range(n):
-            cs[p] = C[b, order[p]]
-            ss_[p] = S[b, order[p]]
-            ts[p] = TH[b, order[p]]
-    else:
-        cs = ss_ = ts = xs
+    return order, start
+
+
+@njit(cache=True)
+def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
+                 row0, orig, counts, indptr, idx, off):
+    """The cell-list loop over agents stored in cell order (xs, ys, ... sorted, (n,)).
+
+    Sums go to out[p] (p = sorted position); counts and CSR rows to row0 + orig[p].
+    """
+    seg_lo = np.empty(9, np.int64)
+    seg_hi = np.empty(9, np.int64)
+    seg_sx = np.empty(9)
+    seg_sy = np.empty(9)
+    occ = 1
+    for c in range(mx * my):
+        occ = max(occ, start[c + 1] - start[c])
+    loc = np.empty((occ, 4))
+    r2s = np.empty(occ)
     for cx in range(mx):
         for cy in range(my):
             c0 = cx * my + cy
-            for p in range(start[c0], start[c0 + 1]):
-                i = order[p]
+            if start[c0] == start[c0 + 1]:
+                continue
+            # The candidate cells as at most 9 contiguous segments of the sorted order with
+            # their periodic shifts; computed once per cell, shared by its agents.
+            nseg = 0
+            for ddx in range(-1, 2):
+                ncx = cx + ddx
+                # Periodic: a wrapped neighbour cell means a shift of -+L (m >= 3 per axis, so
+                # no cell is visited twice). Open plane: no cell beyond the grid.
+                sx = 0.0
+                if ncx < 0:
+                    if not periodic:
+                        continue
+                    ncx += mx
+                    sx = L
+                elif ncx >= mx:
+                    if not periodic:
+                        continue
+                    ncx -= mx
+                    sx = -L
+                base = ncx * my
+                if cy >= 1 and cy + 1 < my:
+                    # Cells (ncx, cy-1 .. cy+1) are contiguous in the sorted order.
+                    seg_lo[nseg] = start[base + cy - 1]
+                    seg_hi[nseg] = start[base + cy + 2]
+                    seg_sx[nseg] = sx
+                    seg_sy[nseg] = 0.0
+                    nseg += 1
+                    continue
+                for ddy in range(-1, 2):
+                    ncy = cy + ddy
+                    sy = 0.0
+                    if ncy < 0:
+                        if not periodic:
+                            continue
+                        ncy += my
+                        sy = L
+                    elif ncy >= my:
+                        if not periodic:
+                            continue
+                        ncy -= my
+                        sy = -L
+                    seg_lo[nseg] = start[base + ncy]
+                    seg_hi[nseg] = start[base + ncy + 1]
+                    seg_sx[nseg] = sx
+                    seg_sy[nseg] = sy
+                    nseg += 1
+            p0 = start[c0]
+            p1 = start[c0 + 1]
+            if mode == MODE_SUM_I or mode == MODE_SUM_II or mode == MODE_SUM:
+                # Candidates outer, the cell's own agents inner: each candidate is loaded once
+                # and the agents' sums form independent chains (no add-latency stall). Every
+                # agent still sums its candidates in the same order as a per-agent loop.
+                for p in range(p0, p1):
+                    loc[p - p0, 0] = 0.0
+                    loc[p - p0, 1] = 0.0
+                    loc[p - p0, 2] = 0.0
+                    loc[p - p0, 3] = 0.0
+                    r2s[p - p0] = rs[p] * rs[p]
+                for g in range(nseg):
+                    sx = seg_sx[g]
+                    sy = seg_sy[g]
+                    for q in range(seg_lo[g], seg_hi[g]):
+                        xq = xs[q]
+                        yq = ys[q]
+                        cq = cs[q]
+                        sq = ss[q]
+                        tq = ts[q]
+                        for p in range(p0, p1):
+                            dx = (xq - xs[p]) - sx
+                            dy = (yq - ys[p]) - sy
+                            w = (dx * dx + dy * dy <= r2s[p - p0]) * 1.0
+                            if mode != MODE_SUM_II:
+                                loc[p - p0, 0] += w * cq
+                                loc[p - p0, 1] += w * sq
+                            if mode != MODE_SUM_I:
+                                loc[p - p0, 2] += w * tq
+                                loc[p - p0, 3] += w
+                for p in range(p0, p1):
+                    out[p, 0] = loc[p - p0, 0]
+                    out[p, 1] = loc[p - p0, 1]
+                    out[p, 2] = loc[p - p0, 2]
+                    out[p, 3] = loc[p - p0, 3]
+                continue
+            for p in range(p0, p1):
                 xi = xs[p]
                 yi = ys[p]
-                r2 = R[b, i] * R[b, i]
-                k = indptr[b * n + i] if mode == MODE_FILL else 0
-                sc = 0.0
-                sn = 0.0
-                st = 0.0
+                r2 = rs[p] * rs[p]
+                k = indptr[row0 + orig[p]] if mode == MODE_FILL else 0
                 cnt = 0
-                for ddx in range(-1, 2):
-                    ncx = cx + ddx
-                    if periodic:
-                        ncx = ncx % mx
-                    elif ncx < 0 or ncx >= mx:
-                        continue
-                    for ddy in range(-1, 2):
-                        ncy = cy + ddy
-                        if periodic:
-                            ncy = ncy % my
-                        elif ncy < 0 or ncy >= my:
-                            continue
-                        c1 = ncx * my + ncy
-                        for q in range(start[c1], start[c1 + 1]):
-                            dx = xs[q] - xi
-                            dy = ys[q] - yi
-                            if periodic:
-                                dx = _min_image(dx, L)
-                                dy = _min_image(dy, L)
-                            if dx * dx + dy * dy <= r2:
-                                if mode == MODE_SUM:
-                                    sc += cs[q]
-                                    sn += ss_[q]
-                                    st += ts[q]
-                                elif mode == MODE_FILL:
-                                    idx[k] = order[q]
-                                    off[k, 0] = dx
-                                    off[k, 1] = dy
-                                    k += 1
-                                cnt += 1
-                if mode == MODE_SUM:
-                    acc[b, i, 0] = sc
-                    acc[b, i, 1] = sn
-                    acc[b, i, 2] = st
-                    acc[b, i, 3] = cnt
-                elif mode == MODE_COUNT:
-                    counts[b * n + i] = cnt
+                for g in range(nseg):
+                    sx = seg_sx[g]
+                    sy = seg_sy[g]
+                    for q in range(seg_lo[g], seg_hi[g]):
+                        dx = (xs[q] - xi) - sx
+                        dy = (ys[q] - yi) - sy
+                        if dx * dx + dy * dy <= r2:
+                            if mode == MODE_FILL:
+                                idx[k] = orig[q]
+                                off[k, 0] = dx
+                                off[k, 1] = dy
+                                k += 1
+                            cnt += 1
+                if mode == MODE_COUNT:
+                    counts[row0 + orig[p]] = cnt
+
+
+@njit(cache=True)
+def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, acc, counts,
+                 indptr, idx, off):
+    n = X.shape[1]
+    x0, y0, h, mx, my = _grid(X[b], Y[b], R[b], L, periodic, max_cells_per_axis)
+    order, start = _cell_order(X[b], Y[b], x0, y0, h, mx, my)
+    # Sorted copies: the inner loop then streams through contiguous memory.
+    xs = np.empty(n)
+    ys = np.empty(n)
+    rs = np.empty(n)
+    cs = np.empty(n)
+    ss = np.empty(n)
+    ts = np.empty(n)
+    for p in range(n):
+        o = order[p]
+        xs[p] = X[b, o]
+        ys[p] = Y[b, o]
+        rs[p] = R[b, o]
+        cs[p] = C[b, o]
+        ss[p] = S[b, o]
+        ts[p] = TH[b, o]
+    out = np.empty((n, 4))
+    _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, b * n, order,
+                 counts, indptr, idx, off)
+    if mode != MODE_COUNT and mode != MODE_FILL:
+        for p in range(n):
+            for k in range(4):
+                acc[b, order[p], k] = out[p, k]
 
 
 @njit(cache=True)
@@ -201,8 +348,208 @@ def visit_all(X, Y, TH, C, S, R, L, periodic, use_cells, max_cells_per_axis, mod
 def periodic_grid_size(R, L, max_cells_per_axis):
     """Cells per axis of the periodic grid of each copy: (B,) int."""
     out = np.empty(R.shape[0], np.int64)
-    dummy = np.zeros((R.shape[0], 1))
     for b in range(R.shape[0]):
-        _, _, _, m, _ = _grid(b, dummy, dummy, R, L, True, max_cells_per_axis)
-        out[b] = m
+        out[b] = _grid(R[b], R[b], R[b], L, True, max_cells_per_axis)[3]
     return out
+
+
+# ---- the step --------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _update_agent(sums, inc, x, y, v, L, periodic, system_one):
+    """thetã from the sums, new heading, move: (thetã, theta, cos, sin, x, y)."""
+    if system_one:
+        a = _wrap_angle(np.arctan2(sums[1], sums[0]))
+    else:
+        a = min(sums[2] / sums[3], _BELOW_PI)
+    th = _wrap_angle(a + inc)
+    c = np.cos(th)
+    s = np.sin(th)
+    x = x + v * c
+    y = y + v * s
+    if periodic:
+        x = _wrap_pos(x, L)
+        y = _wrap_pos(y, L)
+    return a, th, c, s, x, y
+
+
+@njit(cache=True)
+def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_per_axis):
+    """One fused step of B copies: returns new (X, Y, TH) and thetã, each (B, n)."""
+    B, n = TH.shape
+    X2 = np.empty_like(X)
+    Y2 = np.empty_like(Y)
+    TH2 = np.empty_like(TH)
+    tilde = np.empty_like(TH)
+    acc = np.empty((B, n, 4))
+    e1 = np.zeros(1, np.int64)  # placeholders for the CSR arguments the sums do not use
+    e2 = np.zeros((1, 2))
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    visit_all(X, Y, TH, np.cos(TH), np.sin(TH), R, L, periodic, use_cells, max_cells_per_axis,
+              mode, acc, e1, e1, e1, e2)
+    for b in range(B):
+        for i in range(n):
+            a, th, _, _, x, y = _update_agent(acc[b, i], INC[b, i], X[b, i], Y[b, i], v, L,
+                                              periodic, system_one)
+            tilde[b, i] = a
+            TH2[b, i] = th
+            X2[b, i] = x
+            Y2[b, i] = y
+    return X2, Y2, TH2, tilde
+
+
+@njit(cache=True)
+def _arc(th, buf):
+    """d_theta of one copy: 2 pi minus the largest circular gap."""
+    n = th.shape[0]
+    buf[:] = th
+    buf.sort()
+    gap = buf[0] + TWO_PI - buf[n - 1]
+    for i in range(n - 1):
+        g = buf[i + 1] - buf[i]
+        if g > gap:
+            gap = g
+    return max(TWO_PI - gap, 0.0)
+
+
+@njit(cache=True)
+def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
+                    phi, arc, with_arc):
+    """T steps of copy b kept in cell order between steps.
+
+    The agents are stored permuted by cell (``perm[p]`` is the agent in slot p) and re-sorted
+    every step; as they move little per step the re-sort touches memory almost in order, so
+    nothing but the increment gather is a random access, whatever n is. Agents are written
+    back in their own order at the end.
+    """
+    n = X.shape[1]
+    T = INCS.shape[0]
+    xs = X[b].copy()
+    ys = Y[b].copy()
+    ts = TH[b].copy()
+    rs = R[b].copy()
+    cs = np.cos(ts)
+    ss = np.sin(ts)
+    perm = np.arange(n)
+    xs2 = np.empty(n)
+    ys2 = np.empty(n)
+    ts2 = np.empty(n)
+    rs2 = np.empty(n)
+    cs2 = np.empty(n)
+    ss2 = np.empty(n)
+    perm2 = np.empty(n, np.int64)
+    out = np.empty((n, 4))
+    buf = np.empty(n)
+    e1 = np.zeros(1, np.int64)
+    e2 = np.zeros((1, 2))
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    x0, y0, h, mx, my = _grid(xs, ys, rs, L, periodic, max_cells_per_axis)
+    for t in range(T):
+        if not periodic:
+            x0, y0, h, mx, my = _grid(xs, ys, rs, L, periodic, max_cells_per_axis)
+        order, start = _cell_order(xs, ys, x0, y0, h, mx, my)
+        # Within a cell, order by agent index (insertion sort: a few agents per cell), so the
+        # sums run in the same order as in ``step_all`` and do not depend on the history of
+        # the permutation: a run split into pieces is bit-identical to one run.
+        for c in range(mx * my):
+            for k in range(start[c] + 1, start[c + 1]):
+                o = order[k]
+                key = perm[o]
+                j = k - 1
+                while j >= start[c] and perm[order[j]] > key:
+                    order[j + 1] = order[j]
+                    j -= 1
+                order[j + 1] = o
+        for p in range(n):
+            o = order[p]
+            xs2[p] = xs[o]
+            ys2[p] = ys[o]
+            ts2[p] = ts[o]
+            rs2[p] = rs[o]
+            cs2[p] = cs[o]
+            ss2[p] = ss[o]
+            perm2[p] = perm[o]
+        xs, xs2 = xs2, xs
+        ys, ys2 = ys2, ys
+        ts, ts2 = ts2, ts
+        rs, rs2 = rs2, rs
+        cs, cs2 = cs2, cs
+        ss, ss2 = ss2, ss
+        perm, perm2 = perm2, perm
+        _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, 0, perm,
+                     e1, e1, e1, e2)
+        sc = 0.0
+        sn = 0.0
+        for p in range(n):
+            _, th, c, s, x, y = _update_agent(out[p], INCS[t, b, perm[p]], xs[p], ys[p], v, L,
+                                              periodic, system_one)
+            ts[p] = th
+            cs[p] = c
+            ss[p] = s
+            xs[p] = x
+            ys[p] = y
+            sc += c
+            sn += s
+        phi[t, b] = np.sqrt(sc * sc + sn * sn) / n
+        if with_arc:
+            arc[t, b] = _arc(ts, buf)
+    for p in range(n):
+        i = perm[p]
+        X[b, i] = xs[p]
+        Y[b, i] = ys[p]
+        TH[b, i] = ts[p]
+
+
+@njit(cache=True)
+def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, with_arc):
+    n = X.shape[1]
+    T = INCS.shape[0]
+    Xb = X[b: b + 1].copy()
+    Yb = Y[b: b + 1].copy()
+    THb = TH[b: b + 1].copy()
+    Rb = R[b: b + 1].copy()
+    Cb = np.cos(THb)
+    Sb = np.sin(THb)
+    acc = np.empty((1, n, 4))
+    buf = np.empty(n)
+    e1 = np.zeros(1, np.int64)
+    e2 = np.zeros((1, 2))
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    for t in range(T):
+        _visit_dense(0, Xb, Yb, THb, Cb, Sb, Rb, L, periodic, mode, acc, e1, e1, e1, e2)
+        sc = 0.0
+        sn = 0.0
+        for i in range(n):
+            _, th, c, s, x, y = _update_agent(acc[0, i], INCS[t, b, i], Xb[0, i], Yb[0, i], v,
+                                              L, periodic, system_one)
+            THb[0, i] = th
+            Cb[0, i] = c
+            Sb[0, i] = s
+            Xb[0, i] = x
+            Yb[0, i] = y
+            sc += c
+            sn += s
+        phi[t, b] = np.sqrt(sc * sc + sn * sn) / n
+        if with_arc:
+            arc[t, b] = _arc(THb[0], buf)
+    X[b] = Xb[0]
+    Y[b] = Yb[0]
+    TH[b] = THb[0]
+
+
+@njit(cache=True)
+def run_all(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_cells_per_axis,
+            phi, arc, with_arc):
+    """T fused steps of every copy, in place on X, Y, TH (B, n); increments INCS (T, B, n).
+
+    phi, arc (T, B) are measured after each step (arc, d_theta, only when ``with_arc``: it
+    costs a sort). Copies are independent, so each runs its T steps in turn.
+    """
+    for b in range(X.shape[0]):
+        if use_cells[b]:
+            _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one,
+                            max_cells_per_axis, phi, arc, with_arc)
+        else:
+            _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc,
+                            with_arc)

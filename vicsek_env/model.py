@@ -18,7 +18,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vicsek_env.neighbors import Method, neighbor_lists, neighbor_sums
+from vicsek_env import _kernels
+from vicsek_env.metrics import covering_arc, order_parameter
+from vicsek_env.neighbors import (
+    Method,
+    _max_cells_per_axis,
+    choose_cells,
+    neighbor_lists,
+    neighbor_sums,
+)
 from vicsek_env.params import CustomWeights, DefaultWeights, LeaderFollowerWeights, VicsekParams
 from vicsek_env.validation import check_array
 
@@ -30,6 +38,7 @@ __all__ = [
     "weighted_sums",
     "advance",
     "step",
+    "run_steps",
     "noisy_step",
     "initial_state",
     "VicsekModel",
@@ -210,15 +219,64 @@ def advance(
     return theta, pos
 
 
+def _kernel_args(state: VicsekState, params: VicsekParams, method: Method):
+    box = params.box
+    X = np.ascontiguousarray(state.positions[..., 0], dtype=float)
+    Y = np.ascontiguousarray(state.positions[..., 1], dtype=float)
+    TH = np.ascontiguousarray(state.headings, dtype=float)
+    R = np.ascontiguousarray(state.radii, dtype=float)
+    use_cells = choose_cells(R, box, method)
+    return X, Y, TH, R, float(box or 0.0), box is not None, use_cells, _max_cells_per_axis(
+        state.n)
+
+
 def step(
     state: VicsekState, increments: np.ndarray, params: VicsekParams, method: Method = "auto"
 ) -> tuple[VicsekState, np.ndarray]:
-    """One step with given heading increments (B, n). Returns (new state, thetã (B, n))."""
+    """One step with given heading increments (B, n). Returns (new state, thetã (B, n)).
+
+    Default weights take one fused numba kernel; other weights the numpy path below, which
+    computes the same formulas (they agree to rounding, ~1e-15).
+    """
     inc = check_array("increments", increments, state.headings.shape)
+    if isinstance(params.weights, DefaultWeights):
+        X, Y, TH, R, L, periodic, use_cells, mc = _kernel_args(state, params, method)
+        X, Y, TH, tilde = _kernels.step_all(X, Y, TH, R, inc, float(params.v), L, periodic,
+                                            params.system == "I", use_cells, mc)
+        return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + 1), tilde
     tilde = aligned_headings(state.headings, state.positions, state.radii, system=params.system,
                              box=params.box, weights=params.weights, method=method)
     theta, pos = advance(tilde, inc, state.positions, params.v, params.box)
     return VicsekState(pos, theta, state.radii, state.t + 1), tilde
+
+
+def run_steps(
+    state: VicsekState, params: VicsekParams, increments: np.ndarray, method: Method = "auto",
+    *, with_d_theta: bool = True,
+) -> tuple[VicsekState, np.ndarray, np.ndarray]:
+    """T steps with increments (T, B, n) in one call: (final state, phi (T, B), d_theta (T, B)).
+
+    phi and d_theta are measured after each step (d_theta is NaN when ``with_d_theta`` is
+    False, which saves a sort per step). Default weights run entirely inside one numba loop
+    (the path for long runs); other weights loop over ``step``.
+    """
+    inc = check_array("increments", increments, (None,) + state.headings.shape)
+    T = inc.shape[0]
+    if isinstance(params.weights, DefaultWeights):
+        X, Y, TH, R, L, periodic, use_cells, mc = _kernel_args(state, params, method)
+        X, Y, TH = X.copy(), Y.copy(), TH.copy()
+        phi = np.empty((T, state.B))
+        arc = np.full((T, state.B), np.nan)
+        _kernels.run_all(X, Y, TH, R, inc, float(params.v), L, periodic, params.system == "I",
+                         use_cells, mc, phi, arc, with_d_theta)
+        return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + T), phi, arc
+    phi = np.empty((T, state.B))
+    arc = np.empty((T, state.B))
+    for t in range(T):
+        state = step(state, inc[t], params, method)[0]
+        phi[t] = order_parameter(state.headings)
+        arc[t] = covering_arc(state.headings) if with_d_theta else np.nan
+    return state, phi, arc
 
 
 def noisy_step(
