@@ -362,8 +362,9 @@ def controlled_step(
 ) -> tuple[VicsekState, np.ndarray]:
     """theta(t+1) = wrap(thetã(t) + u + b) and the move, through the core.
 
-    ``tilde``: thetã(t) of ``state`` if already known (it is what ``aligned_headings`` gives;
-    passing it skips recomputing it, with bitwise the same result as ``model.step``).
+    Without ``tilde`` this is ``model.step(state, u + b, params)``, bitwise. With ``tilde``
+    (thetã(t) of ``state``, already known) it skips recomputing it and only moves
+    (``model.advance``); the core's fused step kernel may round differently (~1e-16).
     Returns (new state, thetã(t)).
     """
     if tilde is None:
@@ -476,8 +477,8 @@ def _local_kernel(indptr, indices, offsets, n, theta, cos_t, sin_t, radii, K, eg
                   sums, feat, others):
     """One pass over the CSR lists of all R = B*n rows.
 
-    sums (R, 4): sum cos, sum sin, sum theta, |N_i| over N_i in list order (the order and the
-    terms of the core's MODE_SUM loop, so thetã computed from them is bitwise the core's);
+    sums (R, 4): sum cos, sum sin, sum theta, |N_i| over N_i in list order (the terms of
+    the core's alignment sums, so thetã from them is the core's up to rounding);
     feat (R, K, 5): the K nearest others (insertion into a sorted buffer: nearest first, ties
     by list order), (dx / r_i, dy / r_i, cos, sin, 1), egocentric if ``ego``; others (R,).
     """
@@ -553,7 +554,7 @@ def _local_pass(state: VicsekState, nb: Neighbors, K: int, ego: bool):
 
 
 def _aligned_from_sums(sums: np.ndarray, system: str, B: int, n: int) -> np.ndarray:
-    """thetã from the default-weight sums, the same formulas as ``model.aligned_headings``."""
+    """thetã from the default-weight sums, the formulas of ``model.aligned_headings``."""
     if system == "I":
         return wrap_angle(np.arctan2(sums[:, 1], sums[:, 0])).reshape(B, n)
     return np.minimum(sums[:, 2] / sums[:, 3], np.nextafter(PI, 0.0)).reshape(B, n)
@@ -789,6 +790,12 @@ class ControlledVicsek:
         self.obs_dim = obs_dim(self.config)
         self.action_dim = self.config.action_dim
         self.obs_low, self.obs_high = observation_bounds(self.config, params)
+        B, n = self.B, self.n
+        self._no_clip = np.zeros((B, n), bool)
+        self._delta_fixed = np.full((B, n), self.config.delta)
+        self._lp_fixed = log_prob_agents(params.noise, np.zeros((B, n)), self._delta_fixed)
+        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed):
+            arr.flags.writeable = False
         self.action_low, self.action_high = action_bounds(self.config, params)
         self.state: VicsekState | None = None
 
@@ -872,17 +879,33 @@ class ControlledVicsek:
         ).astype(np.float32)
 
     # -- dynamics
-    def step(self, actions: np.ndarray, rng: np.random.Generator) -> StepResult:
+    def step(self, actions: np.ndarray, rng: np.random.Generator, *,
+             checked: bool = False) -> StepResult:
         """Apply (B, n, action_dim) actions (validated, clipped and counted). The state is
-        untouched if validation or the adversary raises."""
+        untouched if validation or the adversary raises. ``checked=True``: the caller has
+        already validated ``actions`` as ``check_actions`` does (a finite float array of
+        the right shape), so the check is skipped."""
         if self.state is None:
             raise ValueError("step() before reset(): call reset(rng) first")
-        a = check_actions(actions, self.B, self.n, self.action_dim)
+        a = actions if checked else check_actions(actions, self.B, self.n, self.action_dim)
         cfg, p = self.config, self.params
-        u, delta, clipped = clip_actions(a, cfg, p)
+        if cfg.action_mode == "fixed":
+            # Fast path: the common case of no clipping, the constant delta and log bound.
+            raw = a[..., 0]
+            m = p.eta - cfg.delta
+            if raw.min() >= -m and raw.max() <= m:
+                u, clipped = raw.astype(float, copy=False), self._no_clip
+            else:
+                u, _, clipped = clip_actions(a, cfg, p)
+            delta = self._delta_fixed
+            lp_agents = self._lp_fixed
+        else:
+            u, delta, clipped = clip_actions(a, cfg, p)
+            lp_agents = log_prob_agents(p.noise, u, delta)
         b = sample_uncertainty(cfg, p, rng, self.state, u, delta)
-        lp_agents = log_prob_agents(p.noise, u, delta)
-        new, _ = controlled_step(self.state, u, b, p, tilde=self.aligned, method=self.method)
+        # Through the core's own step (not ``advance`` with the cached thetã), so that the
+        # trajectory is bitwise the core's: its fused kernel rounds differently from numpy.
+        new, _ = controlled_step(self.state, u, b, p, method=self.method)
         # Commit only after everything that can raise.
         self.state = new
         self.t = self.t + 1
