@@ -539,6 +539,27 @@ def _local_kernel(indptr, indices, offsets, n, theta, cos_t, sin_t, radii, K, eg
             feat[r, k, 4] = 1.0
 
 
+@njit(cache=True)
+def _measures_kernel(theta, cos_t, sin_t, phi, d_theta, max_abs):
+    """Per copy of (B, n) headings: phi, d_theta (as ``metrics.covering_arc``), max |theta|."""
+    B, n = theta.shape
+    for b in range(B):
+        sc = 0.0
+        ss = 0.0
+        m = 0.0
+        for i in range(n):
+            sc += cos_t[b, i]
+            ss += sin_t[b, i]
+            m = max(m, abs(theta[b, i]))
+        phi[b] = math.sqrt(sc * sc + ss * ss) / n
+        max_abs[b] = m
+        h = np.sort(theta[b])
+        gap = h[0] + TWO_PI - h[n - 1]
+        for i in range(n - 1):
+            gap = max(gap, h[i + 1] - h[i])
+        d_theta[b] = max(TWO_PI - gap, 0.0)
+
+
 def _local_pass(state: VicsekState, nb: Neighbors, K: int, ego: bool):
     """(sums (B*n, 4), feat (B*n, K, 5), others (B*n,), cos, sin) of the state's headings."""
     theta = np.ascontiguousarray(state.headings, float).reshape(-1)
@@ -812,6 +833,11 @@ class ControlledVicsek:
                                             box=p.box, weights=p.weights, method=self.method)
         self._cos = c.reshape(self.B, self.n)
         self._sin = sn.reshape(self.B, self.n)
+        self._phi = np.empty(self.B)
+        self._d_theta = np.empty(self.B)
+        self._max_abs = np.empty(self.B)
+        _measures_kernel(np.ascontiguousarray(s.headings, float), self._cos, self._sin,
+                         self._phi, self._d_theta, self._max_abs)
         self.obs = _assemble(s, self.aligned, feat, others, c, sn, cfg, p, self.t)
 
     def _draw(self, rng: np.random.Generator, k: int) -> VicsekState:
@@ -863,13 +889,19 @@ class ControlledVicsek:
         return self.obs
 
     def in_target(self) -> np.ndarray:
-        """(B,) bool for the current state."""
-        return target_reached(self.config.task, self.state.headings, self.neighbors, self.config)
+        """(B,) bool for the current state (``target_reached`` of the task)."""
+        cfg = self.config
+        if cfg.task == "order":
+            return self._max_abs <= cfg.alpha / 2.0
+        if cfg.task == "disorder":
+            return self._phi <= cfg.eps
+        if cfg.task == "spread":
+            return self._d_theta >= PI
+        return target_reached(cfg.task, self.state.headings, self.neighbors, cfg)
 
     def measures(self) -> tuple[np.ndarray, np.ndarray]:
         """(phi (B,), d_theta (B,)) of the current state."""
-        phi = np.hypot(self._cos.sum(axis=1), self._sin.sum(axis=1)) / self.n
-        return phi, _covering_arc(self.state.headings)
+        return self._phi.copy(), self._d_theta.copy()
 
     def global_state(self) -> np.ndarray:
         """(B, 5 n) float32: positions (x, y per agent), headings, radii; see env.state()."""
@@ -915,17 +947,15 @@ class ControlledVicsek:
         self.log_prob_agents = self.log_prob_agents + lp_agents
         self._refresh()
         h = new.headings
-        phi = np.hypot(self._cos.sum(axis=1), self._sin.sum(axis=1)) / self.n
-        if cfg.reward_scope == "shared" and cfg.reward_name in ("order", "disorder"):
-            v = phi if cfg.reward_name == "order" else 1.0 - phi
+        phi = self._phi
+        if cfg.reward_scope == "shared" and cfg.reward_name in ("order", "disorder", "spread"):
+            v = {"order": phi, "disorder": 1.0 - phi,
+                 "spread": np.minimum(self._d_theta / PI, 1.0)}[cfg.reward_name]
             rew = np.repeat(v[:, None], self.n, axis=1)
         else:
             rew = reward(cfg.reward_name, cfg.reward_scope, h, self.neighbors, cfg)
-        if cfg.task == "disorder":
-            hit = phi <= cfg.eps
-        else:
-            hit = self.in_target()
+        hit = self.in_target()
         term = hit & bool(cfg.terminate_on_target)
         trunc = (self.t >= cfg.max_steps) & ~term
-        return StepResult(self.obs, rew, hit, term, trunc, phi, _covering_arc(h),
+        return StepResult(self.obs, rew, hit, term, trunc, phi.copy(), self._d_theta.copy(),
                           clipped, lp, u, delta, b)
