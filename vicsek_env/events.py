@@ -15,8 +15,10 @@ words become these definitions, every threshold a parameter:
   no limit), and |U(t1) - U(t0)| >= ``angle`` (default pi/2). Events are reported greedily,
   each at the earliest t1 at which some admissible t0 exists (t0 the extreme of U that gives
   it), and do not overlap: the next event starts at or after the previous t1.
-* **vortex**: a maximal chain of back-to-back turns with ``angle`` = 2 pi (default
-  ``rotation``) in the same direction; its rotation is the sum, its duration t1 - t0.
+* **vortex**: a turn with ``angle`` = ``rotation`` (default 2 pi); consecutive ones in the
+  same direction within one synchronised run, U going back by at most ``slack`` (default
+  pi/4) between them, are chained into one vortex [first t0, last t1], so a long rotation
+  is one vortex whose value is its whole rotation and whose duration is t1 - t0.
 * two groups at t: cut the circle of headings at its two largest empty gaps; the two arcs
   are the groups. They are *two synchronised groups* when the whole is not synchronised,
   each arc has length <= ``sync_bound`` and at least ``min_group`` agents, and their mean
@@ -182,19 +184,34 @@ def turns(headings: np.ndarray | None = None, *, angle: float = math.pi / 2,
 
 def vortices(headings: np.ndarray | None = None, *, rotation: float = TWO_PI,
              sync_bound: float = math.pi / 2, window: int | None = None,
-             times: np.ndarray | None = None, psi: np.ndarray | None = None,
-             d_theta: np.ndarray | None = None) -> list[Event]:
-    """Vortices: chains of back-to-back same-direction turns of ``rotation`` (default 2 pi)."""
-    ev = turns(headings, angle=rotation, sync_bound=sync_bound, window=window, times=times,
-               psi=psi, d_theta=d_theta)
-    out: list[Event] = []
-    for e in ev:
-        if out and out[-1].t1 == e.t0 and np.sign(out[-1].value) == np.sign(e.value):
-            last = out.pop()
-            out.append(Event("vortex", last.t0, e.t1, last.value + e.value))
-        else:
-            out.append(Event("vortex", e.t0, e.t1, e.value))
-    return out
+             slack: float = math.pi / 4, times: np.ndarray | None = None,
+             psi: np.ndarray | None = None, d_theta: np.ndarray | None = None) -> list[Event]:
+    """Vortices: chains of same-direction turns of ``rotation`` (default 2 pi).
+
+    Two consecutive such turns are chained when they lie in one synchronised run and U goes
+    back by at most ``slack`` between the end of one and the start of the next. A vortex's
+    value is U(t1) - U(t0) over the chain, its duration t1 - t0.
+    """
+    rotation = _check_pos("rotation", rotation)
+    slack = _check_pos("slack", slack)
+    sync_bound = _check_pos("sync_bound", sync_bound)
+    psi, arc = _psi_arc(headings, psi, d_theta)
+    t = _times(times, psi.shape[0])
+    if psi.shape[0] == 0:
+        return []
+    U = np.unwrap(psi)
+    sync = arc <= sync_bound
+    i0, i1 = _scan_turns(U, sync, t, rotation, _window(window))
+    chains: list[list[int]] = []
+    for a, b in zip(i0, i1):
+        if chains:
+            pa, pb = chains[-1]
+            same_dir = np.sign(U[b] - U[a]) == np.sign(U[pb] - U[pa])
+            if same_dir and sync[pb: a + 1].all() and abs(U[a] - U[pb]) <= slack:
+                chains[-1][1] = int(b)
+                continue
+        chains.append([int(a), int(b)])
+    return [Event("vortex", int(t[a]), int(t[b]), float(U[b] - U[a])) for a, b in chains]
 
 
 def _circ_dist(a, b):

@@ -575,7 +575,8 @@ def options_from_args(args: argparse.Namespace) -> ReproduceOptions:
         quiet=args.quiet)
 
 
-def print_report(rep: ReproduceReport, opts: ReproduceOptions, file=sys.stdout) -> None:
+def print_report(rep: ReproduceReport, opts: ReproduceOptions, file=None) -> None:
+    file = file or sys.stdout
     print(f"vicsek reproduce: {len(rep.settings)} runs x {opts.n_steps} steps, B = 1, "
           f"seeds {', '.join(f'{s.key}={s.seed}' for s in rep.settings)}", file=file)
     print(format_table(rep.rows), file=file)
