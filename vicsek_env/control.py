@@ -904,7 +904,7 @@ class ControlledVicsek:
         return self._phi.copy(), self._d_theta.copy()
 
     def global_state(self) -> np.ndarray:
-        """(B, 5 n) float32: positions (x, y per agent), headings, radii; see env.state()."""
+        """(B, 4 n) float32: positions (x, y per agent), headings, radii; see env.state()."""
         s = self.state
         return np.concatenate(
             (s.positions.reshape(self.B, -1), s.headings, s.radii), axis=1

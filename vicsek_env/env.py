@@ -98,7 +98,7 @@ class VicsekParallelEnv(ParallelEnv):
     | Action space      | Box(-(eta - delta), eta - delta, (1,), float32)              |
     | Action (adaptive) | Box([-(eta - delta_min), delta_min], [eta - delta_min, eta], (2,), float32) |
     | Observation space | Box(low, high, (5 + 5 K,), float32), (45,) for K = 8         |
-    | State space       | Box(low, high, (5 n,), float32), (200,) for n = 40           |
+    | State space       | Box(low, high, (4 n,), float32), (160,) for n = 40           |
     | Rewards           | order, disorder, spread, turn, disconnect; shared or local   |
     | Render modes      | rgb_array, human; render_fps 20                              |
     | Make              | vicsek_env.make("vicsek/order-v0", n=20, ...)                |
@@ -141,7 +141,7 @@ class VicsekParallelEnv(ParallelEnv):
     all zero. With ``egocentric=True``, thetã, the offsets and the neighbour headings are
     rotated by -theta_i (own heading stays absolute, so heading targets stay observable).
 
-    State (``state()``, ``state_space``): float32 (5 n,) = positions (x_0, y_0, ..., x_{n-1},
+    State (``state()``, ``state_space``): float32 (4 n,) = positions (x_0, y_0, ..., x_{n-1},
     y_{n-1}), headings (n), radii (n); bounds [0, L] (periodic; open: +-inf), [-pi, pi],
     [0, r_max].
 
@@ -315,19 +315,22 @@ class VicsekParallelEnv(ParallelEnv):
                 f"{' ...' if len(missing) > 5 else ''}, unknown {extra[:5]}"
             )
         adim = self.core.action_dim
-        try:
-            arr = np.array([actions[a] for a in self.agents])
-        except (ValueError, TypeError):
-            arr = None
-        if arr is None or arr.shape != (len(self.agents), adim) or arr.dtype.kind not in "fiu":
-            for a in self.agents:
-                x = np.asarray(actions[a])
-                if x.dtype.kind not in "fiu":
-                    raise ValueError(f"actions[{a!r}] = {actions[a]!r} has dtype {x.dtype}: "
+        shape = (adim,)
+        vals = [actions[a] for a in self.agents]
+        # One cheap pass over the n entries; the slow diagnosis runs only on bad input.
+        ok = all(type(x) is np.ndarray and x.shape == shape and x.dtype.kind in "fiu"
+                 for x in vals)
+        if not ok:
+            for a, x in zip(self.agents, vals):
+                arr_x = np.asarray(x)
+                if arr_x.dtype.kind not in "fiu":
+                    raise ValueError(f"actions[{a!r}] = {x!r} has dtype {arr_x.dtype}: "
                                      "expected float or int")
-                if x.shape != (adim,):
-                    raise ValueError(f"actions[{a!r}] has shape {x.shape}: expected ({adim},)")
-            raise ValueError("actions could not be stacked into an array")  # pragma: no cover
+                if arr_x.shape != shape:
+                    raise ValueError(f"actions[{a!r}] has shape {arr_x.shape}: expected {shape}")
+            vals = [np.asarray(x) for x in vals]  # array-likes (lists, tuples) of the right form
+        arr = np.array(vals)
+        arr = arr.astype(np.float64, copy=False)
         if not np.isfinite(arr).all():
             i = int(np.argwhere(~np.isfinite(arr))[0][0])
             raise ValueError(f"actions[{self.agents[i]!r}] = {arr[i]!r} contains NaN or inf")
@@ -338,7 +341,7 @@ class VicsekParallelEnv(ParallelEnv):
             if self._rng is None:
                 raise ResetNeeded("step() called before reset(): call reset() first")
             raise ResetNeeded("step() called after the episode ended: call reset() first")
-        r = self.core.step(self._actions_array(actions), self._rng)
+        r = self.core.step(self._actions_array(actions), self._rng, checked=True)
         agents = self.agents
         obs = dict(zip(agents, r.obs[0]))
         rewards = dict(zip(agents, r.rewards[0].tolist()))
