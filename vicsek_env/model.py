@@ -145,14 +145,14 @@ def _custom_sums(headings, positions, radii, box, weights: CustomWeights, method
         if np.any(np.diag(f) <= 0):
             i = int(np.argmax(np.diag(f) <= 0))
             raise ValueError(
-                f"CustomWeights.fn breaks (i): f_ii > 0, but f[{i}, {i}] = {f[i, i]!r}"
+                f"CustomWeights.fn breaks (i): f_ii > 0, but f[{i}, {i}] = {float(f[i, i])!r}"
             )
         outside = (f != 0) & ~mask
         if np.any(outside):
             i, j = (int(x) for x in np.argwhere(outside)[0])
             raise ValueError(
                 f"CustomWeights.fn breaks (ii): f_ij = 0 when |X_i - X_j| > r_i, but "
-                f"f[{i}, {j}] = {f[i, j]!r}"
+                f"f[{i}, {j}] = {float(f[i, j])!r}"
             )
         c, s = np.cos(headings[b]), np.sin(headings[b])
         sc[b] = f @ c
@@ -326,6 +326,13 @@ class VicsekModel:
     def reset(self, seed: int | None = None) -> VicsekState:
         self.rng = np.random.default_rng(seed)
         self.state = initial_state(self.params, self.rng, self.batch)
+        return self.state
+
+    def set_state(self, state: VicsekState) -> VicsekState:
+        """Replace the state after validating it; on error the old state is kept."""
+        if state.B != self.batch:
+            raise ValueError(f"state has B = {state.B} copies: expected {self.batch}")
+        self.state = state.validate(self.params)
         return self.state
 
     def aligned(self) -> np.ndarray:

@@ -214,7 +214,7 @@ class VicsekParams:
             if np.any(arr < 0):
                 i = int(np.argmax(arr < 0))
                 raise ValueError(
-                    f"VicsekParams.radius[{i}] = {arr[i]!r} is invalid: radii must be >= 0"
+                    f"VicsekParams.radius[{i}] = {float(arr[i])!r} is invalid: radii must be >= 0"
                 )
             object.__setattr__(self, "radius", tuple(arr.tolist()))
         else:

@@ -57,7 +57,7 @@ def check_array(
     if finite and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(
-            f"{field} contains {arr[tuple(bad)]!r} at index {tuple(int(i) for i in bad)}: "
+            f"{field} contains {float(arr[tuple(bad)])!r} at index {tuple(int(i) for i in bad)}: "
             "all entries must be finite"
         )
     return arr
