@@ -291,7 +291,7 @@ def test_aec_form():
     env = aec_env(n=4, max_steps=3)
     env.reset(seed=0)
     steps = 0
-    for agent in env.agent_iter():
+    for _agent in env.agent_iter():
         _, _, term, trunc, info = env.last()
         env.step(None if term or trunc else np.zeros(1, np.float32))
         steps += 1

@@ -16,11 +16,11 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import pettingzoo
 
-from vicsek_env.noise import UniformNoise
 from vicsek_env.params import UniformRadius
 
 __all__ = ["EnvEntry", "ENVS", "make", "make_aec", "list_envs", "describe", "register_cli"]
@@ -36,7 +36,7 @@ class EnvEntry:
 
 
 # The paper's `sim` setting: periodic box L = 5, v = 0.01, r = 1, noise uniform on [-0.6, 0.6].
-_SIM = {"L": 5.0, "v": 0.01, "radius": 1.0, "noise": UniformNoise(0.6), "n": 40}
+_SIM = {"L": 5.0, "v": 0.01, "radius": 1.0, "eta": 0.6, "n": 40}
 _ORDERED = {"start": "ordered"}
 
 _TABLE: list[tuple[str, str, dict[str, Any]]] = [
@@ -78,17 +78,41 @@ ENVS: dict[str, EnvEntry] = {
 }
 
 
+# An override replaces the registry's value of the same quantity given under another name.
+_SAME_QUANTITY = {"noise": ("eta",), "eta": ("noise",), "weights": ("leader", "leader_gain"),
+                  "max_cycles": ("max_steps",), "max_steps": ("max_cycles",)}
+
+
+def _merge(defaults: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    kw = dict(defaults)
+    for key in overrides:
+        for other in _SAME_QUANTITY.get(key, ()):
+            kw.pop(other, None)
+    kw.update(overrides)
+    return kw
+
+
+def _create(env_id: str, **overrides: Any):
+    """Entry point of every registered id: the id's defaults, then the overrides."""
+    from vicsek_env.env import VicsekParallelEnv
+
+    return VicsekParallelEnv(**_merge(_entry(env_id).kwargs, overrides))
+
+
+def _create_aec(env_id: str, **overrides: Any):
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(_create(env_id, **overrides))
+
+
 def _register_all() -> None:
+    # The defaults stay out of PettingZoo's kwargs: its make() would merge them with the
+    # overrides before we could tell which is which (an override eta must beat a default noise).
     for entry in ENVS.values():
         if entry.id not in pettingzoo.parallel_registry:
-            pettingzoo.register("parallel", entry.id, "vicsek_env.env:parallel_env",
-                                kwargs=dict(entry.kwargs))
+            pettingzoo.register("parallel", entry.id, partial(_create, entry.id))
         if entry.id not in pettingzoo.aec_registry:
-            pettingzoo.register("aec", entry.id, "vicsek_env.env:aec_env",
-                                kwargs=dict(entry.kwargs))
-
-
-_register_all()
+            pettingzoo.register("aec", entry.id, partial(_create_aec, entry.id))
 
 
 def _entry(env_id: str) -> EnvEntry:
@@ -97,18 +121,17 @@ def _entry(env_id: str) -> EnvEntry:
     return ENVS[env_id]
 
 
+_register_all()
+
+
 def make(env_id: str, **overrides: Any):
     """Build the parallel env ``env_id`` with keyword overrides (see the module docstring)."""
-    from vicsek_env.env import VicsekParallelEnv
-
-    return VicsekParallelEnv(**{**_entry(env_id).kwargs, **overrides})
+    return _create(env_id, **overrides)
 
 
 def make_aec(env_id: str, **overrides: Any):
     """The AEC form (``parallel_to_aec``) of ``make(env_id, **overrides)``."""
-    from pettingzoo.utils.conversions import parallel_to_aec
-
-    return parallel_to_aec(make(env_id, **overrides))
+    return _create_aec(env_id, **overrides)
 
 
 def list_envs() -> list[str]:

@@ -1,0 +1,75 @@
+"""The vicsek/<task>-v0 registry: ids, overrides, PettingZoo's make, the `vicsek envs` command."""
+
+from __future__ import annotations
+
+import math
+
+import pettingzoo
+import pytest
+
+import vicsek_env.registry as registry
+from vicsek_env.cli import main
+from vicsek_env.control import TASKS
+from vicsek_env.env import VicsekParallelEnv
+from vicsek_env.noise import GaussianNoise, UniformNoise
+from vicsek_env.params import DefaultWeights, LeaderFollowerWeights, UniformRadius
+
+
+def test_every_id_is_constructible_three_ways():
+    ids = registry.list_envs()
+    assert len(ids) == len(set(ids)) >= 10
+    for env_id in ids:
+        assert env_id.startswith("vicsek/") and env_id.endswith("-v0")
+        for env in (registry.make(env_id), pettingzoo.make("parallel", env_id)):
+            assert isinstance(env, VicsekParallelEnv)
+            env.reset(seed=0)
+        aec = pettingzoo.make("aec", env_id)
+        aec.reset(seed=0)
+        assert aec.unwrapped.config.task in TASKS
+        assert registry.describe(env_id)
+
+
+def test_required_variants_are_present():
+    envs = {i: registry.make(i) for i in registry.list_envs()}
+    assert {e.config.task for e in envs.values()} == set(TASKS)
+    assert {e.params.system for e in envs.values()} == {"I", "II"}
+    assert {e.params.boundary for e in envs.values()} == {"periodic", "open"}
+    assert any(isinstance(e.params.radius, UniformRadius) for e in envs.values())
+    assert any(isinstance(e.params.weights, LeaderFollowerWeights) for e in envs.values())
+    sim = envs["vicsek/sim-v0"].params
+    assert (sim.L, sim.v, sim.radius, sim.noise, sim.periodic) == (5.0, 0.01, 1.0,
+                                                                 UniformNoise(0.6), True)
+    assert envs["vicsek/sim-hetero-v0"].params.radius == UniformRadius(0.0, 2.0)
+    assert envs["vicsek/turn-v0"].config.target_heading == pytest.approx(math.pi / 2)
+
+
+def test_overrides_reach_params_and_config():
+    env = registry.make("vicsek/order-v0", n=7, system="II", K=3, delta=0.1, max_steps=9)
+    assert (env.params.n, env.params.system, env.config.K, env.config.delta,
+            env.config.max_steps) == (7, "II", 3, 0.1, 9)
+    env = pettingzoo.make("parallel", "vicsek/order-leader-v0", n=5, max_cycles=4)
+    assert env.params.weights.leader_of == (-1, 0, 0, 0, 0) and env.config.max_steps == 4
+    env = registry.make("vicsek/sim-v0", eta=0.3)
+    assert env.params.noise == UniformNoise(0.3)
+    g = GaussianNoise(std=0.12, eta=0.4)
+    env = pettingzoo.make("parallel", "vicsek/sim-v0", noise=g)  # beats the id's eta
+    assert env.params.noise == g
+    env = registry.make("vicsek/order-leader-v0", weights=DefaultWeights())  # beats leader
+    assert env.params.weights == DefaultWeights()
+    with pytest.raises(ValueError, match="not an option"):
+        registry.make("vicsek/order-v0", colour="red")
+
+
+def test_unknown_id():
+    with pytest.raises(ValueError, match="not registered"):
+        registry.make("vicsek/fly-v0")
+    with pytest.raises(Exception, match="fly"):
+        pettingzoo.make("parallel", "vicsek/fly-v0")
+
+
+def test_cli_lists_every_id(capsys):
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == len(registry.list_envs())
+    for line, env_id in zip(out, registry.list_envs()):
+        assert line.split()[0] == env_id and registry.describe(env_id) in line
