@@ -146,3 +146,25 @@ def test_bad_options_raise():
         rp.ReproduceOptions(steps=100, burn_in=100).validate()
     with pytest.raises(ValueError, match="eps"):
         rp.ReproduceOptions(eps=0.7).validate()
+
+
+def test_script_arguments_mirror_the_options():
+    import importlib.util
+    from dataclasses import fields
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_paper.py"
+    spec = importlib.util.spec_from_file_location("reproduce_paper", path)
+    mod = importlib.util.module_from_spec(spec)
+    import sys
+
+    sys.modules["reproduce_paper"] = mod  # dataclasses look their module up
+    spec.loader.exec_module(mod)
+    opts = rp.ReproduceOptions()
+    assert {f.name for f in fields(mod.Args)} == {f.name for f in fields(rp.ReproduceOptions)}
+    for f in fields(mod.Args):
+        assert getattr(mod.Args(), f.name) == getattr(opts, f.name), f.name
+    docs = mod._field_docs(mod.Args)
+    assert set(docs) == {f.name for f in fields(mod.Args)}  # a docstring per field
+    args = mod.parse_args(["--full", "--fig4-noise", "std", "--figures", "1", "4"])
+    assert args.full and args.fig4_noise == "std" and args.figures == (1, 4)
