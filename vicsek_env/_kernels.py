@@ -176,6 +176,25 @@ def _cell_order(xs, ys, x0, y0, h, mx, my):
     return order, start
 
 
+@njit(cache=True, inline="always")
+def _neighbour_cell(c, dc, m, periodic, L):
+    """Cell c + dc along one axis and the shift to subtract from that coordinate difference.
+
+    Periodic: a wrapped cell carries a shift of -+L (m >= 3 per axis, so no cell is visited
+    twice). Open plane: there is no cell beyond the grid (returned as -1).
+    """
+    nc = c + dc
+    if nc < 0:
+        if periodic:
+            return nc + m, L
+        return -1, 0.0
+    if nc >= m:
+        if periodic:
+            return nc - m, -L
+        return -1, 0.0
+    return nc, 0.0
+
+
 @njit(cache=True)
 def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                  row0, orig, counts, indptr, idx, off):
@@ -201,20 +220,9 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
             # their periodic shifts; computed once per cell, shared by its agents.
             nseg = 0
             for ddx in range(-1, 2):
-                ncx = cx + ddx
-                # Periodic: a wrapped neighbour cell means a shift of -+L (m >= 3 per axis, so
-                # no cell is visited twice). Open plane: no cell beyond the grid.
-                sx = 0.0
+                ncx, sx = _neighbour_cell(cx, ddx, mx, periodic, L)
                 if ncx < 0:
-                    if not periodic:
-                        continue
-                    ncx += mx
-                    sx = L
-                elif ncx >= mx:
-                    if not periodic:
-                        continue
-                    ncx -= mx
-                    sx = -L
+                    continue
                 base = ncx * my
                 if cy >= 1 and cy + 1 < my:
                     # Cells (ncx, cy-1 .. cy+1) are contiguous in the sorted order.
@@ -225,18 +233,9 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                     nseg += 1
                     continue
                 for ddy in range(-1, 2):
-                    ncy = cy + ddy
-                    sy = 0.0
+                    ncy, sy = _neighbour_cell(cy, ddy, my, periodic, L)
                     if ncy < 0:
-                        if not periodic:
-                            continue
-                        ncy += my
-                        sy = L
-                    elif ncy >= my:
-                        if not periodic:
-                            continue
-                        ncy -= my
-                        sy = -L
+                        continue
                     seg_lo[nseg] = start[base + ncy]
                     seg_hi[nseg] = start[base + ncy + 1]
                     seg_sx[nseg] = sx
