@@ -341,3 +341,19 @@ def test_partial_reset_and_ordered_start():
     assert np.array_equal(sysm.state.positions[[0, 2]], keep)
     assert np.all(np.abs(sysm.state.headings[1]) <= ETA / 2)
     assert sysm.log_prob[1] == 0 and sysm.log_prob[0] < 0
+
+
+def test_observe_with_given_tilde_and_leader_weights():
+    """observe() with thetã from the core (any weights) is the batch's own observation."""
+    from vicsek_env.params import LeaderFollowerWeights
+
+    params = VicsekParams(n=9, L=2.0, weights=LeaderFollowerWeights.single_leader(9, 0))
+    sysm, rng = _system(params, egocentric=True)
+    for _ in range(3):
+        s = sysm.state
+        tilde = aligned_headings(s.headings, s.positions, s.radii, system="I", box=params.box,
+                                 weights=params.weights)
+        assert np.array_equal(tilde, sysm.aligned)
+        obs = C.observe(s, tilde, sysm.neighbors, sysm.config, params, sysm.t)
+        assert np.array_equal(obs, sysm.obs)
+        sysm.step(np.zeros((1, 9, 1)), rng)

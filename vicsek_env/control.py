@@ -472,19 +472,25 @@ def k_nearest(nb: Neighbors, K: int) -> tuple[np.ndarray, np.ndarray]:
     return entry, cnt
 
 
-@njit(cache=True)
-def _local_kernel(indptr, indices, offsets, n, theta, cos_t, sin_t, radii, K, ego,
-                  sums, feat, others):
-    """One pass over the CSR lists of all R = B*n rows.
+_PI_BELOW = float(np.nextafter(PI, 0.0))
 
-    sums (R, 4): sum cos, sum sin, sum theta, |N_i| over N_i in list order (the terms of
-    the core's alignment sums, so thetã from them is the core's up to rounding);
-    feat (R, K, 5): the K nearest others (insertion into a sorted buffer: nearest first, ties
-    by list order), (dx / r_i, dy / r_i, cos, sin, 1), egocentric if ``ego``; others (R,).
+
+@njit(cache=True)
+def _obs_kernel(indptr, indices, offsets, n, theta, cos_t, sin_t, radii, K, ego, mode,
+                tilde, out):
+    """One pass over the CSR neighbour lists of all R = B*n rows, writing obs columns
+    [0, 5 + 5K) of ``out`` (R, obs_dim) float32.
+
+    mode 0: ``tilde`` (R,) is given (thetã from the core, any weights). mode 1 / 2: thetã is
+    computed here from the default-weight sums over N_i (sum cos, sum sin / sum theta, |N_i|:
+    the terms of the core's alignment), System I (atan2, pi mapped to -pi) / System II
+    (mean, kept below pi), and written into ``tilde``. The K nearest others come from an
+    insertion into a sorted buffer (nearest first, ties by list order).
     """
     R = theta.shape[0]
     bd = np.empty(max(K, 1))
     be = np.empty(max(K, 1), np.int64)
+    inv_n = 1.0 / max(n - 1, 1)
     for r in range(R):
         base = (r // n) * n
         i = r - base
@@ -514,15 +520,29 @@ def _local_kernel(indptr, indices, offsets, n, theta, cos_t, sin_t, radii, K, eg
             bd[pos] = d
             be[pos] = e
         deg = indptr[r + 1] - indptr[r]
-        sums[r, 0] = sc
-        sums[r, 1] = ss
-        sums[r, 2] = st
-        sums[r, 3] = deg
-        others[r] = deg - 1
-        inv = 1.0 / radii[r] if radii[r] > 0 else 0.0
+        if mode == 1:
+            a = math.atan2(ss, sc)
+            tilde[r] = -PI if a >= PI else a
+        elif mode == 2:
+            tilde[r] = min(st / deg, _PI_BELOW)
         ci = cos_t[r]
         si = sin_t[r]
-        for k in range(m):
+        ct = math.cos(tilde[r])
+        sn = math.sin(tilde[r])
+        if ego:
+            ct, sn = ct * ci + sn * si, sn * ci - ct * si
+        out[r, 0] = ci
+        out[r, 1] = si
+        out[r, 2] = ct
+        out[r, 3] = sn
+        out[r, 4] = (deg - 1) * inv_n
+        inv = 1.0 / radii[r] if radii[r] > 0 else 0.0
+        for k in range(K):
+            c0 = 5 + 5 * k
+            if k >= m:
+                for q in range(5):
+                    out[r, c0 + q] = 0.0
+                continue
             e = be[k]
             g = base + indices[e]
             dx = offsets[e, 0] * inv
@@ -532,11 +552,11 @@ def _local_kernel(indptr, indices, offsets, n, theta, cos_t, sin_t, radii, K, eg
             if ego:
                 dx, dy = dx * ci + dy * si, dy * ci - dx * si
                 cj, sj = cj * ci + sj * si, sj * ci - cj * si
-            feat[r, k, 0] = min(max(dx, -1.0), 1.0)
-            feat[r, k, 1] = min(max(dy, -1.0), 1.0)
-            feat[r, k, 2] = cj
-            feat[r, k, 3] = sj
-            feat[r, k, 4] = 1.0
+            out[r, c0] = min(max(dx, -1.0), 1.0)
+            out[r, c0 + 1] = min(max(dy, -1.0), 1.0)
+            out[r, c0 + 2] = cj
+            out[r, c0 + 3] = sj
+            out[r, c0 + 4] = 1.0
 
 
 @njit(cache=True)
@@ -560,42 +580,26 @@ def _measures_kernel(theta, cos_t, sin_t, phi, d_theta, max_abs):
         d_theta[b] = max(TWO_PI - gap, 0.0)
 
 
-def _local_pass(state: VicsekState, nb: Neighbors, K: int, ego: bool):
-    """(sums (B*n, 4), feat (B*n, K, 5), others (B*n,), cos, sin) of the state's headings."""
-    theta = np.ascontiguousarray(state.headings, float).reshape(-1)
-    cos_t, sin_t = np.cos(theta), np.sin(theta)
-    R = theta.shape[0]
-    sums = np.empty((R, 4))
-    feat = np.zeros((R, K, 5))
-    others = np.empty(R, np.int64)
-    _local_kernel(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), nb.n, theta,
-                  cos_t, sin_t, np.ascontiguousarray(state.radii, float).reshape(-1), K,
-                  bool(ego), sums, feat, others)
-    return sums, feat, others, cos_t, sin_t
+def _observe_into(state: VicsekState, nb: Neighbors, cfg: ControlConfig, params: VicsekParams,
+                  t, tilde: np.ndarray | None):
+    """(obs (B, n, obs_dim) float32, thetã (B, n), cos theta (B, n), sin theta (B, n)).
 
-
-def _aligned_from_sums(sums: np.ndarray, system: str, B: int, n: int) -> np.ndarray:
-    """thetã from the default-weight sums, the formulas of ``model.aligned_headings``."""
-    if system == "I":
-        return wrap_angle(np.arctan2(sums[:, 1], sums[:, 0])).reshape(B, n)
-    return np.minimum(sums[:, 2] / sums[:, 3], np.nextafter(PI, 0.0)).reshape(B, n)
-
-
-def _assemble(state, tilde, feat, others, cos_t, sin_t, cfg, params, t) -> np.ndarray:
+    tilde None: thetã computed in the pass (default weights only); else used as given."""
     B, n = state.headings.shape
     R = B * n
-    K = cfg.K
+    theta = np.ascontiguousarray(state.headings, float).reshape(R)
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    if tilde is None:
+        mode = 1 if params.system == "I" else 2
+        tl = np.empty(R)
+    else:
+        mode = 0
+        tl = np.ascontiguousarray(tilde, float).reshape(R)
     out = np.empty((R, obs_dim(cfg)), np.float32)
-    out[:, 0] = cos_t
-    out[:, 1] = sin_t
-    tl = tilde.reshape(R)
-    if cfg.egocentric:
-        tl = tl - state.headings.reshape(R)
-    out[:, 2] = np.cos(tl)
-    out[:, 3] = np.sin(tl)
-    out[:, 4] = others / max(n - 1, 1)
-    out[:, 5: 5 + 5 * K] = feat.reshape(R, 5 * K)
-    col = 5 + 5 * K
+    _obs_kernel(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), n, theta, cos_t,
+                sin_t, np.ascontiguousarray(state.radii, float).reshape(R), cfg.K,
+                bool(cfg.egocentric), mode, tl, out)
+    col = 5 + 5 * cfg.K
     if cfg.obs_position:
         p = state.positions.reshape(R, 2) / params.L
         if params.periodic:
@@ -605,7 +609,7 @@ def _assemble(state, tilde, feat, others, cos_t, sin_t, cfg, params, t) -> np.nd
     if cfg.obs_time:
         tt = np.zeros(B) if t is None else np.asarray(t, float)
         out[:, col] = np.clip(np.repeat(tt / cfg.max_steps, n), 0.0, 1.0)
-    return out.reshape(B, n, -1)
+    return out.reshape(B, n, -1), tl.reshape(B, n), cos_t.reshape(B, n), sin_t.reshape(B, n)
 
 
 def observe(
@@ -620,8 +624,7 @@ def observe(
     ``observation_layout``. tilde: thetã (B, n) of ``state``; nb: its neighbour lists;
     t: (B,) step counters (for ``obs_time``). One compiled pass over the lists (no per-agent
     Python loop); ``k_nearest`` is the same selection in plain numpy."""
-    _, feat, others, c, s = _local_pass(state, nb, cfg.K, cfg.egocentric)
-    return _assemble(state, tilde, feat, others, c, s, cfg, params, t)
+    return _observe_into(state, nb, cfg, params, t, tilde)[0]
 
 
 # ---- measures, rewards and targets ---------------------------------------------------------
@@ -815,7 +818,8 @@ class ControlledVicsek:
         self._no_clip = np.zeros((B, n), bool)
         self._delta_fixed = np.full((B, n), self.config.delta)
         self._lp_fixed = log_prob_agents(params.noise, np.zeros((B, n)), self._delta_fixed)
-        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed):
+        self._lp_fixed_sum = self._lp_fixed.sum(axis=1)
+        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed, self._lp_fixed_sum):
             arr.flags.writeable = False
         self.action_low, self.action_high = action_bounds(self.config, params)
         self.state: VicsekState | None = None
@@ -825,20 +829,17 @@ class ControlledVicsek:
         s = self.state
         p, cfg = self.params, self.config
         self.neighbors = nb = neighbor_lists(s.positions, s.radii, p.box, self.method)
-        sums, feat, others, c, sn = _local_pass(s, nb, cfg.K, cfg.egocentric)
-        if isinstance(p.weights, DefaultWeights):
-            self.aligned = _aligned_from_sums(sums, p.system, self.B, self.n)
-        else:
-            self.aligned = aligned_headings(s.headings, s.positions, s.radii, system=p.system,
-                                            box=p.box, weights=p.weights, method=self.method)
-        self._cos = c.reshape(self.B, self.n)
-        self._sin = sn.reshape(self.B, self.n)
+        tilde = None
+        if not isinstance(p.weights, DefaultWeights):
+            tilde = aligned_headings(s.headings, s.positions, s.radii, system=p.system,
+                                     box=p.box, weights=p.weights, method=self.method)
+        self.obs, self.aligned, self._cos, self._sin = _observe_into(s, nb, cfg, p, self.t,
+                                                                     tilde)
         self._phi = np.empty(self.B)
         self._d_theta = np.empty(self.B)
         self._max_abs = np.empty(self.B)
         _measures_kernel(np.ascontiguousarray(s.headings, float), self._cos, self._sin,
                          self._phi, self._d_theta, self._max_abs)
-        self.obs = _assemble(s, self.aligned, feat, others, c, sn, cfg, p, self.t)
 
     def _draw(self, rng: np.random.Generator, k: int) -> VicsekState:
         s = initial_state(self.params, rng, k)
@@ -941,16 +942,22 @@ class ControlledVicsek:
         # Commit only after everything that can raise.
         self.state = new
         self.t = self.t + 1
-        self.clip_counts += clipped
-        lp = lp_agents.sum(axis=1)
+        if clipped is not self._no_clip:
+            self.clip_counts += clipped
+        lp = self._lp_fixed_sum if lp_agents is self._lp_fixed else lp_agents.sum(axis=1)
         self.log_prob = self.log_prob + lp
         self.log_prob_agents = self.log_prob_agents + lp_agents
         self._refresh()
         h = new.headings
         phi = self._phi
-        if cfg.reward_scope == "shared" and cfg.reward_name in ("order", "disorder", "spread"):
-            v = {"order": phi, "disorder": 1.0 - phi,
-                 "spread": np.minimum(self._d_theta / PI, 1.0)}[cfg.reward_name]
+        name = cfg.reward_name
+        if cfg.reward_scope == "shared" and name in ("order", "disorder", "spread"):
+            if name == "order":
+                v = phi
+            elif name == "disorder":
+                v = 1.0 - phi
+            else:
+                v = np.minimum(self._d_theta / PI, 1.0)
             rew = np.repeat(v[:, None], self.n, axis=1)
         else:
             rew = reward(cfg.reward_name, cfg.reward_scope, h, self.neighbors, cfg)

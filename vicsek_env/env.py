@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,10 @@ __all__ = ["VicsekParallelEnv", "ResetNeeded", "parallel_env", "aec_env", "env",
 _PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(VicsekParams))
 _CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(ControlConfig))
 _SHORTHANDS = ("eta", "leader", "leader_gain", "max_cycles")
+
+
+_NDARRAY = {np.ndarray}
+_dtype = operator.attrgetter("dtype")
 
 
 class ResetNeeded(RuntimeError):
@@ -317,9 +322,17 @@ class VicsekParallelEnv(ParallelEnv):
         adim = self.core.action_dim
         shape = (adim,)
         vals = [actions[a] for a in self.agents]
-        # One cheap pass over the n entries; the slow diagnosis runs only on bad input.
-        ok = all(type(x) is np.ndarray and x.shape == shape and x.dtype.kind in "fiu"
-                 for x in vals)
+        # C-level passes over the n entries (all numpy arrays, their dtypes all numeric, the
+        # stack of the right shape); the slow diagnosis runs only on bad input.
+        ok = set(map(type, vals)) == _NDARRAY and all(
+            d.kind in "fiu" for d in set(map(_dtype, vals)))
+        if ok:
+            try:
+                arr = np.array(vals)
+            except ValueError:
+                ok = False
+            else:
+                ok = arr.shape == (len(vals), adim)
         if not ok:
             for a, x in zip(self.agents, vals):
                 arr_x = np.asarray(x)
@@ -328,8 +341,8 @@ class VicsekParallelEnv(ParallelEnv):
                                      "expected float or int")
                 if arr_x.shape != shape:
                     raise ValueError(f"actions[{a!r}] has shape {arr_x.shape}: expected {shape}")
-            vals = [np.asarray(x) for x in vals]  # array-likes (lists, tuples) of the right form
-        arr = np.array(vals)
+            # array-likes (lists, tuples) of the right form
+            arr = np.array([np.asarray(x) for x in vals])
         arr = arr.astype(np.float64, copy=False)
         if not np.isfinite(arr).all():
             i = int(np.argwhere(~np.isfinite(arr))[0][0])
