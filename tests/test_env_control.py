@@ -357,3 +357,22 @@ def test_observe_with_given_tilde_and_leader_weights():
         obs = C.observe(s, tilde, sysm.neighbors, sysm.config, params, sysm.t)
         assert np.array_equal(obs, sysm.obs)
         sysm.step(np.zeros((1, 9, 1)), rng)
+
+
+def test_log_bound_fixed_mode_gaussian_depends_on_u():
+    g = GaussianNoise(std=0.2, eta=0.6)
+    sysm, rng = _system(VicsekParams(n=3, noise=g), delta=0.1)
+    a = np.array([[[0.0], [0.3], [-0.5]]])
+    r = sysm.step(a, rng)
+    u = a[..., 0]
+    want = np.log(g.prob_interval(u - 0.1, u + 0.1)).sum()
+    assert np.isclose(r.log_prob[0], want) and np.isclose(sysm.log_prob[0], want)
+
+
+def test_noise_uncertainty_needs_a_ppf_for_custom_noise():
+    from vicsek_env.noise import CustomNoise
+
+    noise = CustomNoise(lambda rng, shape: rng.uniform(-1, 1, shape),
+                        lambda x: np.clip((x + 1) / 2, 0, 1), eta=1.0)
+    with pytest.raises(ValueError, match="ppf_fn"):
+        C.ControlledVicsek(VicsekParams(n=3, noise=noise), C.ControlConfig(uncertainty="noise"))

@@ -61,7 +61,7 @@ from vicsek_env.model import (
     wrap_angle,
 )
 from vicsek_env.neighbors import Method, Neighbors, neighbor_lists
-from vicsek_env.noise import Noise, UniformNoise, ZeroNoise
+from vicsek_env.noise import CustomNoise, Noise, UniformNoise, ZeroNoise
 from vicsek_env.params import DefaultWeights, VicsekParams
 from vicsek_env.validation import check_int, check_positive_finite
 
@@ -232,6 +232,12 @@ class ControlConfig:
                     f"ControlConfig.{name} = {value!r} is invalid: must be in (0, eta] = "
                     f"(0, {eta!r}]"
                 )
+        if self.uncertainty == "noise" and isinstance(params.noise, CustomNoise) \
+                and params.noise.ppf_fn is None:
+            raise ValueError(
+                "ControlConfig.uncertainty = 'noise' is invalid for this CustomNoise: "
+                "conditioned sampling needs its ppf_fn (the inverse CDF)"
+            )
         alpha = eta if self.alpha is None else float(self.alpha)
         return replace(self, delta=min(delta, eta), delta_min=min(delta_min, eta), alpha=alpha)
 
@@ -931,7 +937,9 @@ class ControlledVicsek:
             else:
                 u, _, clipped = clip_actions(a, cfg, p)
             delta = self._delta_fixed
-            lp_agents = self._lp_fixed
+            # log(delta / eta) whatever u is for uniform noise; other noises depend on u.
+            lp_agents = (self._lp_fixed if isinstance(p.noise, UniformNoise)
+                         else log_prob_agents(p.noise, u, delta))
         else:
             u, delta, clipped = clip_actions(a, cfg, p)
             lp_agents = log_prob_agents(p.noise, u, delta)
