@@ -1,0 +1,202 @@
+"""The centralised single-agent Gymnasium form of the controlled system, and its registration.
+
+One Gymnasium agent controls all n agents of one copy: its action is the vector of all n
+actions, its observation all n local observations (or the global state), its reward the mean
+over agents of the PettingZoo env's rewards. The paper's controllers are of this kind
+(centralised, with the global state); learning in this form does not share parameters
+across agents, so it is practical for small n only (use ``vicsek_env.vec_env`` beyond).
+
+| Item              | Value                                                                  |
+|-------------------|------------------------------------------------------------------------|
+| Action space      | Box((n a,), float32): agent i's action in [i a, (i + 1) a), a = 1 or 2 |
+| Observation       | ``observation="local"``: Box((n obs_dim,), float32), agent i's local   |
+|                   | observation (the PettingZoo table) in [i obs_dim, (i + 1) obs_dim);   |
+|                   | ``observation="state"``: the env's ``state_space``, (5 n,)             |
+| Reward            | mean over agents of the env's per-agent reward (shared: the value)     |
+| terminated        | ``terminate_on_target`` and the task's target set is reached           |
+| truncated         | t == max_steps (the env's own horizon; no TimeLimit wrapper needed)    |
+| info              | phi, d_theta, in_target, is_success (= in_target), clipped (episode    |
+|                   | total over agents), log_path_prob (the Lemma `robust` bound, summed)  |
+
+Random stream: ``reset(seed=s)`` seeds ``self.np_random`` (= ``np.random.default_rng(s)``)
+and the dynamics draw from it exactly as ``VicsekParallelEnv`` draws from its generator, so
+the same seed gives the same trajectory as the PettingZoo env for the same actions.
+
+Registration: importing this module registers ``vicsek_env/<task>-v0`` with
+``gymnasium.register`` for every PettingZoo id ``vicsek/<task>-v0`` of ``vicsek_env.registry``
+(same defaults; keyword arguments of ``gymnasium.make`` override any VicsekParams /
+ControlConfig field or shorthand, and ``observation``). Needs no stable-baselines3:
+
+    import vicsek_env.gym_env
+    env = gymnasium.make("vicsek_env/order-v0", n=10)
+    # or without the import: gymnasium.make("vicsek_env.gym_env:vicsek_env/order-v0")
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from vicsek_env.control import ControlConfig, ControlledVicsek
+from vicsek_env.env import ResetNeeded, VicsekParallelEnv, split_overrides
+from vicsek_env.neighbors import Method
+from vicsek_env.params import VicsekParams
+from vicsek_env.registry import ENVS
+
+__all__ = ["VicsekCentralEnv", "GYM_IDS", "gym_id", "register_envs", "OBSERVATIONS"]
+
+OBSERVATIONS = ("local", "state")
+NAMESPACE = "vicsek_env"
+
+
+class VicsekCentralEnv(gymnasium.Env):
+    """All n agents of one copy as one Gymnasium agent (see the module docstring).
+
+    Arguments: ``env_id`` (a registered ``vicsek/<task>-v0`` id or None), ``params``,
+    ``config``, ``observation`` ("local" or "state"), ``render_mode`` (None, "rgb_array",
+    "human"), ``method``, and keyword overrides as ``VicsekParallelEnv``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        env_id: str | None = None,
+        *,
+        params: VicsekParams | None = None,
+        config: ControlConfig | None = None,
+        observation: str = "local",
+        render_mode: str | None = None,
+        method: Method = "auto",
+        **overrides: Any,
+    ) -> None:
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation = {observation!r} is invalid: must be one of "
+                             f"{OBSERVATIONS}")
+        kwargs: dict[str, Any] = {}
+        if env_id is not None:
+            if env_id not in ENVS:
+                raise ValueError(f"env_id = {env_id!r} is not registered: known ids are "
+                                 f"{list(ENVS)}")
+            kwargs.update(ENVS[env_id].kwargs)
+        kwargs.update(overrides)
+        params, config = split_overrides(params, config, kwargs)
+        # The PettingZoo env gives the spaces, the state space and the renderer.
+        self._pz = VicsekParallelEnv(params, config, render_mode=render_mode, method=method)
+        self.core = ControlledVicsek(params, config, batch=1, method=method)
+        self.params = params
+        self.config = self.core.config
+        self.env_id = env_id
+        self.observation_kind = observation
+        self.render_mode = render_mode
+        n, a = params.n, self.core.action_dim
+        self.n = n
+        self.action_space = spaces.Box(np.tile(self.core.action_low, n).astype(np.float32),
+                                       np.tile(self.core.action_high, n).astype(np.float32),
+                                       dtype=np.float32)
+        if observation == "local":
+            self.observation_space = spaces.Box(np.tile(self.core.obs_low, n),
+                                                np.tile(self.core.obs_high, n),
+                                                dtype=np.float32)
+        else:
+            self.observation_space = self._pz.state_space
+        self._shape = (1, n, a)
+        self._done = True
+
+    def _observation(self) -> np.ndarray:
+        if self.observation_kind == "local":
+            return self.core.obs[0].reshape(-1).copy()
+        return self.core.global_state()[0]
+
+    def _info(self, phi: float, d_theta: float, hit: bool) -> dict[str, Any]:
+        return {"phi": phi, "d_theta": d_theta, "in_target": hit, "is_success": hit,
+                "clipped": int(self.core.clip_counts.sum()),
+                "log_path_prob": float(self.core.log_prob[0])}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        given = (options or {}).get("state")
+        if given is not None:
+            self._pz._rng = self.np_random
+            self.core.set_state(self._pz._as_state(given))
+        else:
+            self.core.reset(self.np_random)
+        self._done = False
+        phi, d_theta = self.core.measures()
+        info = self._info(float(phi[0]), float(d_theta[0]), bool(self.core.in_target()[0]))
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), info
+
+    def step(self, action: np.ndarray):
+        if self._done:
+            raise ResetNeeded("step() called before reset() or after the episode ended: "
+                              "call reset() first")
+        a = np.asarray(action)
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"action has dtype {a.dtype}: expected float or int")
+        if a.size != self.n * self._shape[2] or a.shape not in (
+                self.action_space.shape, self._shape[1:], self._shape):
+            raise ValueError(f"action has shape {a.shape}: expected {self.action_space.shape}")
+        r = self.core.step(a.reshape(self._shape), self.np_random)
+        term, trunc = bool(r.terminated[0]), bool(r.truncated[0])
+        self._done = term or trunc
+        info = self._info(float(r.phi[0]), float(r.d_theta[0]), bool(r.in_target[0]))
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), float(r.rewards[0].mean()), term, trunc, info
+
+    def state(self) -> np.ndarray:
+        """The global state (5 n,) float32, as ``VicsekParallelEnv.state()``."""
+        if self.core.state is None:
+            raise ResetNeeded("state() called before reset(): call reset() first")
+        return self.core.global_state()[0]
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called with render_mode=None: nothing to render")
+            return None
+        if self.core.state is None:
+            raise ResetNeeded("render() called before reset(): call reset() first")
+        pz = self._pz
+        if pz._renderer is None:
+            from vicsek_env.render import Renderer
+
+            pz._renderer = Renderer(self.params, mode=self.render_mode,
+                                    fps=self.metadata["render_fps"])
+        s = self.core.state
+        return pz._renderer.draw(s.positions[0], s.headings[0], s.radii[0],
+                                 t=int(self.core.t[0]))
+
+    def close(self) -> None:
+        self._pz.close()
+
+    def __repr__(self) -> str:
+        return (f"VicsekCentralEnv(env_id={self.env_id!r}, n={self.n}, "
+                f"observation={self.observation_kind!r})")
+
+
+def gym_id(pz_id: str) -> str:
+    """``vicsek/order-v0`` -> ``vicsek_env/order-v0``."""
+    if not pz_id.startswith("vicsek/"):
+        raise ValueError(f"env id {pz_id!r} is invalid: expected 'vicsek/<task>-v0'")
+    return NAMESPACE + "/" + pz_id[len("vicsek/"):]
+
+
+#: Gymnasium id -> the PettingZoo id it wraps.
+GYM_IDS: dict[str, str] = {gym_id(i): i for i in ENVS}
+
+
+def register_envs() -> list[str]:
+    """Register every ``vicsek_env/<task>-v0`` id (idempotent). Returns the ids."""
+    for gid, pid in GYM_IDS.items():
+        if gid not in gymnasium.registry:
+            gymnasium.register(id=gid, entry_point="vicsek_env.gym_env:VicsekCentralEnv",
+                               kwargs={"env_id": pid})
+    return list(GYM_IDS)
+
+
+register_envs()

@@ -1,0 +1,250 @@
+"""The array-native, parameter-sharing stable-baselines3 ``VecEnv`` of the controlled system.
+
+B copies of the n-agent system are B * n *slots* of one SB3 vector env: slot ``b * n + i`` is
+agent i of copy b. Every slot sees its own local observation (the PettingZoo env's
+observation of that agent), acts with its own (u_i[, delta_i]) and gets its own reward, so
+one SB3 policy trained on this env is a policy shared by all agents (parameter sharing).
+A step is one batched call of ``ControlledVicsek(batch=B)``: no per-agent Python loop, the
+observation, reward and done buffers are preallocated and reused.
+
+    venv = VicsekVecEnv("vicsek/order-v0", num_copies=64, n=20)   # 64 * 20 = 1280 slots
+    venv.seed(0); obs = venv.reset()                               # (1280, obs_dim) float32
+    obs, rew, done, infos = venv.step(actions)                     # actions (1280, a)
+
+| SB3 field         | value                                                             |
+|-------------------|-------------------------------------------------------------------|
+| num_envs          | B * n                                                             |
+| observation_space | the PettingZoo env's ``observation_space(agent)`` (Box, float32)  |
+| action_space      | the PettingZoo env's ``action_space(agent)`` (Box (1,) or (2,))   |
+| obs               | (B n, obs_dim) float32, rows copy-major                          |
+| rewards           | (B n,) float32, the env's per-agent reward                        |
+| dones             | (B n,) bool: the copy terminated or was truncated (all n together) |
+
+Episode end and auto-reset (SB3 convention): when copy b ends, its n slots report done, their
+infos hold ``terminal_observation`` (the slot's last observation, a copy) and
+``TimeLimit.truncated`` (True when the copy hit ``max_steps`` without terminating), plus
+``is_success`` (the final state is in the task's target set), ``phi``, ``d_theta`` and
+``log_path_prob`` (the copy's Lemma `robust` bound); then copy b is reset at once and the
+returned obs of its slots are the new episode's first ones. Info dicts of slots that did not
+end are empty. Per-copy figures of the last step (phi, d_theta, in_target, log_prob, ...) are
+in ``last_result`` (a ``control.StepResult``), without building per-slot dicts.
+
+Seeding: one ``np.random.Generator`` drives all copies (one batched draw per step).
+``seed(s)`` makes the next ``reset()`` start it from ``default_rng(s)``; ``reset()``
+without a pending seed continues the stream. With B = 1 the env reproduces
+``VicsekParallelEnv`` draw for draw: same seed, same observations, rewards and auto-resets
+(a PettingZoo ``reset()`` without seed after each episode). With B > 1 copy b's stream is
+interleaved with the others', so it is not the PettingZoo env with some other seed; the
+dynamics of each copy are still exactly the PettingZoo env's (tested with ``set_state`` and
+deterministic uncertainty).
+
+Actions: float arrays (B n, a) or (B n,) when a = 1; NaN or inf raise ValueError (state
+untouched); out-of-range values are clipped and counted (``core.clip_counts``) as in the
+PettingZoo env.
+
+Needs stable-baselines3 (extra ``train``): ``pip install "vicsek-env[train]"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+except ImportError as exc:  # pragma: no cover - exercised only without the extra
+    raise ImportError(
+        "vicsek_env.vec_env needs stable-baselines3: install the `train` extra, "
+        'pip install "vicsek-env[train]"'
+    ) from exc
+
+from vicsek_env.control import ControlConfig, ControlledVicsek, StepResult
+from vicsek_env.env import VicsekParallelEnv, split_overrides
+from vicsek_env.neighbors import Method
+from vicsek_env.params import VicsekParams
+
+__all__ = ["VicsekVecEnv", "make_vec_env"]
+
+
+class VicsekVecEnv(VecEnv):
+    """B copies x n agents as B * n parameter-sharing SB3 slots (see the module docstring).
+
+    Arguments: ``env_id`` (a registered ``vicsek/<task>-v0`` id, or None for the defaults),
+    ``num_copies`` (B >= 1), ``params`` / ``config`` (as ``VicsekParallelEnv``; applied
+    before the overrides), ``seed`` (seeds the first reset), ``method`` (neighbour search),
+    and keyword overrides of any VicsekParams / ControlConfig field or the env shorthands
+    (``eta``, ``leader``, ``leader_gain``, ``max_cycles``). ``render_mode`` "rgb_array"
+    renders copy 0.
+    """
+
+    def __init__(
+        self,
+        env_id: str | None = None,
+        num_copies: int = 1,
+        *,
+        params: VicsekParams | None = None,
+        config: ControlConfig | None = None,
+        seed: int | None = None,
+        method: Method = "auto",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if isinstance(num_copies, bool) or not isinstance(num_copies, (int, np.integer)) \
+                or num_copies < 1:
+            raise ValueError(f"num_copies = {num_copies!r} is invalid: must be an integer >= 1")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode = {render_mode!r} is invalid: must be None or "
+                             "'rgb_array'")
+        kwargs: dict[str, Any] = {}
+        if env_id is not None:
+            from vicsek_env.registry import ENVS
+
+            if env_id not in ENVS:
+                raise ValueError(f"env_id = {env_id!r} is not registered: known ids are "
+                                 f"{list(ENVS)}")
+            kwargs.update(ENVS[env_id].kwargs)
+        kwargs.update(overrides)
+        params, config = split_overrides(params, config, kwargs)
+        self.env_id = env_id
+        self.params = params
+        self.core = ControlledVicsek(params, config, batch=int(num_copies), method=method)
+        self.config = self.core.config
+        self.B, self.n = self.core.B, self.core.n
+        # One PettingZoo env for its spaces (the same objects every agent gets), renderer.
+        self._spec_env = VicsekParallelEnv(params, self.config, method=method,
+                                           render_mode=render_mode)
+        agent = self._spec_env.possible_agents[0]
+        self.render_mode = render_mode
+        super().__init__(self.B * self.n, self._spec_env.observation_space(agent),
+                         self._spec_env.action_space(agent))
+        N, a = self.num_envs, self.core.action_dim
+        self.action_dim = a
+        self._obs = np.zeros((N, self.core.obs_dim), np.float32)
+        self._rew = np.zeros(N, np.float32)
+        self._done = np.zeros(N, bool)
+        self._actions: np.ndarray | None = None
+        self._rng: np.random.Generator | None = None
+        self._next_seed: int | None = seed
+        self._empty = ((),) * N  # dict(()) -> {}: fresh info dicts built in C, see step_wait
+        self.last_result: StepResult | None = None
+
+    # -- SB3 VecEnv API
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed the next ``reset()``; all slots share the one generator, so every slot
+        reports the same seed. ``None``: fresh OS entropy (never the global numpy state)."""
+        if seed is None:
+            seed = int(np.random.SeedSequence().entropy % (2**32))
+        self._next_seed = int(seed)
+        return [self._next_seed] * self.num_envs
+
+    def reset(self) -> np.ndarray:
+        """Reset every copy. Returns obs (B n, obs_dim) float32 (the internal buffer's copy)."""
+        if self._next_seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(self._next_seed)
+            self._next_seed = None
+        self._reset_seeds()
+        obs = self.core.reset(self._rng)
+        self._obs[:] = obs.reshape(self.num_envs, -1)
+        self.last_result = None
+        return self._obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def _check(self, actions: Any) -> np.ndarray:
+        a = np.asarray(actions)
+        N, ad = self.num_envs, self.action_dim
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"actions have dtype {a.dtype}: expected float or int")
+        if a.shape == (N,) and ad == 1:
+            a = a[:, None]
+        if a.shape != (N, ad):
+            raise ValueError(f"actions have shape {a.shape}: expected {(N, ad)}"
+                             + (f" or {(N,)}" if ad == 1 else ""))
+        a = a.astype(np.float64, copy=False)
+        if not np.isfinite(a).all():
+            i = int(np.argwhere(~np.isfinite(a))[0][0])
+            raise ValueError(f"actions[{i}] = {a[i]!r} contains NaN or inf")
+        return a.reshape(self.B, self.n, ad)
+
+    def step_wait(self):
+        if self._rng is None:
+            raise ValueError("step() before reset(): call reset() first")
+        if self._actions is None:
+            raise ValueError("step_wait() without step_async(actions)")
+        a = self._check(self._actions)
+        self._actions = None
+        r = self.core.step(a, self._rng, checked=True)
+        self.last_result = r
+        N = self.num_envs
+        np.copyto(self._obs, r.obs.reshape(N, -1))
+        np.copyto(self._rew, r.rewards.reshape(N))
+        ended = r.terminated | r.truncated  # (B,)
+        np.copyto(self._done, np.repeat(ended, self.n))
+        infos: list[dict] = list(map(dict, self._empty))
+        if ended.any():
+            copies = np.flatnonzero(ended)
+            for b in copies.tolist():
+                trunc = bool(r.truncated[b])
+                common = {"TimeLimit.truncated": trunc, "is_success": bool(r.in_target[b]),
+                          "phi": float(r.phi[b]), "d_theta": float(r.d_theta[b]),
+                          "log_path_prob": float(self.core.log_prob[b])}
+                base = b * self.n
+                term_obs = self._obs[base: base + self.n].copy()
+                for i in range(self.n):  # only at the end of an episode: SB3 needs one dict each
+                    d = infos[base + i]
+                    d.update(common)
+                    d["terminal_observation"] = term_obs[i]
+            which = ended
+            obs = self.core.reset(self._rng, which=which)
+            self._obs[:] = obs.reshape(N, -1)
+        return self._obs.copy(), self._rew.copy(), self._done.copy(), infos
+
+    def close(self) -> None:
+        self._spec_env.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        """Attributes of the one underlying batch (the same value for every slot)."""
+        value = getattr(self, attr_name)
+        return [value] * len(list(self._get_indices(indices)))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+        """Call ``method_name`` once on this batch; the result is repeated for every slot."""
+        out = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [out] * len(list(self._get_indices(indices)))
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False] * len(list(self._get_indices(indices)))
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One image of copy 0 (``render_mode="rgb_array"``), else []."""
+        if self.render_mode != "rgb_array" or self.core.state is None:
+            return []
+        env = self._spec_env
+        if env._renderer is None:
+            from vicsek_env.render import Renderer
+
+            env._renderer = Renderer(self.params, mode="rgb_array",
+                                     fps=env.metadata["render_fps"])
+        s = self.core.state
+        return [env._renderer.draw(s.positions[0], s.headings[0], s.radii[0],
+                                   t=int(self.core.t[0]))]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        images = self.get_images()
+        return images[0] if images else None
+
+    def __repr__(self) -> str:
+        return (f"VicsekVecEnv(env_id={self.env_id!r}, copies={self.B}, n={self.n}, "
+                f"slots={self.num_envs})")
+
+
+def make_vec_env(env_id: str | None = None, num_copies: int = 1, seed: int | None = None,
+                 **overrides: Any) -> VicsekVecEnv:
+    """``VicsekVecEnv(env_id, num_copies, seed=seed, **overrides)``."""
+    return VicsekVecEnv(env_id, num_copies, seed=seed, **overrides)
