@@ -20,6 +20,7 @@ from vicsek_env.params import (
     UniformRadius,
     VicsekParams,
 )
+from vicsek_env.registry import list_envs, make  # registers the vicsek/<task>-v0 ids
 
 __version__ = "0.1.0"
 
@@ -43,4 +44,6 @@ __all__ = [
     "wrap_angle",
     "order_parameter",
     "covering_arc",
+    "make",
+    "list_envs",
 ]
