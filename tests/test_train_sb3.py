@@ -1,0 +1,116 @@
+"""scripts/train_sb3.py end to end on a tiny budget, and the saved model as an agents policy."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")  # the `train` extra; CI installs it
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("train_sb3", ROOT / "scripts" / "train_sb3.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["train_sb3"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(tmp_path, *extra):
+    mod = _script()
+    argv = ["--n", "4", "--num-copies", "2", "--max-steps", "10", "--n-steps", "16",
+            "--batch-size", "32", "--n-epochs", "1", "--total-timesteps", "256",
+            "--eval-every", "128", "--eval-episodes", "2", "--checkpoint-every", "128",
+            "--runs-dir", str(tmp_path), "--progress", "false", *extra]
+    return mod, mod.train(mod.parse_args(mod.Args, argv))
+
+
+def test_args_from_dataclass_with_field_docs():
+    mod = _script()
+    docs = mod.field_docs(mod.Args)
+    assert set(docs) == {f for f in mod.Args.__dataclass_fields__}
+    a = mod.parse_args(mod.Args, ["--eta", "none", "--n", "7", "--progress", "false",
+                                  "--eval-steps", "3"])
+    assert a.eta is None and a.n == 7 and a.progress is False and a.eval_steps == 3
+    with pytest.raises(SystemExit):
+        mod.parse_args(mod.Args, ["--n", "x"])
+
+
+def test_shared_form_end_to_end(tmp_path):
+    import agents
+    import agents.sb3_policy  # noqa: F401  (registers the "sb3" loader)
+    from vicsek_env.control import ControlConfig, ControlledVicsek
+    from vicsek_env.params import VicsekParams
+
+    mod, summary = _run(tmp_path, "--baselines", "zero,lem1", "--env-id", "vicsek/order-II-v0",
+                        "--figure", str(tmp_path / "fig.png"))
+    run = Path(summary["run_dir"])
+    assert run.parent == tmp_path
+    env_, exp, seed, stamp = run.name.split("__")
+    assert (env_, exp, seed) == ("vicsek_order-II-v0", "ppo", "1") and stamp.isdigit()
+    assert list(run.glob("events.out.tfevents.*"))
+    assert (run / "model.zip").exists() and (run / "model.vicsek.json").exists()
+    assert sorted(p.name for p in (run / "checkpoints").glob("*.zip")) == \
+        ["model_128.zip", "model_256.zip"]
+    rows = (run / "eval.csv").read_text().splitlines()
+    assert rows[0].startswith("timesteps,") and len(rows) >= 4  # t = 0, 128, 256, final
+    assert (run / "learning_curve.png").stat().st_size > 1000
+    assert (tmp_path / "fig.png").exists()
+    assert set(summary["baselines"]) == {"zero", "lem1"}
+    assert 0 <= summary["final"]["mean_phi"] <= 1
+    assert json.loads((run / "args.json").read_text())["n"] == 4
+    # The saved model is a policy: through the agents hook, on another n, admissible.
+    pol = agents.load_policy(f"sb3:{run / 'model.zip'}")
+    params = VicsekParams(n=9, system="II")
+    core = ControlledVicsek(params, ControlConfig(action_mode="adaptive"), batch=3)
+    rng = np.random.default_rng(0)
+    core.reset(rng)
+    pol.reset(params, core.state)
+    for t in range(5):
+        u, delta = pol.act(core.state, core.aligned, t)
+        assert u.shape == delta.shape == (3, 9)
+        assert np.all((delta > 0) & (delta < params.eta))
+        assert np.all(np.abs(u) <= params.eta - delta + 1e-12)
+        core.step(np.stack((u, delta), -1), rng)
+    # deterministic: the same observations, the same actions as the model itself
+    obs = pol.observation(core.state, core.aligned, 5)
+    direct, _ = pol.model.predict(obs, deterministic=True)
+    u, _ = pol.act(core.state, core.aligned, 5)
+    np.testing.assert_allclose(u.reshape(-1), np.clip(direct.reshape(-1), -0.375, 0.375),
+                               atol=1e-6)
+
+
+def test_central_form_end_to_end(tmp_path):
+    from agents.sb3_policy import load
+    from vicsek_env.model import initial_state
+    from vicsek_env.params import VicsekParams
+
+    _, summary = _run(tmp_path, "--form", "central", "--env-id", "vicsek/order-v0",
+                      "--baselines", "zero", "--checkpoint-every", "0")
+    pol = load(summary["model"])
+    assert pol.form == "central"
+    params = VicsekParams(n=4)
+    state = initial_state(params, np.random.default_rng(0), 2)
+    pol.reset(params, state)
+    u, delta = pol.act(state, state.headings, 0)
+    assert u.shape == (2, 4)
+    with pytest.raises(ValueError, match="n = 4"):
+        pol.reset(VicsekParams(n=5), initial_state(VicsekParams(n=5),
+                                                   np.random.default_rng(0), 1))
+
+
+def test_load_errors(tmp_path):
+    from agents.sb3_policy import load
+
+    with pytest.raises(ValueError, match="does not exist"):
+        load(tmp_path / "nothing.zip")
+    (tmp_path / "m.zip").write_bytes(b"")
+    with pytest.raises(ValueError, match="sidecar"):
+        load(f"sb3:{tmp_path / 'm.zip'}")
