@@ -1,0 +1,102 @@
+"""Speed of the parameter-sharing VecEnv, and the env's share of a short PPO run.
+
+    python scripts/bench_vecenv.py            # prints the figures (JSON)
+    python scripts/benchmark.py               # includes them (imports ``measure``)
+
+1. ``VicsekVecEnv("vicsek/order-v0", B=64, n=40)`` (2560 slots, K = 8): agent-steps per second
+   of ``step`` (observations, rewards, dones, infos and auto-resets included; fixed random
+   actions), the median of ``repeats`` timings. Target: >= 1e6.
+2. A short PPO run (SB3 defaults but n_steps = 32, batch 1024, 2 epochs; B = 16, n = 40):
+   the fraction of the wall time of ``model.learn`` spent inside the env's ``step_wait`` /
+   ``reset``, measured by a timing wrapper. Target: < 20 %.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def vecenv_rate(B: int = 64, n: int = 40, steps: int = 200, repeats: int = 3,
+                env_id: str = "vicsek/order-v0") -> dict:
+    from vicsek_env.vec_env import VicsekVecEnv
+
+    venv = VicsekVecEnv(env_id, B, n=n, seed=0)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    hi = venv.action_space.high
+    acts = (hi * rng.uniform(-1, 1, (venv.num_envs, venv.action_dim))).astype(np.float32)
+    for _ in range(5):  # compile the kernels
+        venv.step(acts)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            venv.step(acts)
+        times.append(time.perf_counter() - t0)
+    med = statistics.median(times)
+    return {"B": B, "n": n, "K": venv.config.K, "slots": venv.num_envs, "steps": steps,
+            "agent_steps_per_s": venv.num_envs * steps / med,
+            "env_steps_per_s": B * steps / med, "ms_per_step": 1e3 * med / steps}
+
+
+def ppo_env_share(B: int = 16, n: int = 40, timesteps: int = 200_000, seed: int = 0) -> dict:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from vicsek_env.vec_env import VicsekVecEnv
+
+    class Timed(VecEnvWrapper):
+        def __init__(self, venv):
+            super().__init__(venv)
+            self.env_s = 0.0
+
+        def reset(self):
+            t0 = time.perf_counter()
+            out = self.venv.reset()
+            self.env_s += time.perf_counter() - t0
+            return out
+
+        def step_wait(self):
+            t0 = time.perf_counter()
+            out = self.venv.step_wait()
+            self.env_s += time.perf_counter() - t0
+            return out
+
+    torch.set_num_threads(1)
+    venv = Timed(VicsekVecEnv("vicsek/order-v0", B, n=n, max_steps=200, seed=seed))
+    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=1024, n_epochs=2, seed=seed,
+                device="cpu", policy_kwargs={"log_std_init": -1.5})
+    model.learn(2 * venv.num_envs * 32)  # warm-up: kernels, torch
+    venv.env_s = 0.0
+    t0 = time.perf_counter()
+    model.learn(timesteps, reset_num_timesteps=False)
+    wall = time.perf_counter() - t0
+    return {"B": B, "n": n, "timesteps": timesteps, "wall_s": wall, "env_s": venv.env_s,
+            "env_share": venv.env_s / wall, "timesteps_per_s": timesteps / wall,
+            "torch_threads": 1}
+
+
+def measure() -> dict:
+    """Both figures (the ``scripts/benchmark.py`` hook)."""
+    out = {"vecenv": vecenv_rate()}
+    try:
+        out["ppo"] = ppo_env_share()
+    except ImportError as exc:  # pragma: no cover - SB3 is the `train` extra
+        out["ppo"] = {"skipped": str(exc)}
+    out["targets"] = {"agent_steps_per_s": 1e6, "env_share": 0.20}
+    return out
+
+
+if __name__ == "__main__":
+    print(json.dumps(measure(), indent=2))
