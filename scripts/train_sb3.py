@@ -108,6 +108,9 @@ class Args:
     """parent directory of the run directories"""
     figure: str | None = None
     """also write the learning curve PNG here (e.g. docs/figures/order.png)"""
+    vicsek_evaluate: bool = True
+    """at the end, also write the `vicsek evaluate` table (agents.evaluate) of the model and
+    the baselines to vicsek_evaluate.csv"""
     progress: bool = True
     """show a progress bar"""
     device: str = "cpu"
@@ -314,6 +317,28 @@ def evaluate(policies: dict[str, Any], params, config, episodes: int, steps: int
     return out
 
 
+def vicsek_evaluate_table(model_path: Path, baselines: list[str], env_id: str,
+                          overrides: dict[str, Any], episodes: int, seed: int,
+                          path: Path) -> list[dict] | str:
+    """The final table of ``vicsek evaluate`` (``agents.evaluate``: success, steps to target
+    against the lemma's bound, return, log path-probability) for ``sb3:model_path`` and the
+    baselines on ``env_id``, written to ``path``. Its episodes run each lemma for its own
+    time bound, so they complement (not replace) the equal-horizon metrics above."""
+    try:
+        from agents.evaluate import evaluate as vicsek_evaluate
+        from agents.evaluate import summarise, write_csv
+    except ImportError as exc:
+        return f"agents.evaluate not available: {exc}"
+    eps, skipped = vicsek_evaluate([f"sb3:{model_path}", *baselines], [env_id],
+                                   [seed + k for k in range(episodes)], overrides,
+                                   pairing="all", log=lambda *a: None)
+    rows = summarise(eps)
+    for spec, _, reason in skipped:
+        rows.append({"policy": spec, "env_id": env_id, "note": f"skipped: {reason[:200]}"})
+    write_csv(rows, path)
+    return rows
+
+
 def save_model(model, path: Path, args: Args, overrides, params, config) -> Path:
     from agents.sb3_policy import write_sidecar
 
@@ -440,6 +465,10 @@ def train(args: Args) -> dict:
         plot_curve(rows, base, Path(args.figure), title, metric)
     summary = {"run_dir": str(run_dir), "model": str(model_path), "train_s": train_s,
                "timesteps": int(model.num_timesteps), "final": final, "baselines": base}
+    if args.vicsek_evaluate:
+        summary["vicsek_evaluate"] = vicsek_evaluate_table(
+            model_path, names, args.env_id, overrides, args.eval_episodes, eval_seed,
+            run_dir / "vicsek_evaluate.csv")
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     venv.close()
     return summary

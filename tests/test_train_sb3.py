@@ -66,6 +66,10 @@ def test_shared_form_end_to_end(tmp_path):
     assert set(summary["baselines"]) == {"zero", "lem1"}
     assert 0 <= summary["final"]["mean_phi"] <= 1
     assert json.loads((run / "args.json").read_text())["n"] == 4
+    # the `vicsek evaluate` table of the model and the baselines
+    table = (run / "vicsek_evaluate.csv").read_text().splitlines()
+    assert table[0].startswith("policy,env_id,seeds,success")
+    assert [r.split(",")[0] for r in table[1:]] == [f"sb3:{run / 'model.zip'}", "zero", "lem1"]
     # The saved model is a policy: through the agents hook, on another n, admissible.
     pol = agents.load_policy(f"sb3:{run / 'model.zip'}")
     params = VicsekParams(n=9, system="II")
