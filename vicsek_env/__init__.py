@@ -1,6 +1,7 @@
 """vicsek-env: the Vicsek model (Systems I and II of G. Chen, *Small noise may diversify
 collective motion in Vicsek model*) as a simulator, a control problem and a PettingZoo env."""
 
+import vicsek_env.gym_env  # noqa: F401, I001  (registers the Gymnasium vicsek_env/<task>-v0 ids)
 from vicsek_env.metrics import covering_arc, order_parameter
 from vicsek_env.model import (
     VicsekModel,
