@@ -8,8 +8,10 @@
 
 ``make("a+b")`` chains policies (``Sequence``: a for its time bound, then b; keyword arguments
 go to the last one), e.g. ``"order+lem3"`` to start lem3 from any state. ``load_policy(spec)``
-also understands ``"prefix:rest"`` specs through ``POLICY_LOADERS``, the hook for learned
-policies (``register_loader("sb3", fn)`` with ``fn(rest: str, **kwargs) -> Policy``).
+(and ``make``) also understand ``"prefix:rest"`` specs through ``POLICY_LOADERS``, the hook for
+learned policies: ``register_loader("sb3", fn)`` with ``fn(rest: str, **kwargs) -> Policy``;
+an unregistered prefix p is looked up by importing ``agents.<p>_policy`` once (which is how
+``agents.sb3_policy`` registers "sb3:PATH").
 """
 
 from __future__ import annotations
@@ -83,6 +85,8 @@ def make(name: str, **kwargs: Any) -> Policy:
     """A fresh policy by name; "a+b+c" chains them (kwargs to the last)."""
     if not isinstance(name, str) or not name:
         raise ValueError(f"name = {name!r} is invalid: must be one of {available()} or 'a+b'")
+    if ":" in name:
+        return load_policy(name, **kwargs)
     if "+" in name:
         names = name.split("+")
         parts = [make(n) for n in names[:-1]] + [make(names[-1], **kwargs)]
@@ -113,6 +117,15 @@ def load_policy(spec: str, **kwargs: Any) -> Policy:
     """``make(spec)`` for names and chains, a registered loader for "prefix:rest"."""
     if ":" in spec:
         prefix, rest = spec.split(":", 1)
+        if prefix not in POLICY_LOADERS and prefix.isidentifier():
+            # Convention: agents/<prefix>_policy.py registers its loader on import (sb3).
+            import importlib
+
+            try:
+                importlib.import_module(f"agents.{prefix}_policy")
+            except ModuleNotFoundError as e:
+                if e.name != f"agents.{prefix}_policy":
+                    raise
         if prefix not in POLICY_LOADERS:
             raise ValueError(f"policy {spec!r}: no loader for prefix {prefix!r}; registered: "
                              f"{sorted(POLICY_LOADERS)} (agents.register_loader adds one)")

@@ -1,0 +1,110 @@
+"""Evaluate the paper's controllers (and learned policies) on registered env ids: the same as
+``vicsek evaluate``, as a CleanRL-style script (one dataclass of arguments, one run).
+
+    python scripts/evaluate_baselines.py                       # the default run (< 2 min)
+    python scripts/evaluate_baselines.py --policies lem3,zero --envs vicsek/disorder-v0 --seeds 5
+    python scripts/evaluate_baselines.py --policies sb3:runs/<run>/model.zip --envs vicsek/order-II-v0
+    python scripts/evaluate_baselines.py --help                # every argument, with its doc
+
+Writes ``evaluation.csv``, ``episodes.csv``, one ``<policy>.png`` (phi(t), d_theta(t)) per
+policy and ``episode.gif`` into ``--out`` and prints the table and the paths (see
+``agents.evaluate`` for the columns).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:  # `agents` lives in the repository root
+    sys.path.insert(0, str(ROOT))
+
+from agents.evaluate import DEFAULT_ENVS, DEFAULT_POLICIES, UNCERTAINTY_CHOICES  # noqa: E402
+
+
+@dataclass
+class Args:
+    policies: str = ",".join(DEFAULT_POLICIES)
+    """comma-separated policies: agents.make names, chains 'a+b', or 'prefix:PATH' (sb3:PATH)"""
+    envs: str = ",".join(DEFAULT_ENVS)
+    """comma-separated registered env ids (`vicsek envs` lists them)"""
+    seeds: int = 3
+    """episodes per (policy, env) pair, seeds 0..seeds-1"""
+    out: str = "runs/evaluate"
+    """output directory"""
+    overrides: str = "{}"
+    """env overrides as a Python/JSON dict, e.g. '{"n": 20, "eta": 0.4}'"""
+    max_steps: int = 5000
+    """cap on the episode length of a lemma policy (its time bound otherwise)"""
+    uncertainty: str = "uniform"
+    """the env's uncertainty b: uniform, zero, extreme, noise or adversary"""
+    pairing: str = "task"
+    """task: each task policy on the ids of its task, the others on all; all: every pair"""
+    gif: str = "lem3@vicsek/disorder-v0"
+    """POLICY@ENV of the episode saved as episode.gif ('' for none)"""
+    plots: bool = True
+    """write the phi(t) / d_theta(t) PNG of each policy"""
+
+
+def _caster(tp):
+    if tp in (bool, "bool"):
+        return lambda s: str(s).lower() in ("1", "true", "yes", "y")
+    if tp in (int, "int"):
+        return int
+    return str
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """``Args`` from the command line: one ``--field-name`` per field, help = its docstring."""
+    docs = _field_docs()
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(Args):
+        p.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=_caster(f.type),
+                       default=f.default, help=docs.get(f.name, ""))
+    ns = p.parse_args(argv)
+    args = Args(**vars(ns))
+    if args.uncertainty not in UNCERTAINTY_CHOICES:
+        p.error(f"--uncertainty {args.uncertainty!r}: must be one of {UNCERTAINTY_CHOICES}")
+    if args.pairing not in ("task", "all"):
+        p.error(f"--pairing {args.pairing!r}: must be task or all")
+    return args
+
+
+def _field_docs() -> dict[str, str]:
+    """The string literal under each field of ``Args`` (CleanRL's convention)."""
+    import inspect
+
+    tree = ast.parse(inspect.getsource(Args))
+    body = tree.body[0].body
+    out = {}
+    for a, b in zip(body, body[1:]):
+        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and \
+                isinstance(getattr(b, "value", None), ast.Constant):
+            out[a.target.id] = " ".join(str(b.value.value).split())
+    return out
+
+
+def run(args: Args) -> dict:
+    import json
+
+    from agents.evaluate import main
+
+    try:
+        overrides = json.loads(args.overrides) if args.overrides else {}
+    except json.JSONDecodeError:
+        overrides = ast.literal_eval(args.overrides)
+    if not isinstance(overrides, dict):
+        raise ValueError(f"--overrides {args.overrides!r} is invalid: must be a dict")
+    return main([s for s in args.policies.split(",") if s],
+                [s for s in args.envs.split(",") if s], args.seeds, args.out, overrides,
+                args.max_steps, args.uncertainty, args.pairing, args.gif or None, args.plots)
+
+
+if __name__ == "__main__":
+    run(parse_args())

@@ -1,0 +1,112 @@
+"""``vicsek evaluate`` and the env adapter (small envs, a few seconds)."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+import agents
+from agents.evaluate import EnvAdapter, main, run_episode
+from agents.rollout import rollout
+from vicsek_env import registry
+from vicsek_env.cli import main as vicsek_main
+
+
+def test_adapter_follows_the_core_rollout_exactly():
+    """Through the env (adaptive actions, b = 0) lem3 makes the same trajectory as the
+    controlled core rollout from the same initial state."""
+    env = registry.make("vicsek/disorder-v0", n=6, action_mode="adaptive", delta_min=1e-9,
+                        uncertainty="zero", max_steps=400)
+    pol = agents.make("lem3", eps=0.1)
+    ad = EnvAdapter(pol, env)
+    ad.reset(seed=3)
+    s0, _ = ad.state()
+    T = pol.bound(env.params)
+    for t in range(T):
+        ad.step(t)
+    ref = rollout(agents.make("lem3", eps=0.1), env.params, s0, T, "zero")
+    np.testing.assert_allclose(env.core.state.headings, ref.state.headings, atol=1e-12)
+    assert pol.in_target(env.params, env.core.state).all()
+
+
+def test_adapter_needs_adaptive_mode():
+    env = registry.make("vicsek/disorder-v0", n=4)
+    with pytest.raises(ValueError, match="adaptive"):
+        EnvAdapter(agents.make("lem3"), env)
+
+
+@pytest.mark.parametrize("uncertainty", ["uniform", "extreme", "adversary"])
+def test_run_episode_reaches_target_within_bound(uncertainty):
+    r = run_episode("lem3", "vicsek/disorder-v0", 1, {"n": 7}, uncertainty=uncertainty)
+    assert r.bound is not None and r.hit is not None and r.hit <= r.bound
+    assert r.phi.shape == (r.steps + 1,) and r.phi[r.hit] <= 0.1 + 1e-9
+    assert np.isfinite(r.log_p_hit) and r.log_p_hit < 0
+
+
+def test_order_prelude_when_start_is_outside():
+    r = run_episode("lem3", "vicsek/order-open-v0", 0, {"n": 6, "eta": 1.5})
+    assert r.policy == "order+lem3" and "prelude" in r.note
+    assert r.hit is not None and r.hit <= r.bound
+
+
+def test_main_writes_table_plots_gif_and_skips_with_reason(tmp_path):
+    out = main(["lem1", "zero"], ["vicsek/order-II-v0", "vicsek/disorder-v0"], seeds=2,
+               out=str(tmp_path), overrides={"n": 5}, pairing="all",
+               gif="lem1@vicsek/order-II-v0", log=lambda *a: None)
+    names = {p.name for p in out["files"]}
+    assert {"evaluation.csv", "episodes.csv", "lem1.png", "zero.png", "episode.gif"} <= names
+    with open(tmp_path / "evaluation.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["policy"] for r in rows] == ["lem1", "zero", "zero"]
+    lem1 = rows[0]
+    assert float(lem1["success"]) == 1.0 and float(lem1["steps"]) <= float(lem1["bound"])
+    assert {"success", "steps", "bound", "env_target", "return", "log_p"} <= set(rows[0])
+    assert [(s[0], s[1]) for s in out["skipped"]] == [("lem1", "vicsek/disorder-v0")]
+    assert "System II" in out["skipped"][0][2]
+
+
+def test_learned_policy_hook(tmp_path):
+    agents.register_loader("test-zero", lambda rest, **kw: agents.make("zero"))
+    try:
+        out = main(["test-zero:whatever"], ["vicsek/order-II-v0"], seeds=1, out=str(tmp_path),
+                   overrides={"n": 4, "max_steps": 7}, gif=None, plots=False,
+                   log=lambda *a: None)
+    finally:
+        agents.POLICY_LOADERS.pop("test-zero")
+    (row,) = out["rows"]
+    assert row["policy"] == "test-zero:whatever" and row["bound"] == ""
+    assert out["episodes"][0].steps == 7
+
+
+def test_cli(tmp_path, capsys):
+    rc = vicsek_main(["evaluate", "--policy", "order", "--env", "vicsek/order-II-v0",
+                      "--seeds", "1", "--override", "n=5", "--out", str(tmp_path), "--no-gif"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "evaluation.csv" in text and "order" in text
+    assert (tmp_path / "order.png").exists()
+
+
+def test_script_is_the_same_run(tmp_path):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "evaluate_baselines.py"
+    spec = importlib.util.spec_from_file_location("evaluate_baselines", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses and inspect look the module up there
+    try:
+        spec.loader.exec_module(mod)
+        args = mod.parse_args(["--policies", "turn,zero", "--envs", "vicsek/turn-v0", "--seeds",
+                               "2", "--overrides", '{"n": 5, "egocentric": true}', "--out",
+                               str(tmp_path), "--gif", "", "--plots", "false"])
+        assert args.plots is False and args.seeds == 2
+        out = mod.run(args)
+    finally:
+        sys.modules.pop(spec.name, None)
+    assert [r["policy"] for r in out["rows"]] == ["turn", "zero"]
+    assert out["rows"][0]["success"] == 1.0
+    assert (tmp_path / "evaluation.csv").exists() and not (tmp_path / "turn.png").exists()
