@@ -99,8 +99,7 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
             acc[b, i, 1] = sn
             acc[b, i, 2] = st
             acc[b, i, 3] = cnt
-        else:
-            k = indptr[b * n + i] if mode == MODE_FILL else 0
+        elif mode == MODE_COUNT:
             cnt_i = 0
             for j in range(n):
                 dx = xs[j] - xi
@@ -108,15 +107,24 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
                 if periodic:
                     dx = _min_image(dx, L, half)
                     dy = _min_image(dy, L, half)
-                if dx * dx + dy * dy <= r2:
-                    if mode == MODE_FILL:
-                        idx[k] = j
-                        off[k, 0] = dx
-                        off[k, 1] = dy
-                        k += 1
-                    cnt_i += 1
-            if mode == MODE_COUNT:
-                counts[b * n + i] = cnt_i
+                cnt_i += dx * dx + dy * dy <= r2
+            counts[b * n + i] = cnt_i
+        else:
+            # Branch-free fill: write every candidate at k and advance k only for a neighbour.
+            # A rejected candidate lands on the next row's first slot, which that row (visited
+            # next: the dense path goes through rows in order) overwrites; ``idx`` and ``off``
+            # have one slack entry at the end for the very last row.
+            k = indptr[b * n + i]
+            for j in range(n):
+                dx = xs[j] - xi
+                dy = ys[j] - yi
+                if periodic:
+                    dx = _min_image(dx, L, half)
+                    dy = _min_image(dy, L, half)
+                idx[k] = j
+                off[k, 0] = dx
+                off[k, 1] = dy
+                k += dx * dx + dy * dy <= r2
 
 
 # ---- cell list -------------------------------------------------------------------------------

@@ -140,8 +140,9 @@ def neighbor_lists(
                 K.MODE_COUNT, dummy, counts, _EMPTY1, _EMPTY1, _EMPTYOFF)
     indptr = np.zeros(B * n + 1, np.int64)
     np.cumsum(counts, out=indptr[1:])
-    idx = np.empty(indptr[-1], np.int64)
-    off = np.empty((indptr[-1], 2))
+    # One slack entry: the dense fill writes rejected candidates one past a row's end.
+    idx = np.empty(indptr[-1] + 1, np.int64)
+    off = np.empty((indptr[-1] + 1, 2))
     K.visit_all(X, Y, X, X, X, R, L, box is not None, use_cells, _max_cells_per_axis(n),
                 K.MODE_FILL, dummy, counts, indptr, idx, off)
-    return Neighbors(B, n, indptr, idx, off)
+    return Neighbors(B, n, indptr, idx[:-1], off[:-1])
