@@ -137,9 +137,11 @@ def _policy_kwargs(name: str, config) -> dict[str, Any]:
         return {}
     last = name.split("+")[-1]
     try:
-        sig = inspect.signature(make(last).__init__).parameters
+        pol = make(last)
     except ValueError:
         return {}
+    cls = getattr(pol, "open_cls", type(pol))  # the aliases disorder, spread, disconnect
+    sig = inspect.signature(cls.__init__).parameters
     kw: dict[str, Any] = {}
     if "eps" in sig and TASK_OF.get(last) == "disorder":
         kw["eps"] = config.eps

@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import agents
 from agents.disorder import (
@@ -154,3 +156,24 @@ def test_start_outside_S1_raises_unless_composed():
     rng = np.random.default_rng(1)
     r = prove(pol, p, s, rng)
     assert r.ok, r.failures()
+
+
+@settings(max_examples=15, deadline=None)
+@given(n=st.integers(2, 12), system=st.sampled_from(["I", "II"]), eta=st.floats(0.05, 3.0),
+       eps=st.floats(0.01, 0.99), r=st.floats(0.0, 2.0), v=st.floats(0.02, 0.5),
+       seed=st.integers(0, 2**16))
+def test_lem3_property(n, system, eta, eps, r, v, seed):
+    p = params(system, "open", n, eta, r, v, 2.0)
+    assert_proven(agents.make("lem3", eps=eps), p, seed)
+
+
+@pytest.mark.parametrize("name,boundary", [("lem3", "open"), ("lem4", "periodic")])
+def test_leader_follower_weights(name, boundary):
+    """Any weights with f_ii > 0 and f_ij = 0 outside r_i: the proofs only use that thetã_i
+    lies among the headings it averages."""
+    from vicsek_env.params import LeaderFollowerWeights
+
+    for system in ("I", "II"):
+        p = params(system, boundary, 6, 0.5, 0.5, 0.1, 4.0).replace(
+            weights=LeaderFollowerWeights.single_leader(6, leader=2, gain=25.0))
+        assert_proven(agents.make(name, eps=0.1), p, 4)

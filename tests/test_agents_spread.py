@@ -154,3 +154,39 @@ def test_start_outside_S3_raises(name):
         agents.make(name).reset(p, type(s)(s.positions, h, s.radii, 0))
 
 
+
+
+def test_lem4_new_rotation_phase_needs_one_step_more_than_the_paper():
+    """From headings in [b - eta/2, b + eta/2] with b near pi/4, `lem1_1` towards 0 under the
+    worst b (+delta while above) is still above eta/2 after the paper's ceil(pi/(2 eta)) - 1
+    steps and inside S1_eta after ceil(pi/(2 eta)) (the count ``lem4_new_times`` uses)."""
+    from agents.spread import Lem1Rule
+
+    eta = 0.5
+    p = params("I", "periodic", 5, eta, 0.5, 0.1, 4.0)
+    s0 = start_states("S3", p, np.random.default_rng(0), 4)
+    b = PI / 4 - 1e-9
+    s = type(s0)(s0.positions, np.full((4, 5), b + eta / 2), s0.radii, 0)
+    paper, ours = math.ceil(PI / (2 * eta)) - 1, math.ceil(PI / (2 * eta))
+    from agents.rollout import rollout
+
+    run = rollout(Lem1Rule(eta, ours), p, s, ours, "plus")
+    assert (np.abs(run.headings[paper]).max(axis=-1) > eta / 2 + 1e-6).all()
+    assert (np.abs(run.headings[ours]).max(axis=-1) <= eta / 2 + 1e-9).all()
+
+
+def test_system_II_order_phase_needs_lem1_time_across_the_seam():
+    """System II: all headings at -pi + 1e-3 (d_theta = 0, inside S3_pi) are still outside
+    S1_eta after the paper's t1' = ceil(pi/eta) - 1 steps of `lem1_1`: the linear mean does
+    not rotate, so `lem3_new` uses lem1's ceil((2 pi - eta)/eta) for System II."""
+    from agents.order import lem1_bound
+    from agents.rollout import rollout
+
+    eta = 0.5
+    p = params("II", "open", 4, eta, 0.5, 0.1, 2.0)
+    s0 = start_states("S3", p, np.random.default_rng(0), 4)
+    s = type(s0)(s0.positions, np.full((4, 4), -PI + 1e-3), s0.radii, 0)
+    run = rollout(agents.make("lem1"), p, s, lem1_bound(eta, eta), "adversary")
+    assert (np.abs(run.headings[math.ceil(PI / eta) - 1]).max(axis=-1) > eta / 2).all()
+    assert (np.abs(run.headings[-1]).max(axis=-1) <= eta / 2 + 1e-9).all()
+    assert lem3_new_times(eta, 4, 0.5, 0.1, "II")["t1"] == lem1_bound(eta, eta)

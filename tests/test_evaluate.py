@@ -110,3 +110,11 @@ def test_script_is_the_same_run(tmp_path):
     assert [r["policy"] for r in out["rows"]] == ["turn", "zero"]
     assert out["rows"][0]["success"] == 1.0
     assert (tmp_path / "evaluation.csv").exists() and not (tmp_path / "turn.png").exists()
+
+
+def test_task_policies_take_the_env_targets():
+    r = run_episode("disorder", "vicsek/disorder-v0", 0, {"n": 6, "eps": 0.9})
+    env = registry.make("vicsek/disorder-v0", n=6)
+    assert r.bound == agents.make("lem3", eps=0.9).bound(env.params)
+    assert r.bound != agents.make("lem3", eps=0.1).bound(env.params)
+    assert r.hit is not None and r.phi[r.hit] <= 0.9 + 1e-9
