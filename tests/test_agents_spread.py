@@ -190,3 +190,21 @@ def test_system_II_order_phase_needs_lem1_time_across_the_seam():
     assert (np.abs(run.headings[math.ceil(PI / eta) - 1]).max(axis=-1) > eta / 2).all()
     assert (np.abs(run.headings[-1]).max(axis=-1) <= eta / 2 + 1e-9).all()
     assert lem3_new_times(eta, 4, 0.5, 0.1, "II")["t1"] == lem1_bound(eta, eta)
+
+
+def test_lem3_new_bands_may_be_missed_at_t4_but_the_target_holds():
+    """eta = 1: under b = -delta (A1) / +delta (A2) the groups are at +-2.125 at the paper's
+    t4', outside the bands 3pi/4 +- eta/8 of `lem3_new_4`, yet d_theta >= pi there."""
+    from agents.rollout import rollout
+
+    eta = 1.0
+    p = params("II", "open", 5, eta, 0.5, 0.1, 2.0)
+    s = start_states("S3", p, np.random.default_rng(0), 4)
+    pol = agents.make("lem3_new")
+    T = pol.bound(p)
+    run = rollout(pol, p, s, T, "adversary")
+    h = run.headings[T]
+    far = np.abs(np.abs(h) - 3 * PI / 4) > eta / 8 + 1e-9
+    near0 = np.abs(h) <= eta / 8 + 1e-9
+    assert (far & ~near0).any()  # some agent outside every band of `lem3_new_4`
+    assert (covering_arc(h) >= PI - 1e-9).all()
