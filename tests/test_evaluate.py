@@ -118,3 +118,38 @@ def test_task_policies_take_the_env_targets():
     assert r.bound == agents.make("lem3", eps=0.9).bound(env.params)
     assert r.bound != agents.make("lem3", eps=0.1).bound(env.params)
     assert r.hit is not None and r.phi[r.hit] <= 0.9 + 1e-9
+
+
+def test_adapter_without_core_uses_the_state_vector():
+    """An env exposing only the PettingZoo API (state(), no batch core): the adapter rebuilds
+    the state from the float32 state vector and recomputes thetã; lem3 still succeeds."""
+    real = registry.make("vicsek/disorder-v0", n=6, action_mode="adaptive", delta_min=1e-9,
+                         max_steps=400)
+
+    class Proxy:
+        def __init__(self, env):
+            self._env = env
+            self.params, self.config = env.params, env.config
+
+        @property
+        def agents(self):
+            return self._env.agents
+
+        def state(self):
+            return self._env.state()
+
+        def reset(self, seed=None, options=None):
+            return self._env.reset(seed=seed, options=options)
+
+        def step(self, actions):
+            return self._env.step(actions)
+
+    env = Proxy(real)
+    pol = agents.make("lem3", eps=0.1)
+    ad = EnvAdapter(pol, env)
+    ad.reset(seed=2)
+    st, al = ad.state()
+    assert st.headings.shape == (1, 6) and al.shape == (1, 6)
+    for t in range(pol.bound(real.params)):
+        ad.step(t)
+    assert pol.in_target(real.params, real.core.state).all()
