@@ -13,16 +13,17 @@ policy and ``episode.gif`` into ``--out`` and prints the table and the paths (se
 
 from __future__ import annotations
 
-import argparse
 import ast
-import dataclasses
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # `agents` lives in the repository root
-    sys.path.insert(0, str(ROOT))
+for _p in (ROOT, ROOT / "scripts"):  # `agents` lives in the repository root
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+import dataclass_args  # noqa: E402
 
 from agents.evaluate import DEFAULT_ENVS, DEFAULT_POLICIES, UNCERTAINTY_CHOICES  # noqa: E402
 
@@ -51,43 +52,11 @@ class Args:
     """write the phi(t) / d_theta(t) PNG of each policy"""
 
 
-def _caster(tp):
-    if tp in (bool, "bool"):
-        return lambda s: str(s).lower() in ("1", "true", "yes", "y")
-    if tp in (int, "int"):
-        return int
-    return str
-
-
 def parse_args(argv: list[str] | None = None) -> Args:
     """``Args`` from the command line: one ``--field-name`` per field, help = its docstring."""
-    docs = _field_docs()
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for f in dataclasses.fields(Args):
-        p.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=_caster(f.type),
-                       default=f.default, help=docs.get(f.name, ""))
-    ns = p.parse_args(argv)
-    args = Args(**vars(ns))
-    if args.uncertainty not in UNCERTAINTY_CHOICES:
-        p.error(f"--uncertainty {args.uncertainty!r}: must be one of {UNCERTAINTY_CHOICES}")
-    if args.pairing not in ("task", "all"):
-        p.error(f"--pairing {args.pairing!r}: must be task or all")
-    return args
-
-
-def _field_docs() -> dict[str, str]:
-    """The string literal under each field of ``Args`` (CleanRL's convention)."""
-    import inspect
-
-    tree = ast.parse(inspect.getsource(Args))
-    body = tree.body[0].body
-    out = {}
-    for a, b in zip(body, body[1:]):
-        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and \
-                isinstance(getattr(b, "value", None), ast.Constant):
-            out[a.target.id] = " ".join(str(b.value.value).split())
-    return out
+    return dataclass_args.parse_args(
+        Args, argv, __doc__.split("\n\n")[0],
+        choices={"uncertainty": list(UNCERTAINTY_CHOICES), "pairing": ["task", "all"]})
 
 
 def run(args: Args) -> dict:

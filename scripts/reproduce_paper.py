@@ -10,14 +10,16 @@ line (``--full``, ``--fig4-noise std``, ...). It calls the same code as ``vicsek
 
 from __future__ import annotations
 
-import argparse
-import ast
-import inspect
 import math
 import sys
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import dataclass, fields
+from pathlib import Path
 
-from vicsek_env.reproduce import ReproduceOptions, main_options
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import dataclass_args  # noqa: E402
+
+from vicsek_env.reproduce import ReproduceOptions, main_options  # noqa: E402
 
 
 @dataclass
@@ -64,42 +66,12 @@ class Args:
     """print nothing"""
 
 
-def _field_docs(cls) -> dict[str, str]:
-    """The docstring under each field of a dataclass, read from its source."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body
-    docs = {}
-    for a, b in zip(body, body[1:]):
-        if (isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr)
-                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str)):
-            docs[a.target.id] = b.value.value.strip()
-    return docs
+_field_docs = dataclass_args.field_docs
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    docs = _field_docs(Args)
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    for f in fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        default = f.default if f.default is not MISSING else None
-        help_ = f"{docs.get(f.name, '')} (default: {default})".replace("%", "%%")
-        if f.type in ("bool", bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
-                           help=help_)
-        elif f.name in ("figures", "excursion_thresholds"):
-            p.add_argument(flag, nargs="+", type=int if f.name == "figures" else float,
-                           default=list(default), help=help_)
-        elif f.name == "fig4_noise":
-            p.add_argument(flag, choices=["variance", "std"], default=default, help=help_)
-        else:
-            typ = {"int": int, "float": float, "str": str}.get(
-                str(f.type).replace(" | None", ""), str)
-            p.add_argument(flag, type=typ, default=default, help=help_)
-    ns = p.parse_args(argv)
-    args = Args(**vars(ns))
-    args.figures = tuple(args.figures)
-    args.excursion_thresholds = tuple(args.excursion_thresholds)
-    return args
+    return dataclass_args.parse_args(Args, argv, __doc__.split("\n\n")[0],
+                                     choices={"fig4_noise": ["variance", "std"]})
 
 
 def main(argv: list[str] | None = None) -> int:

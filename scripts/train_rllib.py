@@ -37,7 +37,12 @@ for p in (ROOT, ROOT / "scripts"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
-from train_sb3 import evaluate, make_baseline, parse_args  # noqa: E402  (shared helpers)
+from train_sb3 import (  # noqa: E402  (shared helpers)
+    env_overrides,
+    evaluate,
+    make_baseline,
+    parse_args,
+)
 
 POLICY_ID = "shared"
 
@@ -88,17 +93,6 @@ class Args:
     """comma-separated baselines of the final evaluation (agents.make names)"""
     runs_dir: str = "runs"
     """parent directory of the run directories"""
-
-
-def env_overrides(args: Args) -> dict[str, Any]:
-    kw: dict[str, Any] = {"n": args.n, "max_steps": args.max_steps}
-    if args.eta is not None:
-        kw["eta"] = args.eta
-    extra = json.loads(args.overrides)
-    if not isinstance(extra, dict):
-        raise ValueError(f"--overrides = {args.overrides!r} is invalid: must be a JSON object")
-    kw.update(extra)
-    return kw
 
 
 def _ray():

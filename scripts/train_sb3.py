@@ -27,8 +27,6 @@ delta_i], each policy choosing its own delta_i (the learned one: the training de
 
 from __future__ import annotations
 
-import argparse
-import ast
 import csv
 import dataclasses
 import inspect
@@ -43,8 +41,12 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # `agents` lives in the repository root
-    sys.path.insert(0, str(ROOT))
+for _p in (ROOT, ROOT / "scripts"):  # `agents` lives in the repository root
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+import dataclass_args  # noqa: E402
+from dataclass_args import field_docs  # noqa: E402, F401  (re-exported for the scripts' users)
 
 
 @dataclass
@@ -119,49 +121,9 @@ class Args:
 
 # ---- arguments: argparse from the dataclass and its field docstrings ---------------------
 
-def field_docs(cls: type) -> dict[str, str]:
-    """The string literal after each field of a dataclass (its docstring), by name."""
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body
-    docs: dict[str, str] = {}
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) \
-                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
-
-
-def _parse_bool(s: str) -> bool:
-    if s.lower() in ("1", "true", "yes", "on"):
-        return True
-    if s.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"{s!r} is not a bool (true/false)")
-
-
-def _caster(annotation: str):
-    optional = "None" in annotation
-    base = annotation.replace("| None", "").replace("None |", "").strip()
-    kind = {"int": int, "float": float, "str": str, "bool": _parse_bool}[base]
-
-    def cast(s: str):
-        if optional and s.lower() == "none":
-            return None
-        return kind(s)
-    return cast
-
-
 def parse_args(cls: type = Args, argv: list[str] | None = None):
     """Parse ``--field-name value`` options for every field of the dataclass ``cls``."""
-    docs = field_docs(cls)
-    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for f in dataclasses.fields(cls):
-        ann = f.type if isinstance(f.type, str) else f.type.__name__
-        p.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=_caster(ann),
-                       default=f.default, help=docs.get(f.name, ""),
-                       **({"nargs": "?", "const": True} if ann == "bool" else {}))
-    return cls(**vars(p.parse_args(argv)))
+    return dataclass_args.parse_args(cls, argv, (__doc__ or "").split("\n\n")[0])
 
 
 # ---- env and policy pieces -----------------------------------------------------------------
