@@ -73,3 +73,19 @@ def test_cli_lists_every_id(capsys):
     assert len(out) == len(registry.list_envs())
     for line, env_id in zip(out, registry.list_envs()):
         assert line.split()[0] == env_id and registry.describe(env_id) in line
+
+
+def test_every_env_form_merges_overrides_like_make():
+    """An override of a quantity the id sets under another name (noise vs the id's eta) wins
+    in the PettingZoo, Gymnasium and VecEnv forms alike."""
+    from vicsek_env import GaussianNoise
+    from vicsek_env.gym_env import VicsekCentralEnv
+    from vicsek_env.registry import make, resolve
+    from vicsek_env.vec_env import VicsekVecEnv
+
+    noise = GaussianNoise(std=0.3)
+    params, config = resolve("vicsek/order-v0", n=5, noise=noise, max_cycles=17)
+    assert params.noise == noise and params.n == 5 and config.max_steps == 17
+    assert make("vicsek/order-v0", n=5, noise=noise).params.noise == noise
+    assert VicsekCentralEnv("vicsek/order-v0", n=5, noise=noise).params.noise == noise
+    assert VicsekVecEnv("vicsek/order-v0", 2, n=5, noise=noise).params.noise == noise

@@ -41,10 +41,10 @@ import numpy as np
 from gymnasium import spaces
 
 from vicsek_env.control import ControlConfig, ControlledVicsek
-from vicsek_env.env import ResetNeeded, VicsekParallelEnv, split_overrides
+from vicsek_env.env import ResetNeeded, VicsekParallelEnv
 from vicsek_env.neighbors import Method
 from vicsek_env.params import VicsekParams
-from vicsek_env.registry import ENVS
+from vicsek_env.registry import ENVS, resolve
 
 __all__ = ["VicsekCentralEnv", "GYM_IDS", "gym_id", "register_envs", "OBSERVATIONS"]
 
@@ -76,14 +76,7 @@ class VicsekCentralEnv(gymnasium.Env):
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation = {observation!r} is invalid: must be one of "
                              f"{OBSERVATIONS}")
-        kwargs: dict[str, Any] = {}
-        if env_id is not None:
-            if env_id not in ENVS:
-                raise ValueError(f"env_id = {env_id!r} is not registered: known ids are "
-                                 f"{list(ENVS)}")
-            kwargs.update(ENVS[env_id].kwargs)
-        kwargs.update(overrides)
-        params, config = split_overrides(params, config, kwargs)
+        params, config = resolve(env_id, params, config, **overrides)
         # The PettingZoo env gives the spaces, the state space and the renderer.
         self._pz = VicsekParallelEnv(params, config, render_mode=render_mode, method=method)
         self.core = ControlledVicsek(params, config, batch=1, method=method)

@@ -124,6 +124,16 @@ def _entry(env_id: str) -> EnvEntry:
 _register_all()
 
 
+def resolve(env_id: str | None, params=None, config=None, **overrides: Any):
+    """(VicsekParams, ControlConfig) of ``env_id`` (its defaults, then ``overrides``, merged as
+    ``make`` merges them), or of ``params``/``config`` and the overrides when ``env_id`` is
+    None. The other env forms (Gymnasium, SB3 VecEnv) build from this."""
+    from vicsek_env.env import split_overrides
+
+    kwargs = _merge(_entry(env_id).kwargs, overrides) if env_id is not None else overrides
+    return split_overrides(params, config, kwargs)
+
+
 def make(env_id: str, **overrides: Any):
     """Build the parallel env ``env_id`` with keyword overrides (see the module docstring)."""
     return _create(env_id, **overrides)

@@ -61,7 +61,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
     ) from exc
 
 from vicsek_env.control import ControlConfig, ControlledVicsek, StepResult
-from vicsek_env.env import VicsekParallelEnv, split_overrides
+from vicsek_env.env import VicsekParallelEnv
 from vicsek_env.neighbors import Method
 from vicsek_env.params import VicsekParams
 
@@ -97,16 +97,9 @@ class VicsekVecEnv(VecEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r} is invalid: must be None or "
                              "'rgb_array'")
-        kwargs: dict[str, Any] = {}
-        if env_id is not None:
-            from vicsek_env.registry import ENVS
+        from vicsek_env.registry import resolve
 
-            if env_id not in ENVS:
-                raise ValueError(f"env_id = {env_id!r} is not registered: known ids are "
-                                 f"{list(ENVS)}")
-            kwargs.update(ENVS[env_id].kwargs)
-        kwargs.update(overrides)
-        params, config = split_overrides(params, config, kwargs)
+        params, config = resolve(env_id, params, config, **overrides)
         self.env_id = env_id
         self.params = params
         self.core = ControlledVicsek(params, config, batch=int(num_copies), method=method)
