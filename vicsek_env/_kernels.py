@@ -217,8 +217,13 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
     occ = 1
     for c in range(mx * my):
         occ = max(occ, start[c + 1] - start[c])
-    loc = np.empty((occ, 4))
-    r2s = np.empty(occ)
+    bx = np.empty(occ)
+    by = np.empty(occ)
+    br2 = np.empty(occ)
+    a0 = np.zeros(occ)
+    a1 = np.zeros(occ)
+    a2 = np.zeros(occ)
+    a3 = np.zeros(occ)
     for cx in range(mx):
         for cy in range(my):
             c0 = cx * my + cy
@@ -252,39 +257,59 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
             p0 = start[c0]
             p1 = start[c0 + 1]
             if mode == MODE_SUM_I or mode == MODE_SUM_II or mode == MODE_SUM:
-                # Candidates outer, the cell's own agents inner: each candidate is loaded once
-                # and the agents' sums form independent chains (no add-latency stall). Every
-                # agent still sums its candidates in the same order as a per-agent loop.
-                for p in range(p0, p1):
-                    loc[p - p0, 0] = 0.0
-                    loc[p - p0, 1] = 0.0
-                    loc[p - p0, 2] = 0.0
-                    loc[p - p0, 3] = 0.0
-                    r2s[p - p0] = rs[p] * rs[p]
+                # Candidates outer, the cell's own agents inner, in small contiguous buffers:
+                # each candidate is loaded once, the agents' sums are independent chains and
+                # the inner loop vectorises. Every agent still sums its candidates in the same
+                # order as a per-agent loop would.
+                m = p1 - p0
+                for k in range(m):
+                    bx[k] = xs[p0 + k]
+                    by[k] = ys[p0 + k]
+                    br2[k] = rs[p0 + k] * rs[p0 + k]
+                    a0[k] = 0.0
+                    a1[k] = 0.0
+                    a2[k] = 0.0
+                    a3[k] = 0.0
                 for g in range(nseg):
                     sx = seg_sx[g]
                     sy = seg_sy[g]
                     for q in range(seg_lo[g], seg_hi[g]):
                         xq = xs[q]
                         yq = ys[q]
-                        cq = cs[q]
-                        sq = ss[q]
-                        tq = ts[q]
-                        for p in range(p0, p1):
-                            dx = (xq - xs[p]) - sx
-                            dy = (yq - ys[p]) - sy
-                            w = (dx * dx + dy * dy <= r2s[p - p0]) * 1.0
-                            if mode != MODE_SUM_II:
-                                loc[p - p0, 0] += w * cq
-                                loc[p - p0, 1] += w * sq
-                            if mode != MODE_SUM_I:
-                                loc[p - p0, 2] += w * tq
-                                loc[p - p0, 3] += w
-                for p in range(p0, p1):
-                    out[p, 0] = loc[p - p0, 0]
-                    out[p, 1] = loc[p - p0, 1]
-                    out[p, 2] = loc[p - p0, 2]
-                    out[p, 3] = loc[p - p0, 3]
+                        if mode == MODE_SUM_I:
+                            cq = cs[q]
+                            sq = ss[q]
+                            for k in range(m):
+                                dx = (xq - bx[k]) - sx
+                                dy = (yq - by[k]) - sy
+                                w = (dx * dx + dy * dy <= br2[k]) * 1.0
+                                a0[k] += w * cq
+                                a1[k] += w * sq
+                        elif mode == MODE_SUM_II:
+                            tq = ts[q]
+                            for k in range(m):
+                                dx = (xq - bx[k]) - sx
+                                dy = (yq - by[k]) - sy
+                                w = (dx * dx + dy * dy <= br2[k]) * 1.0
+                                a2[k] += w * tq
+                                a3[k] += w
+                        else:
+                            cq = cs[q]
+                            sq = ss[q]
+                            tq = ts[q]
+                            for k in range(m):
+                                dx = (xq - bx[k]) - sx
+                                dy = (yq - by[k]) - sy
+                                w = (dx * dx + dy * dy <= br2[k]) * 1.0
+                                a0[k] += w * cq
+                                a1[k] += w * sq
+                                a2[k] += w * tq
+                                a3[k] += w
+                for k in range(m):
+                    out[p0 + k, 0] = a0[k]
+                    out[p0 + k, 1] = a1[k]
+                    out[p0 + k, 2] = a2[k]
+                    out[p0 + k, 3] = a3[k]
                 continue
             for p in range(p0, p1):
                 xi = xs[p]
