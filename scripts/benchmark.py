@@ -48,9 +48,9 @@ def _median_rate(fn, work: float, repeats: int) -> float:
 
 
 def _steps_for(n: int, B: int, budget: float = 3e6) -> int:
-    # At least 20 steps: the first step of a run sorts agents from their random initial
-    # order, and a long run amortises that.
-    return max(20, int(budget / (n * B)))
+    # At least 50 steps: the first step of a run sorts agents from their random initial
+    # order (a cache-missing pass at large n), which a long run amortises.
+    return max(50, int(budget / (n * B)))
 
 
 def core_case(n: int, B: int, repeats: int) -> dict:

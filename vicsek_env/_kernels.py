@@ -204,26 +204,164 @@ def _neighbour_cell(c, dc, m, periodic, L):
 
 
 @njit(cache=True)
-def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
-                 row0, orig, counts, indptr, idx, off):
-    """The cell-list loop over agents stored in cell order (xs, ys, ... sorted, (n,)).
+def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
+    """Neighbour sums over agents in cell order, each unordered pair visited once.
 
-    Sums go to out[p] (p = sorted position); counts and CSR rows to row0 + orig[p].
+    A pair's squared distance is computed once and tested against both radii (r_p and r_q
+    may differ: the relation is directed), so the work is half the full stencil's. Pairs:
+    within a cell, and with the forward half of the 3 x 3 stencil, (cx+1, cy-1..cy+1) and
+    (cx, cy+1); with m >= 3 cells per periodic axis no cell pair is visited twice. The
+    reverse displacement is the exact negative (IEEE subtraction is antisymmetric), so both
+    agents see the distance the dense path computes. The cell's own agents sit in small
+    contiguous buffers (``b*``, sums ``a*``), a candidate's sums in registers: no aliasing.
     """
-    seg_lo = np.empty(9, np.int64)
-    seg_hi = np.empty(9, np.int64)
-    seg_sx = np.empty(9)
-    seg_sy = np.empty(9)
+    n = xs.shape[0]
+    for p in range(n):
+        out[p, 0] = 0.0
+        out[p, 1] = 0.0
+        out[p, 2] = 0.0
+        out[p, 3] = 0.0
     occ = 1
     for c in range(mx * my):
         occ = max(occ, start[c + 1] - start[c])
     bx = np.empty(occ)
     by = np.empty(occ)
     br2 = np.empty(occ)
-    a0 = np.zeros(occ)
-    a1 = np.zeros(occ)
-    a2 = np.zeros(occ)
-    a3 = np.zeros(occ)
+    bc = np.empty(occ)
+    bs = np.empty(occ)
+    bt = np.empty(occ)
+    a0 = np.empty(occ)
+    a1 = np.empty(occ)
+    a2 = np.empty(occ)
+    a3 = np.empty(occ)
+    seg_lo = np.empty(4, np.int64)
+    seg_hi = np.empty(4, np.int64)
+    seg_sx = np.empty(4)
+    seg_sy = np.empty(4)
+    sum_i = mode != MODE_SUM_II
+    sum_ii = mode != MODE_SUM_I
+    for cx in range(mx):
+        for cy in range(my):
+            c0 = cx * my + cy
+            p0 = start[c0]
+            m = start[c0 + 1] - p0
+            if m == 0:
+                continue
+            for k in range(m):
+                p = p0 + k
+                bx[k] = xs[p]
+                by[k] = ys[p]
+                br2[k] = rs[p] * rs[p]
+                bc[k] = cs[p]
+                bs[k] = ss[p]
+                bt[k] = ts[p]
+                # Sums so far (from cells visited before) plus the agent itself.
+                a0[k] = out[p, 0] + cs[p]
+                a1[k] = out[p, 1] + ss[p]
+                a2[k] = out[p, 2] + ts[p]
+                a3[k] = out[p, 3] + 1.0
+            # Pairs within the cell (no shift).
+            for k in range(m):
+                for j in range(k + 1, m):
+                    dx = bx[j] - bx[k]
+                    dy = by[j] - by[k]
+                    d2 = dx * dx + dy * dy
+                    wk = (d2 <= br2[k]) * 1.0
+                    wj = (d2 <= br2[j]) * 1.0
+                    if sum_i:
+                        a0[k] += wk * bc[j]
+                        a1[k] += wk * bs[j]
+                        a0[j] += wj * bc[k]
+                        a1[j] += wj * bs[k]
+                    if sum_ii:
+                        a2[k] += wk * bt[j]
+                        a3[k] += wk
+                        a2[j] += wj * bt[k]
+                        a3[j] += wj
+            # The forward half of the stencil as at most 4 contiguous segments.
+            nseg = 0
+            ncx, sx = _neighbour_cell(cx, 1, mx, periodic, L)
+            if ncx >= 0:
+                base = ncx * my
+                if cy >= 1 and cy + 1 < my:
+                    seg_lo[0] = start[base + cy - 1]
+                    seg_hi[0] = start[base + cy + 2]
+                    seg_sx[0] = sx
+                    seg_sy[0] = 0.0
+                    nseg = 1
+                else:
+                    for ddy in range(-1, 2):
+                        ncy, sy = _neighbour_cell(cy, ddy, my, periodic, L)
+                        if ncy < 0:
+                            continue
+                        seg_lo[nseg] = start[base + ncy]
+                        seg_hi[nseg] = start[base + ncy + 1]
+                        seg_sx[nseg] = sx
+                        seg_sy[nseg] = sy
+                        nseg += 1
+            ncy, sy = _neighbour_cell(cy, 1, my, periodic, L)
+            if ncy >= 0:
+                seg_lo[nseg] = start[cx * my + ncy]
+                seg_hi[nseg] = start[cx * my + ncy + 1]
+                seg_sx[nseg] = 0.0
+                seg_sy[nseg] = sy
+                nseg += 1
+            for g in range(nseg):
+                sx = seg_sx[g]
+                sy = seg_sy[g]
+                for q in range(seg_lo[g], seg_hi[g]):
+                    xq = xs[q]
+                    yq = ys[q]
+                    r2q = rs[q] * rs[q]
+                    cq = cs[q]
+                    sq = ss[q]
+                    tq = ts[q]
+                    qc = 0.0
+                    qs = 0.0
+                    qt = 0.0
+                    qn = 0.0
+                    for k in range(m):
+                        dx = (xq - bx[k]) - sx
+                        dy = (yq - by[k]) - sy
+                        d2 = dx * dx + dy * dy
+                        wk = (d2 <= br2[k]) * 1.0  # the cell's agent hears q
+                        wq = (d2 <= r2q) * 1.0  # q hears the cell's agent
+                        if sum_i:
+                            a0[k] += wk * cq
+                            a1[k] += wk * sq
+                            qc += wq * bc[k]
+                            qs += wq * bs[k]
+                        if sum_ii:
+                            a2[k] += wk * tq
+                            a3[k] += wk
+                            qt += wq * bt[k]
+                            qn += wq
+                    out[q, 0] += qc
+                    out[q, 1] += qs
+                    out[q, 2] += qt
+                    out[q, 3] += qn
+            for k in range(m):
+                out[p0 + k, 0] = a0[k]
+                out[p0 + k, 1] = a1[k]
+                out[p0 + k, 2] = a2[k]
+                out[p0 + k, 3] = a3[k]
+
+
+@njit(cache=True)
+def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
+                 row0, orig, counts, indptr, idx, off):
+    """The cell-list loop over agents stored in cell order (xs, ys, ... sorted, (n,)).
+
+    Sums go to out[p] (p = sorted position; see ``_sums_half_shell``); counts and CSR rows,
+    from the full 3 x 3 stencil, to row0 + orig[p].
+    """
+    if mode == MODE_SUM_I or mode == MODE_SUM_II or mode == MODE_SUM:
+        _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out)
+        return
+    seg_lo = np.empty(9, np.int64)
+    seg_hi = np.empty(9, np.int64)
+    seg_sx = np.empty(9)
+    seg_sy = np.empty(9)
     for cx in range(mx):
         for cy in range(my):
             c0 = cx * my + cy
@@ -256,61 +394,6 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                     nseg += 1
             p0 = start[c0]
             p1 = start[c0 + 1]
-            if mode == MODE_SUM_I or mode == MODE_SUM_II or mode == MODE_SUM:
-                # Candidates outer, the cell's own agents inner, in small contiguous buffers:
-                # each candidate is loaded once, the agents' sums are independent chains and
-                # the inner loop vectorises. Every agent still sums its candidates in the same
-                # order as a per-agent loop would.
-                m = p1 - p0
-                for k in range(m):
-                    bx[k] = xs[p0 + k]
-                    by[k] = ys[p0 + k]
-                    br2[k] = rs[p0 + k] * rs[p0 + k]
-                    a0[k] = 0.0
-                    a1[k] = 0.0
-                    a2[k] = 0.0
-                    a3[k] = 0.0
-                for g in range(nseg):
-                    sx = seg_sx[g]
-                    sy = seg_sy[g]
-                    for q in range(seg_lo[g], seg_hi[g]):
-                        xq = xs[q]
-                        yq = ys[q]
-                        if mode == MODE_SUM_I:
-                            cq = cs[q]
-                            sq = ss[q]
-                            for k in range(m):
-                                dx = (xq - bx[k]) - sx
-                                dy = (yq - by[k]) - sy
-                                w = (dx * dx + dy * dy <= br2[k]) * 1.0
-                                a0[k] += w * cq
-                                a1[k] += w * sq
-                        elif mode == MODE_SUM_II:
-                            tq = ts[q]
-                            for k in range(m):
-                                dx = (xq - bx[k]) - sx
-                                dy = (yq - by[k]) - sy
-                                w = (dx * dx + dy * dy <= br2[k]) * 1.0
-                                a2[k] += w * tq
-                                a3[k] += w
-                        else:
-                            cq = cs[q]
-                            sq = ss[q]
-                            tq = ts[q]
-                            for k in range(m):
-                                dx = (xq - bx[k]) - sx
-                                dy = (yq - by[k]) - sy
-                                w = (dx * dx + dy * dy <= br2[k]) * 1.0
-                                a0[k] += w * cq
-                                a1[k] += w * sq
-                                a2[k] += w * tq
-                                a3[k] += w
-                for k in range(m):
-                    out[p0 + k, 0] = a0[k]
-                    out[p0 + k, 1] = a1[k]
-                    out[p0 + k, 2] = a2[k]
-                    out[p0 + k, 3] = a3[k]
-                continue
             for p in range(p0, p1):
                 xi = xs[p]
                 yi = ys[p]
