@@ -203,6 +203,28 @@ def _neighbour_cell(c, dc, m, periodic, L):
     return nc, 0.0
 
 
+@njit(cache=True, inline="always")
+def _add_column(start, base, cy, my, sx, periodic, L, seg_lo, seg_hi, seg_sx, seg_sy, nseg):
+    """Append cells (column at ``base``, rows cy-1 .. cy+1) as segments of the sorted order;
+    one segment when the rows are contiguous (no wrap, no edge). Returns the new count."""
+    if cy >= 1 and cy + 1 < my:
+        seg_lo[nseg] = start[base + cy - 1]
+        seg_hi[nseg] = start[base + cy + 2]
+        seg_sx[nseg] = sx
+        seg_sy[nseg] = 0.0
+        return nseg + 1
+    for ddy in range(-1, 2):
+        ncy, sy = _neighbour_cell(cy, ddy, my, periodic, L)
+        if ncy < 0:
+            continue
+        seg_lo[nseg] = start[base + ncy]
+        seg_hi[nseg] = start[base + ncy + 1]
+        seg_sx[nseg] = sx
+        seg_sy[nseg] = sy
+        nseg += 1
+    return nseg
+
+
 @njit(cache=True)
 def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
     """Neighbour sums over agents in cell order, each unordered pair visited once.
@@ -282,23 +304,8 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
             nseg = 0
             ncx, sx = _neighbour_cell(cx, 1, mx, periodic, L)
             if ncx >= 0:
-                base = ncx * my
-                if cy >= 1 and cy + 1 < my:
-                    seg_lo[0] = start[base + cy - 1]
-                    seg_hi[0] = start[base + cy + 2]
-                    seg_sx[0] = sx
-                    seg_sy[0] = 0.0
-                    nseg = 1
-                else:
-                    for ddy in range(-1, 2):
-                        ncy, sy = _neighbour_cell(cy, ddy, my, periodic, L)
-                        if ncy < 0:
-                            continue
-                        seg_lo[nseg] = start[base + ncy]
-                        seg_hi[nseg] = start[base + ncy + 1]
-                        seg_sx[nseg] = sx
-                        seg_sy[nseg] = sy
-                        nseg += 1
+                nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi,
+                                   seg_sx, seg_sy, nseg)
             ncy, sy = _neighbour_cell(cy, 1, my, periodic, L)
             if ncy >= 0:
                 seg_lo[nseg] = start[cx * my + ncy]
@@ -372,26 +379,9 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
             nseg = 0
             for ddx in range(-1, 2):
                 ncx, sx = _neighbour_cell(cx, ddx, mx, periodic, L)
-                if ncx < 0:
-                    continue
-                base = ncx * my
-                if cy >= 1 and cy + 1 < my:
-                    # Cells (ncx, cy-1 .. cy+1) are contiguous in the sorted order.
-                    seg_lo[nseg] = start[base + cy - 1]
-                    seg_hi[nseg] = start[base + cy + 2]
-                    seg_sx[nseg] = sx
-                    seg_sy[nseg] = 0.0
-                    nseg += 1
-                    continue
-                for ddy in range(-1, 2):
-                    ncy, sy = _neighbour_cell(cy, ddy, my, periodic, L)
-                    if ncy < 0:
-                        continue
-                    seg_lo[nseg] = start[base + ncy]
-                    seg_hi[nseg] = start[base + ncy + 1]
-                    seg_sx[nseg] = sx
-                    seg_sy[nseg] = sy
-                    nseg += 1
+                if ncx >= 0:
+                    nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi,
+                                       seg_sx, seg_sy, nseg)
             p0 = start[c0]
             p1 = start[c0 + 1]
             for p in range(p0, p1):
