@@ -94,7 +94,26 @@ class _Result2Direct(Policy):
         return goal - aligned, np.full_like(aligned, eta / 8)
 
 
-class Result2(Planned):
+class _Disconnect(Planned):
+    """What ``result_2`` and ``result_4`` share: the target (G(t) not weakly connected), the
+    start set S1_eta and the window of T steps that ends at the bound."""
+
+    name = "disconnect"
+
+    def in_target(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
+        return disconnected(state.positions, state.radii, params.box)
+
+    def start_set_text(self) -> str:
+        return "S1_eta: max_i |theta_i| <= eta/2"
+
+    def window(self, params: VicsekParams | None = None) -> tuple[int, int]:
+        """[first, last] step of the disconnected window (last = bound)."""
+        p = params or self.params
+        b = self.bound(p)
+        return b - _T(self.T, self.name), b
+
+
+class Result2(_Disconnect):
     """`result_2` (proof `App_result_2`): keep the halves apart on the open plane.
 
     Start: S1_eta. Preconditions: open boundary; T >= 0 (the window length); any n >= 2, v, r_max;
@@ -127,18 +146,6 @@ class Result2(Planned):
             return d
         ep = self.eta_prime if self.eta_prime is not None else _default_eta_prime(params.system, eta)
         return Sequence([Order(alpha=ep), _Result2Direct(T, ep)], name="result_2")
-
-    def in_target(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
-        return disconnected(state.positions, state.radii, params.box)
-
-    def start_set_text(self) -> str:
-        return "S1_eta: max_i |theta_i| <= eta/2"
-
-    def window(self, params: VicsekParams | None = None) -> tuple[int, int]:
-        """[first, last] step of the disconnected window (last = bound)."""
-        p = params or self.params
-        b = self.bound(p)
-        return b - _T(self.T, "result_2"), b
 
 
 # ---- result_4 ------------------------------------------------------------------------------
@@ -193,7 +200,7 @@ class _Result4Direct(Policy):
         return u, np.full_like(aligned, self.eta_ / (2 * self.K))
 
 
-class Result4(Planned):
+class Result4(_Disconnect):
     """`result_4` (proof `App_result_4`): keep the halves apart in the periodic box.
 
     Start: S1_eta. Preconditions: periodic boundary; L > 2 r_max; T >= 0; K >= 4 with
@@ -240,14 +247,3 @@ class Result4(Planned):
         ep = self.eta_prime if self.eta_prime is not None else _default_eta_prime(params.system, eta)
         return Sequence([Order(alpha=ep), _Result4Direct(T, ep, self._K(params, ep))],
                         name="result_4")
-
-    def in_target(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
-        return disconnected(state.positions, state.radii, params.box)
-
-    def start_set_text(self) -> str:
-        return "S1_eta: max_i |theta_i| <= eta/2"
-
-    def window(self, params: VicsekParams | None = None) -> tuple[int, int]:
-        p = params or self.params
-        b = self.bound(p)
-        return b - _T(self.T, "result_4"), b
