@@ -11,7 +11,7 @@ across agents, so it is practical for small n only (use ``vicsek_env.vec_env`` b
 | Action space      | Box((n a,), float32): agent i's action in [i a, (i + 1) a), a = 1 or 2 |
 | Observation       | ``observation="local"``: Box((n obs_dim,), float32), agent i's local   |
 |                   | observation (the PettingZoo table) in [i obs_dim, (i + 1) obs_dim);   |
-|                   | ``observation="state"``: the env's ``state_space``, (5 n,)             |
+|                   | ``observation="state"``: the env's ``state_space``, (4 n,)             |
 | Reward            | mean over agents of the env's per-agent reward (shared: the value)     |
 | terminated        | ``terminate_on_target`` and the task's target set is reached           |
 | truncated         | t == max_steps (the env's own horizon; no TimeLimit wrapper needed)    |
@@ -143,7 +143,7 @@ class VicsekCentralEnv(gymnasium.Env):
         return self._observation(), float(r.rewards[0].mean()), term, trunc, info
 
     def state(self) -> np.ndarray:
-        """The global state (5 n,) float32, as ``VicsekParallelEnv.state()``."""
+        """The global state (4 n,) float32, as ``VicsekParallelEnv.state()``."""
         if self.core.state is None:
             raise ResetNeeded("state() called before reset(): call reset() first")
         return self.core.global_state()[0]
