@@ -8,6 +8,7 @@ import sys
 import gymnasium
 import numpy as np
 import pytest
+from extras import require
 from gymnasium.utils.env_checker import check_env
 
 from vicsek_env.env import ResetNeeded, VicsekParallelEnv
@@ -94,7 +95,7 @@ def test_bad_input():
 
 
 def test_sb3_make_vec_env():
-    pytest.importorskip("stable_baselines3")
+    require("stable_baselines3", "train")
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from extras import require  # noqa: E402
 
-ss = pytest.importorskip("supersuit")  # the `train` extra; CI installs it
-pytest.importorskip("stable_baselines3")
+ss = require("supersuit", "train")
+require("stable_baselines3", "train")
 
 from vicsek_env.registry import make  # noqa: E402
 from vicsek_env.vec_env import VicsekVecEnv  # noqa: E402

@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-import pytest
+from extras import require  # noqa: E402
 
-pytest.importorskip("ray.rllib")  # the `ray` extra; CI installs it
+require("ray.rllib", "ray")
 
 ROOT = Path(__file__).resolve().parent.parent
 

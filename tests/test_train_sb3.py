@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from extras import require  # noqa: E402
 
-pytest.importorskip("stable_baselines3")  # the `train` extra; CI installs it
+require("stable_baselines3", "train")
 
 ROOT = Path(__file__).resolve().parent.parent
 

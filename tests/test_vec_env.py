@@ -7,8 +7,9 @@ import sys
 
 import numpy as np
 import pytest
+from extras import require  # noqa: E402
 
-pytest.importorskip("stable_baselines3")  # the `train` extra; CI installs it
+require("stable_baselines3", "train")
 
 from vicsek_env.env import VicsekParallelEnv  # noqa: E402
 from vicsek_env.registry import ENVS  # noqa: E402
