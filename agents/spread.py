@@ -138,7 +138,27 @@ class _Split3Open(Policy):
         return np.where(A1, uu, np.where(A2, ud, -aligned)), delta
 
 
-class Lem3New(Planned):
+def _spread_plan(inner: Sequence, target: float, frame, system: str) -> Policy:
+    """What `lem3_new` and `lem4_new` do with their plan: start S3_pi, target
+    {d_theta >= target}; System I runs it in ``frame`` (System II's linear mean cannot be
+    rotated, so it runs as it is)."""
+    inner.in_target = lambda p, s: spread(s.headings, target)
+    inner.in_start = lambda p, s: s3(s.headings, PI)
+    if system != "I":
+        return inner
+    w = InFrame(inner, frame, inner.name, inner.lemma)
+    w.in_target, w.in_start = inner.in_target, inner.in_start
+    return w
+
+
+class _Spread(Planned):
+    """Shared by `lem3_new` and `lem4_new`: the starting set S3_pi."""
+
+    def start_set_text(self) -> str:
+        return "S3_pi: d_theta < pi"
+
+
+class Lem3New(_Spread):
     """`lem3_new` (proof `App_lem3_new`): spread on the open plane, S3_pi -> {d_theta >= pi}.
 
     Start: S3_pi = {d_theta < pi}. Preconditions: open boundary; n >= 3 (see n = 2 below);
@@ -205,16 +225,7 @@ class Lem3New(Planned):
             split = _Split3Open(eta, tm["t3"] - tm["t1"], tm["T"] - tm["t1"])
             inner = Sequence([order, split], name="lem3_new", lemma="lem3_new")
         target = PI - (self.n2_gap if params.n == 2 else 0.0)
-        inner.in_target = lambda p, s: spread(s.headings, target)
-        inner.in_start = lambda p, s: s3(s.headings, PI)
-        if params.system == "I":
-            w = InFrame(inner, rotation_frame, "lem3_new", inner.lemma)
-            w.in_target, w.in_start = inner.in_target, inner.in_start
-            return w
-        return inner
-
-    def start_set_text(self) -> str:
-        return "S3_pi: d_theta < pi"
+        return _spread_plan(inner, target, rotation_frame, params.system)
 
     def __repr__(self) -> str:
         return f"Lem3New(eta={self.eta_arg!r}, n2_gap={self.n2_gap!r})"
@@ -305,7 +316,7 @@ class _Split4Periodic(Policy):
         return u, delta
 
 
-class Lem4New(Planned):
+class Lem4New(_Spread):
     """`lem4_new` (proof `App_lem4_new`): spread in the periodic box, S3_pi -> {d_theta >= pi}.
 
     Start: S3_pi. Preconditions: periodic boundary; n >= 4 (four non-empty groups; n = 2, 3
@@ -377,17 +388,8 @@ class Lem4New(Planned):
         else:
             parts = [Lem1Rule(eta, tm["t1"]), split]
         inner = Sequence(parts, name="lem4_new", lemma="lem4_new")
-        inner.in_target = lambda p, s: spread(s.headings, PI)
-        inner.in_start = lambda p, s: s3(s.headings, PI)
         self.K_used = K
-        if params.system == "I":
-            w = InFrame(inner, square_frame, "lem4_new", "lem4_new")
-            w.in_target, w.in_start = inner.in_target, inner.in_start
-            return w
-        return inner
-
-    def start_set_text(self) -> str:
-        return "S3_pi: d_theta < pi"
+        return _spread_plan(inner, PI, square_frame, params.system)
 
     def __repr__(self) -> str:
         return f"Lem4New(K={self.K!r}, eta={self.eta_arg!r})"
