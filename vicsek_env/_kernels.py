@@ -33,6 +33,13 @@ def _min_image(d, L, half):
 
 
 @njit(cache=True, inline="always")
+def _displacement(dx, dy, periodic, L, half):
+    if periodic:
+        return _min_image(dx, L, half), _min_image(dy, L, half)
+    return dx, dy
+
+
+@njit(cache=True, inline="always")
 def _wrap_angle(x):
     # One shift covers |x| < 3 pi (thetã in [-pi, pi] plus an increment below 2 pi); the
     # general modulo is the fallback. The result is in [-pi, pi).
@@ -82,11 +89,7 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
             st = 0.0
             cnt = 0.0
             for j in range(n):
-                dx = xs[j] - xi
-                dy = ys[j] - yi
-                if periodic:
-                    dx = _min_image(dx, L, half)
-                    dy = _min_image(dy, L, half)
+                dx, dy = _displacement(xs[j] - xi, ys[j] - yi, periodic, L, half)
                 # Branch-free: a random accept/reject branch mispredicts a third of the time.
                 w = (dx * dx + dy * dy <= r2) * 1.0
                 if mode != MODE_SUM_II:
@@ -102,11 +105,7 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
         elif mode == MODE_COUNT:
             cnt_i = 0
             for j in range(n):
-                dx = xs[j] - xi
-                dy = ys[j] - yi
-                if periodic:
-                    dx = _min_image(dx, L, half)
-                    dy = _min_image(dy, L, half)
+                dx, dy = _displacement(xs[j] - xi, ys[j] - yi, periodic, L, half)
                 cnt_i += dx * dx + dy * dy <= r2
             counts[b * n + i] = cnt_i
         else:
@@ -116,11 +115,7 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
             # have one slack entry at the end for the very last row.
             k = indptr[b * n + i]
             for j in range(n):
-                dx = xs[j] - xi
-                dy = ys[j] - yi
-                if periodic:
-                    dx = _min_image(dx, L, half)
-                    dy = _min_image(dy, L, half)
+                dx, dy = _displacement(xs[j] - xi, ys[j] - yi, periodic, L, half)
                 idx[k] = j
                 off[k, 0] = dx
                 off[k, 1] = dy
