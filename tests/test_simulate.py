@@ -11,10 +11,10 @@ import pytest
 from vicsek_env.cli import main
 from vicsek_env.graph import n_weak_components_batch
 from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import initial_state, noisy_step
+from vicsek_env.model import initial_state, noisy_step, step
 from vicsek_env.noise import GaussianNoise, UniformNoise
 from vicsek_env.params import UniformRadius, VicsekParams
-from vicsek_env.simulate import _run_steps_loop, run_steps, simulate
+from vicsek_env.simulate import run_steps, simulate
 
 P = VicsekParams(n=12, v=0.05, noise=UniformNoise(0.6))
 
@@ -41,13 +41,23 @@ def test_matches_a_loop_of_noisy_step():
     np.testing.assert_allclose(res.state.headings, s.headings, atol=1e-9)
 
 
-def test_fallback_loop_agrees_with_fused_run_steps():
+def _step_loop(state, params, increments):
+    """run_steps' contract as a plain loop of step. increments: (T, B, n)."""
+    heads = []
+    for t in range(increments.shape[0]):
+        state = step(state, increments[t], params)[0]
+        heads.append(state.headings)
+    heads = np.array(heads)
+    return state, order_parameter(heads), covering_arc(heads)
+
+
+def test_step_loop_agrees_with_fused_run_steps():
     p = P.replace(radius=UniformRadius(0.2, 1.5), system="II")
     rng = np.random.default_rng(0)
     s = initial_state(p, rng, 2)
     inc = p.noise.sample(rng, (50, 2, p.n))
     a, phi_a, arc_a = run_steps(s, p, inc)
-    b, phi_b, arc_b = _run_steps_loop(s, p, inc)
+    b, phi_b, arc_b = _step_loop(s, p, inc)
     assert phi_a.shape == (50, 2) and arc_a.shape == (50, 2)
     np.testing.assert_allclose(phi_a, phi_b, atol=1e-9)
     np.testing.assert_allclose(arc_a, arc_b, atol=1e-9)

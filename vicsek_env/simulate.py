@@ -30,10 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from vicsek_env import checkpoint as ck
-from vicsek_env import model as _model
 from vicsek_env.graph import n_weak_components_batch
 from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import VicsekModel, VicsekState, initial_state, step
+from vicsek_env.model import VicsekModel, VicsekState, initial_state, run_steps
 from vicsek_env.noise import GaussianNoise, UniformNoise
 from vicsek_env.params import UniformRadius, VicsekParams
 
@@ -44,33 +43,6 @@ __all__ = ["SimulationResult", "simulate", "add_model_arguments", "params_from_a
 DEFAULT_CHUNK = 8192
 _FORMAT = 1  # bump when the meaning of a checkpoint changes
 _DTYPES = ("float64", "float32")
-
-
-def _run_steps_loop(state: VicsekState, params: VicsekParams, increments: np.ndarray
-                    ) -> tuple[VicsekState, np.ndarray, np.ndarray]:
-    """Fallback with ``run_steps``' contract: a loop of ``step``. increments: (T, B, n)."""
-    T = increments.shape[0]
-    heads = np.empty((T,) + state.headings.shape)
-    for t in range(T):
-        state = step(state, increments[t], params)[0]
-        heads[t] = state.headings
-    return state, order_parameter(heads), covering_arc(heads)
-
-
-def run_steps(state: VicsekState, params: VicsekParams, increments: np.ndarray
-              ) -> tuple[VicsekState, np.ndarray, np.ndarray]:
-    """T steps: (final state, phi (T, B), d_theta (T, B)), measured after each step.
-
-    Uses the core's fused kernel ``vicsek_env.model.run_steps`` when it exists.
-    """
-    fused = getattr(_model, "run_steps", None)
-    if fused is not None:
-        return fused(state, params, increments)
-    return _run_steps_loop(state, params, increments)
-
-
-def _engine() -> str:
-    return "run_steps" if getattr(_model, "run_steps", None) is not None else "step-loop"
 
 
 @dataclass
@@ -260,7 +232,7 @@ def simulate(
 
     key = {"format": _FORMAT, "params": params.to_dict(), "seed": seed, "batch": B,
            "record_stride": stride, "record_dtype": record_dtype,
-           "components_every": comp_every, "snapshot_every": snap_every, "engine": _engine()}
+           "components_every": comp_every, "snapshot_every": snap_every}
     rec = _Records(record_dtype, comp_every > 0, snap_every > 0)
     cdir = Path(checkpoint_dir) if checkpoint_dir is not None else None
     seg_ends: list[int] = []
