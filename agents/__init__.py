@@ -27,7 +27,7 @@ from agents.order import Lem1, Lem1_2, Order
 from agents.sequence import Sequence
 from agents.spread import Lem3New, Lem4New
 from agents.turn import BifurcateMerge, Turn, Vortex
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.params import VicsekParams
 
 __all__ = ["make", "available", "Policy", "Sequence", "POLICY_LOADERS", "register_loader",
            "load_policy", "describe"]

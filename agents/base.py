@@ -4,7 +4,7 @@ A policy acts on B copies of the controlled System I or II (`model2_new`, `model
 
     policy.reset(params, state)                 # state: VicsekState of B copies, t = 0
     u, delta = policy.act(state, aligned, t)    # aligned: thetã(t) (B, n); u, delta: (B, n)
-    state, aligned_used = vicsek_env.model.step(state, u + b, params)   # |b| <= delta
+    state, aligned_used = vicsek_env.core.dynamics.step(state, u + b, params)   # |b| <= delta
 
 with |u_i| <= eta - delta_i and delta_i in (0, eta). ``t`` counts steps since ``reset``. The
 paper's controllers are open-loop in time (their phase lengths depend on the parameters only,
@@ -35,12 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vicsek_env.metrics import covering_arc, in_S1, order_parameter
-from vicsek_env.model import VicsekState, wrap_angle, wrap_position
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import VicsekState, wrap_angle, wrap_position
+from vicsek_env.core.params import VicsekParams
 
 __all__ = [
-    "ATOL",
     "PI",
     "Policy",
     "Frame",
@@ -56,9 +54,6 @@ __all__ = [
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
-#: Tolerance (radians, or units of phi) of the set-membership checks: the proofs' bands are
-#: closed and their edges are hit exactly in floating point (e.g. thetã + (c - thetã) + delta).
-ATOL = 1e-9
 
 
 def check_params_type(params: object) -> VicsekParams:
@@ -262,25 +257,6 @@ def sin_max(lo: float, hi: float) -> float:
 def sin_min(lo: float, hi: float) -> float:
     """min of sin on [lo, hi] (hi - lo < 2 pi)."""
     return -sin_max(lo + PI, hi + PI)
-
-
-# Target-set predicates with the tolerance, shared by the controllers.
-def s1(headings: np.ndarray, alpha: float) -> np.ndarray:
-    return in_S1(headings, alpha + 2 * ATOL)
-
-
-def s2(headings: np.ndarray, eps: float) -> np.ndarray:
-    return order_parameter(headings) <= eps + ATOL
-
-
-def spread(headings: np.ndarray, width: float = PI) -> np.ndarray:
-    """d_theta >= width (the complement of S3_width)."""
-    return covering_arc(headings) >= width - ATOL
-
-
-def s3(headings: np.ndarray, alpha: float = PI) -> np.ndarray:
-    """d_theta < alpha (the starting set of the spread lemmas; no tolerance: strict)."""
-    return covering_arc(headings) < alpha
 
 
 class Planned(Policy):

@@ -12,16 +12,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse import csgraph
 
-from agents.base import Planned, Policy, groups_by_height, s1
+from agents.base import Planned, Policy, groups_by_height
 from agents.disorder import _default_eta_prime, direct_eta_ok, gather_rule
 from agents.order import Order, effective_eta
 from agents.sequence import Sequence
-from vicsek_env.model import VicsekState
-from vicsek_env.neighbors import neighbor_lists
-from vicsek_env.params import VicsekParams
+from vicsek_env.core import graph
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.neighbors import neighbor_lists
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.targets import in_S1
 
 __all__ = ["Result2", "Result4", "result_2_times", "result_4_times", "result_4_min_K",
            "window_disconnected", "disconnected"]
@@ -33,25 +33,9 @@ def _T(T: int, who: str) -> int:
     return int(T)
 
 
-def _block_graph(positions: np.ndarray, radii: np.ndarray, box: float | None) -> sparse.csr_matrix:
-    """G(t) of all B copies as one block-diagonal (B n, B n) adjacency."""
-    nb = neighbor_lists(positions, radii, box)
-    N = nb.B * nb.n
-    return sparse.csr_matrix((np.ones(nb.rows.shape[0], np.int8), (nb.rows, nb.global_indices)),
-                             shape=(N, N))
-
-
-def _n_components(A: sparse.spmatrix, B: int, n: int) -> np.ndarray:
-    """Weakly connected components per copy of a block-diagonal graph: (B,)."""
-    labels = csgraph.connected_components(A, directed=True, connection="weak")[1].reshape(B, n)
-    srt = np.sort(labels, axis=1)
-    return 1 + (np.diff(srt, axis=1) != 0).sum(axis=1)
-
-
 def disconnected(positions: np.ndarray, radii: np.ndarray, box: float | None) -> np.ndarray:
     """(B,) bool: G(t) is not weakly connected. positions (B, n, 2), radii (B, n)."""
-    B, n = radii.shape
-    return _n_components(_block_graph(positions, radii, box), B, n) > 1
+    return graph.disconnected(neighbor_lists(positions, radii, box))
 
 
 def window_disconnected(positions: np.ndarray, radii: np.ndarray, box: float | None) -> np.ndarray:
@@ -60,9 +44,9 @@ def window_disconnected(positions: np.ndarray, radii: np.ndarray, box: float | N
     B, n = radii.shape
     total = None
     for w in range(positions.shape[0]):
-        A = _block_graph(positions[w], radii, box)
+        A = graph.block_adjacency(neighbor_lists(positions[w], radii, box))
         total = A if total is None else total + A
-    return _n_components(total, B, n) > 1
+    return graph.components_per_copy(total, B, n) > 1
 
 
 def result_2_times(eta: float, r_max: float, v: float, T: int) -> dict:
@@ -142,7 +126,7 @@ class Result2(_Disconnect):
         eta = effective_eta(params, self.eta_arg, "result_2")
         if direct_eta_ok(params.system, eta):
             d = _Result2Direct(T, eta)
-            d.in_start = lambda p, s: s1(s.headings, eta)
+            d.in_start = lambda p, s: in_S1(s.headings, eta)
             return d
         ep = self.eta_prime if self.eta_prime is not None else _default_eta_prime(params.system, eta)
         return Sequence([Order(alpha=ep), _Result2Direct(T, ep)], name="result_2")
@@ -242,7 +226,7 @@ class Result4(_Disconnect):
         eta = effective_eta(params, self.eta_arg, "result_4")
         if direct_eta_ok(params.system, eta):
             d = _Result4Direct(T, eta, self._K(params, eta))
-            d.in_start = lambda p, s: s1(s.headings, eta)
+            d.in_start = lambda p, s: in_S1(s.headings, eta)
             return d
         ep = self.eta_prime if self.eta_prime is not None else _default_eta_prime(params.system, eta)
         return Sequence([Order(alpha=ep), _Result4Direct(T, ep, self._K(params, ep))],

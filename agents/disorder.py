@@ -25,8 +25,6 @@ from agents.base import (
     Planned,
     Policy,
     groups_by_height,
-    s1,
-    s2,
     sin_max,
     sin_min,
     steer_down,
@@ -34,8 +32,9 @@ from agents.base import (
 )
 from agents.order import Order, effective_eta
 from agents.sequence import Sequence
-from vicsek_env.model import VicsekState
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.targets import in_S1, in_S2
 
 __all__ = ["Lem3", "Lem4", "Lem3Direct", "Lem4Direct", "lem3_times", "lem4_times", "lem4_K_ok",
            "lem4_min_K", "theo2_00_bound", "c_n", "direct_eta_ok", "K_MAX"]
@@ -131,13 +130,13 @@ class Lem3Direct(Policy):
         return self._times(params or self.params)["T"]
 
     def in_start(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
-        return s1(state.headings, effective_eta(params, self.eta_arg, "lem3"))
+        return in_S1(state.headings, effective_eta(params, self.eta_arg, "lem3"))
 
     def start_set_text(self) -> str:
         return "S1_eta: max_i |theta_i| <= eta/2"
 
     def in_target(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
-        return s2(state.headings, _eps(self.eps, "lem3"))
+        return in_S2(state.headings, _eps(self.eps, "lem3"))
 
     def _reset(self, params, state) -> None:
         self.eta = effective_eta(params, self.eta_arg, "lem3")
@@ -358,13 +357,13 @@ class Lem4Direct(Policy):
         return self._times(params or self.params)["T"]
 
     def in_start(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
-        return s1(state.headings, effective_eta(params, self.eta_arg, "lem4"))
+        return in_S1(state.headings, effective_eta(params, self.eta_arg, "lem4"))
 
     def start_set_text(self) -> str:
         return "S1_eta: max_i |theta_i| <= eta/2"
 
     def in_target(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
-        return s2(state.headings, _eps(self.eps, "lem4"))
+        return in_S2(state.headings, _eps(self.eps, "lem4"))
 
     def _reset(self, params, state) -> None:
         self.eta = effective_eta(params, self.eta_arg, "lem4")

@@ -43,7 +43,7 @@ import numpy as np
 
 from agents import load_policy, make
 from agents.base import Policy
-from vicsek_env.model import VicsekState, aligned_headings
+from vicsek_env.core.dynamics import VicsekState, aligned_headings
 
 __all__ = ["EnvAdapter", "EpisodeResult", "run_episode", "evaluate", "summarise", "write_csv",
            "plot_policy", "save_gif", "register_cli", "main", "DEFAULT_POLICIES", "DEFAULT_ENVS",
@@ -388,7 +388,7 @@ def plot_policy(name: str, episodes: list[EpisodeResult], path: Path) -> Path:
 def save_gif(spec: str, env_id: str, seed: int, path: Path, overrides=None,
              max_steps: int = 5000, uncertainty: str = "uniform", max_frames: int = 120) -> Path:
     """One controlled episode as a GIF (about ``max_frames`` frames)."""
-    from vicsek_env.render import save_episode
+    from vicsek_env.envs.render import save_episode
 
     pol, params, cfg, note, steps, bound = _prepare(spec, env_id, dict(overrides or {}),
                                                     max_steps, uncertainty)

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.base import ATOL, Planned, Policy
+from agents.base import Planned, Policy
 from agents.disorder import Lem3, Lem4
 from agents.order import Order, effective_eta
 from agents.sequence import Sequence
-from vicsek_env.metrics import lem2_threshold, order_parameter
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.metrics import lem2_threshold, order_parameter
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.targets import TARGET_TOL
 
 __all__ = ["Switch", "Zero", "RandomPolicy"]
 
@@ -53,7 +54,7 @@ class Switch(Planned):
         return seq
 
     def in_ordered(self, params: VicsekParams, state) -> np.ndarray:
-        return order_parameter(state.headings) >= 1 - self.eps - ATOL
+        return order_parameter(state.headings) >= 1 - self.eps - TARGET_TOL
 
 
 class Zero(Policy):

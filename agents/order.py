@@ -11,10 +11,11 @@ import math
 
 import numpy as np
 
-from agents.base import PI, Policy, lem1_rule, s1
-from vicsek_env.metrics import covering_arc_center
-from vicsek_env.model import VicsekState, wrap_angle
-from vicsek_env.params import VicsekParams
+from agents.base import PI, Policy, lem1_rule
+from vicsek_env.core.dynamics import VicsekState, wrap_angle
+from vicsek_env.core.metrics import covering_arc_center
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.targets import in_S1
 
 __all__ = ["Lem1", "Lem1_2", "Order", "lem1_bound", "lem1_2_bound", "effective_eta"]
 
@@ -91,7 +92,7 @@ class Lem1(Policy):
 
     def in_target(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
         eta = effective_eta(params, self.eta_arg, "lem1")
-        return s1(state.headings, _alpha(self.alpha, eta, "lem1"))
+        return in_S1(state.headings, _alpha(self.alpha, eta, "lem1"))
 
     def _reset(self, params, state) -> None:
         self.eta = effective_eta(params, self.eta_arg, "lem1")
@@ -165,7 +166,7 @@ class Lem1_2(Policy):
 
     def in_target(self, params: VicsekParams, state: VicsekState) -> np.ndarray:
         eta = effective_eta(params, self.eta_arg, "lem1_2")
-        return s1(state.headings, _alpha(self.alpha, eta, "lem1_2"))
+        return in_S1(state.headings, _alpha(self.alpha, eta, "lem1_2"))
 
     def _reset(self, params, state) -> None:
         self.eta = effective_eta(params, self.eta_arg, "lem1_2")

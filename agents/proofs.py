@@ -18,8 +18,8 @@ import numpy as np
 
 from agents.base import PI, Policy
 from agents.rollout import UNCERTAINTIES, Rollout, rollout
-from vicsek_env.model import VicsekState, initial_state, wrap_angle
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import VicsekState, initial_state, wrap_angle
+from vicsek_env.core.params import VicsekParams
 
 __all__ = ["start_states", "ProofReport", "prove", "repeat_states", "turned_angle"]
 

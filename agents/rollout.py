@@ -8,7 +8,7 @@ a fair random sign per agent and step) and "adversary" (b = s delta with s the p
 ``adverse_sign``: each step, the sign that works against the controller's goal).
 
 The step goes through the core: thetã from ``aligned_headings`` (what the policy sees) and
-``advance`` with it, bitwise the same as ``vicsek_env.model.step(state, u + b, params)``
+``advance`` with it, bitwise the same as ``vicsek_env.core.dynamics.step(state, u + b, params)``
 (which recomputes thetã).
 """
 
@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.base import Policy
-from vicsek_env.model import VicsekState, advance, aligned_headings
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import VicsekState, advance, aligned_headings
+from vicsek_env.core.params import VicsekParams
 
 __all__ = ["UNCERTAINTIES", "Rollout", "rollout", "aligned_of", "draw_uncertainty"]
 

@@ -8,7 +8,7 @@ the resolved ``VicsekParams`` and ``ControlConfig`` and the form the model was t
                     observation (``control.observe``, layout of the training config: K,
                     egocentric, obs_position, obs_time) to that agent's action; it runs on
                     any n.
-    form "central": the centralised Gymnasium env ``vicsek_env.gym_env.VicsekCentralEnv``:
+    form "central": the centralised Gymnasium env ``vicsek_env.envs.gym_env.VicsekCentralEnv``:
                     the model maps all n local observations (``observation="local"``) or the
                     global state (``observation="state"``) to all n actions; n must match.
 
@@ -36,9 +36,9 @@ import numpy as np
 
 from agents.base import Policy
 from vicsek_env.control import ControlConfig, clip_actions, observe
-from vicsek_env.model import VicsekState
-from vicsek_env.neighbors import neighbor_lists
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.neighbors import neighbor_lists
+from vicsek_env.core.params import VicsekParams
 
 __all__ = ["SB3Policy", "load", "sidecar_path", "write_sidecar", "ALGOS", "PREFIX"]
 

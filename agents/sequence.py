@@ -16,8 +16,8 @@ from collections.abc import Sequence as Seq
 import numpy as np
 
 from agents.base import Policy
-from vicsek_env.model import VicsekState
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.params import VicsekParams
 
 __all__ = ["Sequence"]
 

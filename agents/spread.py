@@ -19,17 +19,16 @@ from agents.base import (
     Policy,
     groups_by_height,
     lem1_rule,
-    s3,
-    spread,
     steer_down,
     steer_up,
 )
 from agents.disorder import K_MAX, _excursion, gather_rule
 from agents.order import effective_eta, lem1_bound
 from agents.sequence import Sequence
-from vicsek_env.metrics import covering_arc_center
-from vicsek_env.model import VicsekState, wrap_angle
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import VicsekState, wrap_angle
+from vicsek_env.core.metrics import covering_arc_center
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.targets import in_S3, spread_reached
 
 __all__ = ["Lem3New", "Lem4New", "lem3_new_times", "lem4_new_times", "lem4_new_K_ok",
            "theo2_org_00_bound", "rotation_frame", "square_frame", "Lem1Rule"]
@@ -142,8 +141,8 @@ def _spread_plan(inner: Sequence, target: float, frame, system: str) -> Policy:
     """What `lem3_new` and `lem4_new` do with their plan: start S3_pi, target
     {d_theta >= target}; System I runs it in ``frame`` (System II's linear mean cannot be
     rotated, so it runs as it is)."""
-    inner.in_target = lambda p, s: spread(s.headings, target)
-    inner.in_start = lambda p, s: s3(s.headings, PI)
+    inner.in_target = lambda p, s: spread_reached(s.headings, target)
+    inner.in_start = lambda p, s: in_S3(s.headings, PI)
     if system != "I":
         return inner
     w = InFrame(inner, frame, inner.name, inner.lemma)

@@ -7,13 +7,14 @@ import math
 
 import numpy as np
 
-from agents.base import ATOL, PI, Planned, Policy, steer_up
+from agents.base import PI, Planned, Policy, steer_up
 from agents.disorder import Lem3, Lem4
 from agents.order import Order, effective_eta
 from agents.sequence import Sequence
-from vicsek_env.metrics import covering_arc
-from vicsek_env.model import wrap_angle
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.dynamics import wrap_angle
+from vicsek_env.core.metrics import covering_arc
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.targets import TARGET_TOL
 
 __all__ = ["Turn", "Vortex", "BifurcateMerge", "turn_time", "turn_time_paper"]
 
@@ -81,7 +82,7 @@ class Turn(Policy):
     def in_start(self, params, state) -> np.ndarray:
         eta, K, eps = self._consts(params)
         rel = wrap_angle(state.headings - self.start)
-        return np.max(np.abs(rel), axis=-1) <= eps / 2 + ATOL
+        return np.max(np.abs(rel), axis=-1) <= eps / 2 + TARGET_TOL
 
     def start_set_text(self) -> str:
         return "S1_eps around the start heading: max_i |theta_i - start| <= eps/2"
@@ -89,7 +90,7 @@ class Turn(Policy):
     def in_target(self, params, state) -> np.ndarray:
         eta, K, eps = self._consts(params)
         rel = wrap_angle(state.headings - self.start - PI / 2)
-        return np.max(np.abs(rel), axis=-1) <= eta / (2 * K) + ATOL
+        return np.max(np.abs(rel), axis=-1) <= eta / (2 * K) + TARGET_TOL
 
     def sync_bound(self, params: VicsekParams, t: int) -> float:
         """The d_theta envelope during the turn: eps + min(t, T) eta / K."""
@@ -191,9 +192,9 @@ def bifurcated(headings: np.ndarray, groups: np.ndarray, width: float) -> np.nda
     out = []
     for h, g in zip(headings, groups):
         a, b = h[g == 1], h[g == 2]
-        ok = covering_arc(a) <= width + ATOL and covering_arc(b) <= width + ATOL
+        ok = covering_arc(a) <= width + TARGET_TOL and covering_arc(b) <= width + TARGET_TOL
         ma = math.atan2(np.sin(a).sum(), np.cos(a).sum())
         mb = math.atan2(np.sin(b).sum(), np.cos(b).sum())
-        ok = ok and abs(float(wrap_angle(np.array(ma - mb)))) >= PI - width - ATOL
+        ok = ok and abs(float(wrap_angle(np.array(ma - mb)))) >= PI - width - TARGET_TOL
         out.append(ok)
     return np.array(out)

@@ -28,7 +28,7 @@ if str(ROOT) not in sys.path:
 
 def vecenv_rate(B: int = 64, n: int = 40, steps: int = 200, repeats: int = 3,
                 env_id: str = "vicsek/order-v0") -> dict:
-    from vicsek_env.vec_env import VicsekVecEnv
+    from vicsek_env.envs.vec_env import VicsekVecEnv
 
     venv = VicsekVecEnv(env_id, B, n=n, seed=0)
     venv.reset()
@@ -54,7 +54,7 @@ def ppo_env_share(B: int = 16, n: int = 40, timesteps: int = 200_000, seed: int 
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    from vicsek_env.vec_env import VicsekVecEnv
+    from vicsek_env.envs.vec_env import VicsekVecEnv
 
     class Timed(VecEnvWrapper):
         def __init__(self, venv):

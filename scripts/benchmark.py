@@ -30,7 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from vicsek_env import UniformNoise, VicsekModel, VicsekParams  # noqa: E402
-from vicsek_env.model import run_steps  # noqa: E402
+from vicsek_env.core.dynamics import run_steps  # noqa: E402
 
 DENSITY = 4.0
 RADIUS = 1.0

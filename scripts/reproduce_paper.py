@@ -2,7 +2,7 @@
 
 CleanRL-style: every option is a field of ``Args`` with its docstring, parsed from the command
 line (``--full``, ``--fig4-noise std``, ...). It calls the same code as ``vicsek reproduce``
-(``vicsek_env.reproduce.reproduce``), so both give the same numbers for the same options.
+(``vicsek_env.science.reproduce.reproduce``), so both give the same numbers for the same options.
 
     python scripts/reproduce_paper.py            # 10^5 steps per run, < 20 s on 2 cores
     python scripts/reproduce_paper.py --full     # the paper's 10^6 steps, < 2 min
@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import dataclass_args  # noqa: E402
 
-from vicsek_env.reproduce import ReproduceOptions, main_options  # noqa: E402
+from vicsek_env.science.reproduce import ReproduceOptions, main_options  # noqa: E402
 
 
 @dataclass

@@ -6,7 +6,7 @@
 
 The env is the PettingZoo parallel env of the registry, wrapped by RLlib's own
 ``ParallelPettingZooEnv``; every agent maps to the one policy "shared" (parameter sharing,
-the RLlib counterpart of ``vicsek_env.vec_env``). Ray runs locally by default
+the RLlib counterpart of ``vicsek_env.envs.vec_env``). Ray runs locally by default
 (``ray.init()`` with ``--num-cpus``), or joins the cluster at ``--address`` ("auto" or
 "ray://host:10001"); ``--num-env-runners 0`` samples in the driver process.
 
@@ -161,7 +161,7 @@ class RLlibPolicy:
         import torch
 
         from vicsek_env.control import clip_actions, observe
-        from vicsek_env.neighbors import neighbor_lists
+        from vicsek_env.core.neighbors import neighbor_lists
 
         B, n = aligned.shape
         nb = neighbor_lists(state.positions, state.radii, self.params.box)

@@ -5,7 +5,7 @@
     vicsek evaluate --policy sb3:runs/<run>/model.zip        # the saved model as a policy
 
 Forms: ``--form shared`` (default) trains one policy shared by all agents on the
-array-native ``vicsek_env.vec_env.VicsekVecEnv`` (B copies x n agents = B n slots; a
+array-native ``vicsek_env.envs.vec_env.VicsekVecEnv`` (B copies x n agents = B n slots; a
 timestep is one agent-step); ``--form central`` trains one centralised agent on
 ``gymnasium.make("vicsek_env/<task>-v0")`` through SB3's ``make_vec_env`` (a timestep is one
 env step of all n agents).
@@ -143,14 +143,15 @@ def env_overrides(args: Args) -> dict[str, Any]:
 def build_env(args: Args, overrides: dict[str, Any]):
     """(SB3 VecEnv, VicsekParams, ControlConfig) of the run."""
     if args.form == "shared":
-        from vicsek_env.vec_env import VicsekVecEnv
+        from vicsek_env.envs.vec_env import VicsekVecEnv
 
         venv = VicsekVecEnv(args.env_id, args.num_copies, seed=args.seed, **overrides)
         return venv, venv.params, venv.config
     if args.form == "central":
         from stable_baselines3.common.env_util import make_vec_env
 
-        from vicsek_env.gym_env import gym_id
+        import vicsek_env.envs  # noqa: F401  (registers the Gymnasium ids)
+        from vicsek_env.registry import gym_id
 
         kw = {**overrides, "observation": args.observation}
         venv = make_vec_env(gym_id(args.env_id), n_envs=args.num_copies, seed=args.seed,

@@ -30,7 +30,7 @@ from agents.disorder import (
 from agents.proofs import prove, start_states
 from agents.sequence import Sequence
 from vicsek_env import UniformNoise, VicsekParams
-from vicsek_env.params import InitialCondition, UniformRadius
+from vicsek_env.core.params import InitialCondition, UniformRadius
 
 PI = math.pi
 
@@ -171,7 +171,7 @@ def test_lem3_property(n, system, eta, eps, r, v, seed):
 def test_leader_follower_weights(name, boundary):
     """Any weights with f_ii > 0 and f_ij = 0 outside r_i: the proofs only use that thetã_i
     lies among the headings it averages."""
-    from vicsek_env.params import LeaderFollowerWeights
+    from vicsek_env.core.params import LeaderFollowerWeights
 
     for system in ("I", "II"):
         p = params(system, boundary, 6, 0.5, 0.5, 0.1, 4.0).replace(

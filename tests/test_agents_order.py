@@ -18,7 +18,7 @@ import agents
 from agents.order import lem1_2_bound, lem1_bound
 from agents.proofs import prove, start_states
 from vicsek_env import UniformNoise, VicsekParams
-from vicsek_env.params import InitialCondition, UniformRadius
+from vicsek_env.core.params import InitialCondition, UniformRadius
 
 PI = math.pi
 GEOMETRY = [  # (boundary, L, v, radius)

@@ -16,9 +16,9 @@ from agents.proofs import prove, repeat_states, start_states, turned_angle
 from agents.rollout import UNCERTAINTIES, rollout
 from agents.turn import bifurcated, turn_time, turn_time_paper
 from vicsek_env import UniformNoise, VicsekModel, VicsekParams
-from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import VicsekState, initial_state
-from vicsek_env.params import InitialCondition, UniformRadius
+from vicsek_env.core.dynamics import VicsekState, initial_state
+from vicsek_env.core.metrics import covering_arc, order_parameter
+from vicsek_env.core.params import InitialCondition, UniformRadius
 
 PI = math.pi
 

@@ -17,9 +17,9 @@ import agents
 from agents.proofs import prove, start_states
 from agents.spread import lem3_new_times, lem4_new_K_ok, square_frame, theo2_org_00_bound
 from vicsek_env import UniformNoise, VicsekParams
-from vicsek_env.metrics import covering_arc, covering_arc_center
-from vicsek_env.model import wrap_angle
-from vicsek_env.params import InitialCondition, UniformRadius
+from vicsek_env.core.dynamics import wrap_angle
+from vicsek_env.core.metrics import covering_arc, covering_arc_center
+from vicsek_env.core.params import InitialCondition, UniformRadius
 
 PI = math.pi
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vicsek_env import checkpoint as ck
 from vicsek_env.cli import main
-from vicsek_env.noise import GaussianNoise, UniformNoise
-from vicsek_env.params import VicsekParams
-from vicsek_env.simulate import simulate
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.science import checkpoint as ck
+from vicsek_env.science.simulate import simulate
 
 P = VicsekParams(n=10, v=0.05, noise=UniformNoise(0.6))
 KW = dict(batch=2, seed=9, record_stride=3, components_every=50, snapshot_every=100)

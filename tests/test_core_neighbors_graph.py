@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vicsek_env.graph import (
+from vicsek_env.core.graph import (
     adjacency,
     graph_of,
     is_strongly_connected,
@@ -17,7 +17,7 @@ from vicsek_env.graph import (
     union_adjacency,
     window_weakly_connected,
 )
-from vicsek_env.neighbors import DENSE_MAX_N, choose_cells, neighbor_lists, neighbor_sums
+from vicsek_env.core.neighbors import DENSE_MAX_N, choose_cells, neighbor_lists, neighbor_sums
 
 
 def brute_sets(pos, radii, L):

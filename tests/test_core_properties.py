@@ -22,8 +22,8 @@ from vicsek_env import (
     order_parameter,
     step,
 )
-from vicsek_env.metrics import covering_arc_center, lem2_threshold
-from vicsek_env.model import aligned_headings, wrap_angle
+from vicsek_env.core.dynamics import aligned_headings, wrap_angle
+from vicsek_env.core.metrics import covering_arc_center, lem2_threshold
 
 SETTINGS = settings(max_examples=60, deadline=None)
 

@@ -21,7 +21,7 @@ from vicsek_env import (
     VicsekState,
     step,
 )
-from vicsek_env.model import run_steps
+from vicsek_env.core.dynamics import run_steps
 
 TOL = 1e-12
 

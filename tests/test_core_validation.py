@@ -20,7 +20,7 @@ from vicsek_env import (
     VicsekState,
     step,
 )
-from vicsek_env.model import initial_state, run_steps
+from vicsek_env.core.dynamics import initial_state, run_steps
 
 INVALID_PARAMS = [
     (dict(n=1), r"VicsekParams\.n = 1 .*integer >= 2"),

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from vicsek_env.control import ControlConfig
-from vicsek_env.env import ResetNeeded, VicsekParallelEnv, aec_env
-from vicsek_env.model import VicsekModel
-from vicsek_env.noise import GaussianNoise, UniformNoise
-from vicsek_env.params import LeaderFollowerWeights, VicsekParams
+from vicsek_env.core.dynamics import VicsekModel
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import LeaderFollowerWeights, VicsekParams
+from vicsek_env.envs.parallel_env import ResetNeeded, VicsekParallelEnv, aec_env
 
 
 def _env(**kw):

@@ -10,13 +10,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vicsek_env import control as C
-from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import VicsekModel, VicsekState, aligned_headings
-from vicsek_env.neighbors import neighbor_lists
-from vicsek_env.noise import GaussianNoise, UniformNoise, ZeroNoise
-from vicsek_env.params import UniformRadius, VicsekParams
+from vicsek_env.core.dynamics import VicsekModel, VicsekState, aligned_headings, initial_state
+from vicsek_env.core.graph import n_components
+from vicsek_env.core.metrics import covering_arc, order_parameter
+from vicsek_env.core.neighbors import neighbor_lists
+from vicsek_env.core.noise import GaussianNoise, UniformNoise, ZeroNoise
+from vicsek_env.core.params import UniformRadius, VicsekParams
+from vicsek_env.tasks import TASKS, Snapshot
 
 ETA = 0.5
+
+
+def _reward(name, scope, headings, nb, cfg):
+    return TASKS[name].reward(scope, Snapshot(headings, cfg, nb))
+
+
+def _target(task, headings, nb, cfg):
+    return TASKS[task].target(Snapshot(headings, cfg, nb))
 
 
 def _system(params=None, batch=1, seed=0, **cfg):
@@ -170,10 +180,10 @@ def test_uncertainty_models_stay_inside_the_bound(kind, noise):
     params = VicsekParams(n=50, noise=noise)
     cfg = C.ControlConfig(uncertainty=kind, delta=0.1).resolved(params)
     rng = np.random.default_rng(1)
-    state = C.initial_state(params, rng, 4)
+    state = initial_state(params, rng, 4)
     u = rng.uniform(-(noise.eta - 0.1), noise.eta - 0.1, (4, 50))
     delta = np.full((4, 50), 0.1)
-    b = C.sample_uncertainty(cfg, params, rng, state, u, delta)
+    b = C.sample_uncertainty(cfg.uncertainty, params, rng, state, u, delta)
     assert b.shape == (4, 50) and np.all(np.abs(b) <= delta)
     if kind == "zero":
         assert np.all(b == 0)
@@ -191,7 +201,7 @@ def test_noise_uncertainty_is_the_conditioned_noise():
     rng = np.random.default_rng(0)
     u = np.full((1, 20000), 0.3)
     delta = np.full((1, 20000), 0.2)
-    b = C.sample_uncertainty(cfg, params, rng, None, u, delta)
+    b = C.sample_uncertainty(cfg.uncertainty, params, rng, None, u, delta)
     xi = u + b
     assert np.all((xi >= 0.1) & (xi <= 0.5))
     assert np.median(xi) < 0.2
@@ -257,23 +267,23 @@ def test_rewards_on_constructed_states():
     nb = neighbor_lists(s.positions, s.radii, None)
     cfg = C.ControlConfig(target_heading=0.0).resolved(VicsekParams(n=4))
     phi = order_parameter(s.headings)[0]
-    assert np.allclose(C.reward("order", "shared", s.headings, nb, cfg), phi)
-    assert np.allclose(C.reward("disorder", "shared", s.headings, nb, cfg), 1 - phi)
-    assert np.allclose(C.reward("order", "local", s.headings, nb, cfg), 1.0)
-    assert np.allclose(C.reward("spread", "shared", s.headings, nb, cfg), 3.0 / math.pi)
-    assert np.allclose(C.reward("spread", "local", s.headings, nb, cfg), 0.0)
-    assert np.allclose(C.reward("turn", "local", s.headings, nb, cfg), np.cos(hd))
-    assert np.allclose(C.reward("disconnect", "shared", s.headings, nb, cfg), 1.0)
-    assert np.allclose(C.reward("disconnect", "local", s.headings, nb, cfg), 0.5)
-    assert C.n_components(nb).tolist() == [2]
-    assert C.target_reached("disconnect", s.headings, nb, cfg).tolist() == [True]
-    assert C.target_reached("spread", s.headings, nb, cfg).tolist() == [False]
+    assert np.allclose(_reward("order", "shared", s.headings, nb, cfg), phi)
+    assert np.allclose(_reward("disorder", "shared", s.headings, nb, cfg), 1 - phi)
+    assert np.allclose(_reward("order", "local", s.headings, nb, cfg), 1.0)
+    assert np.allclose(_reward("spread", "shared", s.headings, nb, cfg), 3.0 / math.pi)
+    assert np.allclose(_reward("spread", "local", s.headings, nb, cfg), 0.0)
+    assert np.allclose(_reward("turn", "local", s.headings, nb, cfg), np.cos(hd))
+    assert np.allclose(_reward("disconnect", "shared", s.headings, nb, cfg), 1.0)
+    assert np.allclose(_reward("disconnect", "local", s.headings, nb, cfg), 0.5)
+    assert n_components(nb).tolist() == [2]
+    assert _target("disconnect", s.headings, nb, cfg).tolist() == [True]
+    assert _target("spread", s.headings, nb, cfg).tolist() == [False]
     # connected: one cluster
     s2 = _state([[0, 0], [0.5, 0], [1.0, 0], [1.5, 0]], [0.1, -0.1, 0.05, 0.0])
     nb2 = neighbor_lists(s2.positions, s2.radii, None)
-    assert np.allclose(C.reward("disconnect", "shared", s2.headings, nb2, cfg), 0.0)
-    assert C.target_reached("order", s2.headings, nb2, cfg.replace(alpha=0.2)).tolist() == [True]
-    assert C.target_reached("order", s2.headings, nb2, cfg.replace(alpha=0.1)).tolist() == [False]
+    assert np.allclose(_reward("disconnect", "shared", s2.headings, nb2, cfg), 0.0)
+    assert _target("order", s2.headings, nb2, cfg.replace(alpha=0.2)).tolist() == [True]
+    assert _target("order", s2.headings, nb2, cfg.replace(alpha=0.1)).tolist() == [False]
 
 
 def test_local_covering_arc_matches_per_agent():
@@ -295,13 +305,13 @@ def test_targets():
     cfg = C.ControlConfig(eps=0.1, target_heading=1.0).resolved(VicsekParams(n=4, noise=UniformNoise(0.4)))
     assert cfg.alpha == 0.4
     h = np.array([[0.19, -0.19, 0, 0.1], [0.21, 0, 0, 0]])
-    assert C.target_reached("order", h, None, cfg).tolist() == [True, False]
+    assert _target("order", h, None, cfg).tolist() == [True, False]
     spread = np.array([[0, math.pi / 2, -math.pi / 2, 3.0], [0, 0.1, 0.2, 0.3]])
-    assert C.target_reached("spread", spread, None, cfg).tolist() == [True, False]
+    assert _target("spread", spread, None, cfg).tolist() == [True, False]
     dis = np.array([[0, math.pi / 2, math.pi, -math.pi / 2], [0, 0, 0, 0]])
-    assert C.target_reached("disorder", dis, None, cfg).tolist() == [True, False]
+    assert _target("disorder", dis, None, cfg).tolist() == [True, False]
     turn = np.array([[1.0, 1.1, 0.9, 1.0], [0, 0, 0, 0]])
-    assert C.target_reached("turn", turn, None, cfg).tolist() == [True, False]
+    assert _target("turn", turn, None, cfg).tolist() == [True, False]
 
 
 # ---- config and batching ---------------------------------------------------------------------
@@ -345,7 +355,7 @@ def test_partial_reset_and_ordered_start():
 
 def test_observe_with_given_tilde_and_leader_weights():
     """observe() with thetã from the core (any weights) is the batch's own observation."""
-    from vicsek_env.params import LeaderFollowerWeights
+    from vicsek_env.core.params import LeaderFollowerWeights
 
     params = VicsekParams(n=9, L=2.0, weights=LeaderFollowerWeights.single_leader(9, 0))
     sysm, rng = _system(params, egocentric=True)
@@ -370,7 +380,7 @@ def test_log_bound_fixed_mode_gaussian_depends_on_u():
 
 
 def test_noise_uncertainty_needs_a_ppf_for_custom_noise():
-    from vicsek_env.noise import CustomNoise
+    from vicsek_env.core.noise import CustomNoise
 
     noise = CustomNoise(lambda rng, shape: rng.uniform(-1, 1, shape),
                         lambda x: np.clip((x + 1) / 2, 0, 1), eta=1.0)

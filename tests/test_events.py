@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from vicsek_env.events import (
+from vicsek_env.science.events import (
     bifurcations,
     bifurcations_and_mergings,
     detect_events,

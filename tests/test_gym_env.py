@@ -11,9 +11,9 @@ import pytest
 from extras import require
 from gymnasium.utils.env_checker import check_env
 
-from vicsek_env.env import ResetNeeded, VicsekParallelEnv
-from vicsek_env.gym_env import GYM_IDS, VicsekCentralEnv, register_envs
-from vicsek_env.registry import ENVS
+from vicsek_env.envs.gym_env import VicsekCentralEnv
+from vicsek_env.envs.parallel_env import ResetNeeded, VicsekParallelEnv
+from vicsek_env.registry import ENVS, gym_id, register_all
 
 
 @pytest.mark.parametrize("observation", ["local", "state"])
@@ -36,9 +36,8 @@ def test_check_env_with_rendering_and_adaptive_actions():
 
 
 def test_every_id_registered_and_makes():
-    assert set(GYM_IDS.values()) == set(ENVS)
-    assert register_envs() == list(GYM_IDS)  # idempotent
-    for gid in GYM_IDS:
+    assert register_all() == list(ENVS)  # idempotent
+    for gid in map(gym_id, ENVS):
         env = gymnasium.make(gid, n=4)
         obs, info = env.reset(seed=0)
         assert env.observation_space.contains(obs)
@@ -48,7 +47,7 @@ def test_every_id_registered_and_makes():
 def test_registration_needs_no_sb3_and_module_prefix_works():
     code = ("import sys; sys.modules['stable_baselines3'] = None\n"
             "import gymnasium\n"
-            "e = gymnasium.make('vicsek_env.gym_env:vicsek_env/order-v0', n=3)\n"
+            "e = gymnasium.make('vicsek_env.envs:vicsek_env/order-v0', n=3)\n"
             "print(e.reset(seed=0)[0].shape)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)

@@ -9,10 +9,10 @@ import pytest
 
 import vicsek_env.registry as registry
 from vicsek_env.cli import main
-from vicsek_env.control import TASKS
-from vicsek_env.env import VicsekParallelEnv
-from vicsek_env.noise import GaussianNoise, UniformNoise
-from vicsek_env.params import DefaultWeights, LeaderFollowerWeights, UniformRadius
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import DefaultWeights, LeaderFollowerWeights, UniformRadius
+from vicsek_env.envs.parallel_env import VicsekParallelEnv
+from vicsek_env.tasks import TASKS
 
 
 def test_every_id_is_constructible_three_ways():
@@ -79,9 +79,9 @@ def test_every_env_form_merges_overrides_like_make():
     """An override of a quantity the id sets under another name (noise vs the id's eta) wins
     in the PettingZoo, Gymnasium and VecEnv forms alike."""
     from vicsek_env import GaussianNoise
-    from vicsek_env.gym_env import VicsekCentralEnv
+    from vicsek_env.envs.gym_env import VicsekCentralEnv
+    from vicsek_env.envs.vec_env import VicsekVecEnv
     from vicsek_env.registry import make, resolve
-    from vicsek_env.vec_env import VicsekVecEnv
 
     noise = GaussianNoise(std=0.3)
     params, config = resolve("vicsek/order-v0", n=5, noise=noise, max_cycles=17)

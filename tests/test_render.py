@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import vicsek_env.registry as registry
-from vicsek_env.render import Renderer, save_episode
+from vicsek_env.envs.render import Renderer, save_episode
 
 
 def _frames(k=3, **opts):
@@ -79,7 +79,7 @@ def test_save_mp4(tmp_path):
 
 
 def test_import_needs_no_display_and_no_matplotlib():
-    code = ("import sys, vicsek_env, vicsek_env.env, vicsek_env.registry, vicsek_env.control; "
+    code = ("import sys, vicsek_env, vicsek_env.envs.parallel_env, vicsek_env.registry, vicsek_env.control; "
             "e = vicsek_env.registry.make('vicsek/order-v0', n=4); e.reset(seed=0); "
             "assert 'matplotlib' not in sys.modules, 'matplotlib imported eagerly'")
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from vicsek_env import reproduce as rp
 from vicsek_env.cli import main
-from vicsek_env.noise import GaussianNoise, UniformNoise
-from vicsek_env.params import UniformRadius
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import UniformRadius
+from vicsek_env.science import reproduce as rp
 
 
 def test_paper_settings_follow_the_text():

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from vicsek_env.cli import main
-from vicsek_env.graph import n_weak_components_batch
-from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import initial_state, noisy_step, step
-from vicsek_env.noise import GaussianNoise, UniformNoise
-from vicsek_env.params import UniformRadius, VicsekParams
-from vicsek_env.simulate import run_steps, simulate
+from vicsek_env.core.dynamics import initial_state, noisy_step, step
+from vicsek_env.core.graph import n_weak_components_batch
+from vicsek_env.core.metrics import covering_arc, order_parameter
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import UniformRadius, VicsekParams
+from vicsek_env.science.simulate import run_steps, simulate
 
 P = VicsekParams(n=12, v=0.05, noise=UniformNoise(0.6))
 

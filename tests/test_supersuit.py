@@ -1,4 +1,4 @@
-"""SuperSuit's PettingZoo-to-VecEnv path (the second choice after vicsek_env.vec_env)."""
+"""SuperSuit's PettingZoo-to-VecEnv path (the second choice after vicsek_env.envs.vec_env)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from extras import require  # noqa: E402
 ss = require("supersuit", "train")
 require("stable_baselines3", "train")
 
+from vicsek_env.envs.vec_env import VicsekVecEnv  # noqa: E402
 from vicsek_env.registry import make  # noqa: E402
-from vicsek_env.vec_env import VicsekVecEnv  # noqa: E402
 
 
 def _venv(copies=2, n=4, max_steps=6):

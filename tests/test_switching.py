@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vicsek_env.switching import (
+from vicsek_env.science.switching import (
     count_excursions,
     cycle_durations,
     geometric_tail_fit,

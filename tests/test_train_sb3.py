@@ -48,7 +48,7 @@ def test_shared_form_end_to_end(tmp_path):
     import agents
     import agents.sb3_policy  # noqa: F401  (registers the "sb3" loader)
     from vicsek_env.control import ControlConfig, ControlledVicsek
-    from vicsek_env.params import VicsekParams
+    from vicsek_env.core.params import VicsekParams
 
     mod, summary = _run(tmp_path, "--baselines", "zero,lem1", "--env-id", "vicsek/order-II-v0",
                         "--figure", str(tmp_path / "fig.png"))
@@ -94,8 +94,8 @@ def test_shared_form_end_to_end(tmp_path):
 
 def test_central_form_end_to_end(tmp_path):
     from agents.sb3_policy import load
-    from vicsek_env.model import initial_state
-    from vicsek_env.params import VicsekParams
+    from vicsek_env.core.dynamics import initial_state
+    from vicsek_env.core.params import VicsekParams
 
     _, summary = _run(tmp_path, "--form", "central", "--env-id", "vicsek/order-v0",
                       "--baselines", "zero", "--checkpoint-every", "0")

@@ -11,9 +11,9 @@ from extras import require  # noqa: E402
 
 require("stable_baselines3", "train")
 
-from vicsek_env.env import VicsekParallelEnv  # noqa: E402
+from vicsek_env.envs.parallel_env import VicsekParallelEnv  # noqa: E402
+from vicsek_env.envs.vec_env import VicsekVecEnv  # noqa: E402
 from vicsek_env.registry import ENVS  # noqa: E402
-from vicsek_env.vec_env import VicsekVecEnv  # noqa: E402
 
 
 def _actions(rng, venv, scale=1.2):
@@ -231,7 +231,7 @@ def test_sb3_api_and_wrappers():
 
 def test_missing_sb3_names_the_extra():
     code = ("import sys; sys.modules['stable_baselines3'] = None\n"
-            "try:\n    import vicsek_env.vec_env\nexcept ImportError as e:\n    print(e)\n")
+            "try:\n    import vicsek_env.envs.vec_env\nexcept ImportError as e:\n    print(e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120).stdout
     assert "train" in out and "stable-baselines3" in out

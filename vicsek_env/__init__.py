@@ -1,50 +1,29 @@
 """vicsek-env: the Vicsek model (Systems I and II of G. Chen, *Small noise may diversify
-collective motion in Vicsek model*) as a simulator, a control problem and a PettingZoo env."""
+collective motion in Vicsek model*) as a simulator, a control problem and a PettingZoo env.
 
-import vicsek_env.gym_env  # noqa: F401, I001  (registers the Gymnasium vicsek_env/<task>-v0 ids)
-from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import (
-    VicsekModel,
-    VicsekState,
-    aligned_headings,
-    initial_state,
-    noisy_step,
-    step,
-    wrap_angle,
-)
-from vicsek_env.noise import CustomNoise, GaussianNoise, UniformNoise, ZeroNoise
-from vicsek_env.params import (
-    CustomWeights,
-    DefaultWeights,
-    InitialCondition,
-    LeaderFollowerWeights,
-    UniformRadius,
-    VicsekParams,
-)
-from vicsek_env.registry import list_envs, make  # registers the vicsek/<task>-v0 ids
+``import vicsek_env`` loads only the core (numpy, numba, scipy). The RL layers load on first
+use: ``vicsek_env.make`` builds an env (importing PettingZoo), and importing
+``vicsek_env.envs`` registers the ``vicsek/<task>-v0`` ids with PettingZoo and the
+``vicsek_env/<task>-v0`` ids with Gymnasium (done at once here when either is imported already).
+"""
+
+import sys as _sys
+
+from vicsek_env.core import *  # noqa: F403
+from vicsek_env.core import __all__ as _core_all
+from vicsek_env.registry import list_envs
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "VicsekParams",
-    "VicsekState",
-    "VicsekModel",
-    "UniformRadius",
-    "DefaultWeights",
-    "LeaderFollowerWeights",
-    "CustomWeights",
-    "InitialCondition",
-    "UniformNoise",
-    "GaussianNoise",
-    "CustomNoise",
-    "ZeroNoise",
-    "aligned_headings",
-    "initial_state",
-    "noisy_step",
-    "step",
-    "wrap_angle",
-    "order_parameter",
-    "covering_arc",
-    "make",
-    "list_envs",
-]
+__all__ = [*_core_all, "make", "list_envs"]
+
+
+def make(env_id: str, **overrides):
+    """The PettingZoo parallel env ``env_id`` with keyword overrides (``vicsek_env.registry``)."""
+    from vicsek_env.registry import make as _make
+
+    return _make(env_id, **overrides)
+
+
+if "pettingzoo" in _sys.modules or "gymnasium" in _sys.modules:
+    import vicsek_env.envs  # noqa: F401  (registers the ids where the RL stack is loaded)

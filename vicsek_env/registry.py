@@ -1,82 +1,52 @@
-"""Named environments ``vicsek/<task>-v0``, registered with PettingZoo's own registry.
+"""Named environments ``vicsek/<task>-v0``, read from the task files of ``vicsek_env.tasks``.
 
-Importing this module registers every id with ``pettingzoo.register`` (PettingZoo >= 1.27
-has it), in both the "parallel" and the "aec" registry, so that afterwards
+Each id's keyword arguments are its task's name and defaults (the start distribution among
+them), then the id's own overrides, then the caller's. ``register_all`` (run by importing
+``vicsek_env.envs``) registers every id with PettingZoo, in both the "parallel" and the "aec"
+registry, and with Gymnasium as ``vicsek_env/<task>-v0`` (the centralised form), so that
 
     pettingzoo.make("parallel", "vicsek/order-v0", n=20)   # or "aec"
-    vicsek_env.registry.make("vicsek/order-v0", n=20)
+    gymnasium.make("vicsek_env/order-v0", n=10)
+    vicsek_env.make("vicsek/order-v0", n=20)
 
 build the env. Overrides are any ``VicsekParams`` field, any ``ControlConfig`` field, or the
-shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles`` (see ``env.split_overrides``).
-``vicsek envs`` lists the ids.
+shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles`` (``control.split_overrides``).
+``vicsek envs`` lists the ids. This module imports no RL package until an env is built.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
-import pettingzoo
+from vicsek_env.tasks import ENV_IDS
 
-from vicsek_env.params import UniformRadius
+__all__ = ["EnvEntry", "ENVS", "GYM_NAMESPACE", "gym_id", "make", "make_aec", "list_envs",
+           "describe", "resolve", "register_all", "register_cli"]
 
-__all__ = ["EnvEntry", "ENVS", "make", "make_aec", "list_envs", "describe", "register_cli"]
+GYM_NAMESPACE = "vicsek_env"
 
 
 @dataclass(frozen=True)
 class EnvEntry:
-    """One registered id: a one-line description and the keyword arguments of the env."""
+    """One registered id: its task, a one-line description and the keyword arguments of the
+    env (the task's name and defaults, then the id's overrides)."""
 
     id: str
+    task: str
     description: str
     kwargs: dict[str, Any] = field(default_factory=dict)
+    evaluate: bool = False
 
 
-# The paper's `sim` setting: periodic box L = 5, v = 0.01, r = 1, noise uniform on [-0.6, 0.6].
-_SIM = {"L": 5.0, "v": 0.01, "radius": 1.0, "eta": 0.6, "n": 40}
-_ORDERED = {"start": "ordered"}
-
-_TABLE: list[tuple[str, str, dict[str, Any]]] = [
-    ("order", "order: reach S1_alpha (all |theta_i| <= alpha/2), System I, periodic L=5, n=40",
-     {"task": "order"}),
-    ("order-II", "order: reach S1_alpha, System II (linear mean, `model2`), periodic",
-     {"task": "order", "system": "II"}),
-    ("order-open", "order: reach S1_alpha, System I, open plane",
-     {"task": "order", "boundary": "open"}),
-    ("order-hetero", "order: reach S1_alpha, System I, periodic, radii r_i ~ U[0, 2]",
-     {"task": "order", "radius": UniformRadius(0.0, 2.0)}),
-    ("order-leader", "order: reach S1_alpha, System I, periodic, everybody follows agent_0",
-     {"task": "order", "leader": 0}),
-    ("disorder", "disorder: reach S2_eps (phi <= eps) from S1_eta, System I, open plane",
-     {"task": "disorder", "boundary": "open", **_ORDERED}),
-    ("disorder-II", "disorder: reach S2_eps from S1_eta, System II, open plane",
-     {"task": "disorder", "boundary": "open", "system": "II", **_ORDERED}),
-    ("disorder-periodic", "disorder: reach S2_eps from S1_eta, System I, periodic L=10",
-     {"task": "disorder", "L": 10.0, **_ORDERED}),
-    ("spread", "spread: reach d_theta >= pi from S1_eta, System I, open plane",
-     {"task": "spread", "boundary": "open", **_ORDERED}),
-    ("spread-periodic", "spread: reach d_theta >= pi from S1_eta, System I, periodic L=5",
-     {"task": "spread", **_ORDERED}),
-    ("turn", "turn: steer the ordered flock to heading pi/2, System I, periodic",
-     {"task": "turn", "target_heading": math.pi / 2, **_ORDERED}),
-    ("disconnect", "disconnect: make G(t) not weakly connected from S1_eta, System I, periodic",
-     {"task": "disconnect", **_ORDERED}),
-    ("sim", "the paper's `sim` setting (Fig 1): System I, L=5, v=0.01, r=1, eta=0.6, n=40",
-     {"task": "order", **_SIM}),
-    ("sim-II", "the paper's `sim` setting (Fig 2): System II, L=5, v=0.01, r=1, eta=0.6",
-     {"task": "order", "system": "II", **_SIM}),
-    ("sim-hetero", "the paper's `sim` setting (Fig 3): System I, r_i ~ U[0, 2], eta=0.6",
-     {"task": "order", **{**_SIM, "radius": UniformRadius(0.0, 2.0)}}),
-]
-
-#: Every registered id and its entry.
+#: Every registered id and its entry, in task order.
 ENVS: dict[str, EnvEntry] = {
-    f"vicsek/{name}-v0": EnvEntry(f"vicsek/{name}-v0", desc, kw) for name, desc, kw in _TABLE
+    env_id: EnvEntry(env_id, task.name, e.description,
+                     {"task": task.name, **task.defaults, **e.overrides}, e.evaluate)
+    for env_id, (task, e) in ENV_IDS.items()
 }
-
 
 # An override replaces the registry's value of the same quantity given under another name.
 _SAME_QUANTITY = {"noise": ("eta",), "eta": ("noise",), "weights": ("leader", "leader_gain"),
@@ -92,60 +62,69 @@ def _merge(defaults: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any
     return kw
 
 
-def _create(env_id: str, **overrides: Any):
-    """Entry point of every registered id: the id's defaults, then the overrides."""
-    from vicsek_env.env import VicsekParallelEnv
-
-    return VicsekParallelEnv(**_merge(_entry(env_id).kwargs, overrides))
-
-
-def _create_aec(env_id: str, **overrides: Any):
-    from pettingzoo.utils.conversions import parallel_to_aec
-
-    return parallel_to_aec(_create(env_id, **overrides))
-
-
-def _register_all() -> None:
-    # The defaults stay out of PettingZoo's kwargs: its make() would merge them with the
-    # overrides before we could tell which is which (an override eta must beat a default noise).
-    for entry in ENVS.values():
-        if entry.id not in pettingzoo.parallel_registry:
-            pettingzoo.register("parallel", entry.id, partial(_create, entry.id))
-        if entry.id not in pettingzoo.aec_registry:
-            pettingzoo.register("aec", entry.id, partial(_create_aec, entry.id))
-
-
 def _entry(env_id: str) -> EnvEntry:
     if env_id not in ENVS:
         raise ValueError(f"env id {env_id!r} is not registered: known ids are {list(ENVS)}")
     return ENVS[env_id]
 
 
-_register_all()
+def env_kwargs(env_id: str, **overrides: Any) -> dict[str, Any]:
+    """The keyword arguments that build ``env_id`` with ``overrides`` (as ``make`` merges them)."""
+    return _merge(_entry(env_id).kwargs, overrides)
 
 
 def resolve(env_id: str | None, params=None, config=None, **overrides: Any):
-    """(VicsekParams, ControlConfig) of ``env_id`` (its defaults, then ``overrides``, merged as
-    ``make`` merges them), or of ``params``/``config`` and the overrides when ``env_id`` is
-    None. The other env forms (Gymnasium, SB3 VecEnv) build from this."""
-    from vicsek_env.env import split_overrides
+    """(VicsekParams, ControlConfig) of ``env_id`` (its defaults, then ``overrides``), or of
+    ``params``/``config`` and the overrides when ``env_id`` is None. Every env form (PettingZoo,
+    Gymnasium, SB3 VecEnv) and ``vicsek evaluate`` build from this."""
+    from vicsek_env.control.config import split_overrides
 
-    kwargs = _merge(_entry(env_id).kwargs, overrides) if env_id is not None else overrides
+    kwargs = env_kwargs(env_id, **overrides) if env_id is not None else overrides
     return split_overrides(params, config, kwargs)
 
 
 def make(env_id: str, **overrides: Any):
     """Build the parallel env ``env_id`` with keyword overrides (see the module docstring)."""
-    return _create(env_id, **overrides)
+    from vicsek_env.envs.parallel_env import VicsekParallelEnv
+
+    return VicsekParallelEnv(**env_kwargs(env_id, **overrides))
 
 
 def make_aec(env_id: str, **overrides: Any):
     """The AEC form (``parallel_to_aec``) of ``make(env_id, **overrides)``."""
-    return _create_aec(env_id, **overrides)
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(make(env_id, **overrides))
+
+
+def gym_id(env_id: str) -> str:
+    """``vicsek/order-v0`` -> ``vicsek_env/order-v0``, the id of the Gymnasium form."""
+    if not env_id.startswith("vicsek/"):
+        raise ValueError(f"env id {env_id!r} is invalid: expected 'vicsek/<task>-v0'")
+    return GYM_NAMESPACE + "/" + env_id[len("vicsek/"):]
+
+
+def register_all() -> list[str]:
+    """Register every id with PettingZoo (parallel and AEC) and Gymnasium (idempotent)."""
+    import gymnasium
+    import pettingzoo
+
+    # The defaults stay out of PettingZoo's kwargs: its make() would merge them with the
+    # overrides before we could tell which is which (an override eta must beat a default noise).
+    for env_id in ENVS:
+        if env_id not in pettingzoo.parallel_registry:
+            pettingzoo.register("parallel", env_id, partial(make, env_id))
+        if env_id not in pettingzoo.aec_registry:
+            pettingzoo.register("aec", env_id, partial(make_aec, env_id))
+        gid = gym_id(env_id)
+        if gid not in gymnasium.registry:
+            gymnasium.register(id=gid, entry_point="vicsek_env.envs.gym_env:VicsekCentralEnv",
+                               kwargs={"env_id": env_id})
+    return list(ENVS)
 
 
 def list_envs() -> list[str]:
-    """Every registered id, in registration order."""
+    """Every registered id, in task order."""
     return list(ENVS)
 
 

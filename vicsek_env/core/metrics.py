@@ -1,4 +1,5 @@
-"""Order measures of the paper: phi, d_theta, the target sets S1, S2, S3, and `lem2`'s bound."""
+"""Order measures of the paper: phi, d_theta, the mean heading and `lem2`'s bound (the target
+sets built on them are in ``vicsek_env.core.targets``)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,6 @@ __all__ = [
     "covering_arc",
     "covering_arc_center",
     "mean_heading",
-    "in_S1",
-    "in_S2",
-    "in_S3",
     "lem2_threshold",
 ]
 
@@ -63,21 +61,6 @@ def covering_arc_center(headings: np.ndarray) -> np.ndarray:
     gap, start = _largest_gap(headings)
     c = start + 0.5 * (TWO_PI - gap)
     return (c + math.pi) % TWO_PI - math.pi
-
-
-def in_S1(headings: np.ndarray, alpha: float) -> np.ndarray:
-    """S1_alpha = {max_i |theta_i| <= alpha / 2}. (..., n) -> (...) bool."""
-    return np.max(np.abs(headings), axis=-1) <= alpha / 2.0
-
-
-def in_S2(headings: np.ndarray, eps: float) -> np.ndarray:
-    """S2_eps = {phi <= eps} (disordered)."""
-    return order_parameter(headings) <= eps
-
-
-def in_S3(headings: np.ndarray, alpha: float) -> np.ndarray:
-    """S3_alpha = {d_theta < alpha}; its complement for alpha = pi is the spread target."""
-    return covering_arc(headings) < alpha
 
 
 def lem2_threshold(eps: float) -> float:

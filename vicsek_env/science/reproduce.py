@@ -46,9 +46,9 @@ from typing import Literal
 
 import numpy as np
 
-from vicsek_env.noise import GaussianNoise, UniformNoise
-from vicsek_env.params import UniformRadius, VicsekParams
-from vicsek_env.switching import (
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import PAPER_SIM, UniformRadius, VicsekParams
+from vicsek_env.science.switching import (
     count_excursions,
     geometric_tail_fit,
     recurrence_stats,
@@ -120,8 +120,7 @@ def paper_settings(*, seed: int = 0, fig4_n: int = 40,
     bad = [f for f in figures if f not in (1, 2, 3, 4)]
     if bad or not figures:
         raise ValueError(f"figures = {figures!r} is invalid: must be a non-empty subset of 1-4")
-    base = VicsekParams(n=10, system="I", boundary="periodic", L=L, v=v, radius=1.0,
-                        noise=UniformNoise(eta))
+    base = VicsekParams(**PAPER_SIM).replace(n=10, L=L, v=v, noise=UniformNoise(eta))
     out: list[tuple[int, str, VicsekParams, float]] = []
     for n in (10, 25, 40):
         out.append((1, f"System I, n = {n}", base.replace(n=n), n))
@@ -324,7 +323,7 @@ def evaluate_claims(rows: list[dict], *, ordered: float = 0.9, disordered: float
 
 def _run_one(setting: Setting, steps: int, save_path: str | None) -> dict:
     """Worker: one run, B = 1. Returns the series as float32 and the run's seconds."""
-    from vicsek_env.simulate import simulate
+    from vicsek_env.science.simulate import simulate
 
     t = time.perf_counter()
     res = simulate(setting.params, steps, batch=1, seed=setting.seed, record_dtype="float32",

@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from vicsek_env import _kernels as K
+from vicsek_env.core import _kernels as K
 
 __all__ = ["Neighbors", "neighbor_sums", "neighbor_lists", "choose_cells", "DENSE_MAX_N"]
 

@@ -10,10 +10,10 @@ Every array with a copy axis drops it when B = 1.
 
 Long runs: the noise is drawn in chunks of shape (T, B, n) from the run's one Generator, which
 consumes the same stream whatever the chunk size (tested), and the chunk runs in one fused
-numba call (``vicsek_env.model.run_steps``). Working memory is one chunk; the records are
+numba call (``vicsek_env.core.dynamics.run_steps``). Working memory is one chunk; the records are
 ``R x B`` values (use ``record_stride`` and ``record_dtype="float32"`` for 10^7+ steps). With
 ``checkpoint_every`` the records of each interval go to disk with the state and the
-generator state (``vicsek_env.checkpoint``), and ``resume=True`` continues a killed run so the
+generator state (``vicsek_env.science.checkpoint``), and ``resume=True`` continues a killed run so the
 output file is byte-for-byte the one an uninterrupted run writes.
 """
 
@@ -29,12 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from vicsek_env import checkpoint as ck
-from vicsek_env.graph import n_weak_components_batch
-from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.model import VicsekModel, VicsekState, initial_state, run_steps
-from vicsek_env.noise import GaussianNoise, UniformNoise
-from vicsek_env.params import UniformRadius, VicsekParams
+from vicsek_env.core.dynamics import VicsekModel, VicsekState, initial_state, run_steps
+from vicsek_env.core.graph import n_weak_components_batch
+from vicsek_env.core.metrics import covering_arc, order_parameter
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import UniformRadius, VicsekParams
+from vicsek_env.science import checkpoint as ck
 
 __all__ = ["SimulationResult", "simulate", "add_model_arguments", "params_from_args",
            "register_cli", "run_steps", "DEFAULT_CHUNK"]

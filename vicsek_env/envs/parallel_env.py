@@ -1,14 +1,12 @@
 """The PettingZoo parallel environment of the controlled Systems I and II.
 
-A thin dict layer over ``vicsek_env.control`` with one copy (B = 1); the specification is the
+A thin dict layer over the control engine (``vicsek_env.control.engine``) with one copy (B = 1); the specification is the
 docstring of ``VicsekParallelEnv``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import operator
 from typing import Any
 
 import numpy as np
@@ -16,80 +14,19 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from vicsek_env.control import ControlConfig, ControlledVicsek, observation_layout
-from vicsek_env.model import VicsekState
-from vicsek_env.neighbors import Method
-from vicsek_env.noise import UniformNoise
-from vicsek_env.params import LeaderFollowerWeights, VicsekParams
+from vicsek_env.control.actions import stack_agent_actions
+from vicsek_env.control.config import ControlConfig, split_overrides
+from vicsek_env.control.engine import ControlledVicsek
+from vicsek_env.control.observations import observation_layout
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.neighbors import Method
+from vicsek_env.core.params import VicsekParams
 
-__all__ = ["VicsekParallelEnv", "ResetNeeded", "parallel_env", "aec_env", "env",
-           "split_overrides"]
-
-_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(VicsekParams))
-_CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(ControlConfig))
-_SHORTHANDS = ("eta", "leader", "leader_gain", "max_cycles")
-
-
-_NDARRAY = {np.ndarray}
-_dtype = operator.attrgetter("dtype")
+__all__ = ["VicsekParallelEnv", "ResetNeeded", "parallel_env", "aec_env", "env"]
 
 
 class ResetNeeded(RuntimeError):
     """step() was called before reset() or after the episode ended."""
-
-
-def split_overrides(
-    params: VicsekParams | None, config: ControlConfig | None, overrides: dict[str, Any]
-) -> tuple[VicsekParams, ControlConfig]:
-    """Apply keyword overrides to (params, config): each key is a ``VicsekParams`` field, a
-    ``ControlConfig`` field or a shorthand: ``eta`` (uniform noise half-width: noise =
-    UniformNoise(eta)), ``leader`` (index of the single leader every other agent follows,
-    or None: default weights; built after n is known), ``leader_gain`` (its f_ij, default
-    10), ``max_cycles`` (PettingZoo's name for ``max_steps``)."""
-    params = VicsekParams() if params is None else params
-    config = ControlConfig() if config is None else config
-    if not isinstance(params, VicsekParams):
-        raise ValueError(f"params = {params!r} is invalid: must be a VicsekParams or None")
-    if not isinstance(config, ControlConfig):
-        raise ValueError(f"config = {config!r} is invalid: must be a ControlConfig or None")
-    p_kw: dict[str, Any] = {}
-    c_kw: dict[str, Any] = {}
-    for key, value in overrides.items():
-        if key in _PARAM_FIELDS:
-            p_kw[key] = value
-        elif key in _CONFIG_FIELDS:
-            c_kw[key] = value
-        elif key not in _SHORTHANDS:
-            raise ValueError(
-                f"{key} = {value!r} is not an option: allowed are the VicsekParams fields "
-                f"{_PARAM_FIELDS}, the ControlConfig fields {_CONFIG_FIELDS} and {_SHORTHANDS}"
-            )
-    if overrides.get("max_cycles") is not None:
-        if "max_steps" in c_kw and c_kw["max_steps"] != overrides["max_cycles"]:
-            raise ValueError(
-                f"max_cycles = {overrides['max_cycles']!r} and max_steps = {c_kw['max_steps']!r}"
-                " disagree: give one of them"
-            )
-        c_kw["max_steps"] = overrides["max_cycles"]
-    if "eta" in overrides:
-        if "noise" in p_kw:
-            raise ValueError("eta and noise are both given: eta is short for "
-                             "noise=UniformNoise(eta), give one of them")
-        p_kw["noise"] = UniformNoise(overrides["eta"])
-    if p_kw:
-        params = params.replace(**p_kw)
-    leader = overrides.get("leader")
-    if leader is not None:
-        if isinstance(leader, bool) or not isinstance(leader, (int, np.integer)) \
-                or not 0 <= leader < params.n:
-            raise ValueError(
-                f"leader = {leader!r} is invalid: must be an agent index in [0, {params.n - 1}]"
-            )
-        params = params.replace(weights=LeaderFollowerWeights.single_leader(
-            params.n, int(leader), float(overrides.get("leader_gain", 10.0))))
-    if c_kw:
-        config = config.replace(**c_kw)
-    return params, config
 
 
 class VicsekParallelEnv(ParallelEnv):
@@ -177,7 +114,7 @@ class VicsekParallelEnv(ParallelEnv):
     per agent and step for uniform noise), ``log_path_prob_agent`` (this agent's part).
 
     Arguments: ``params`` (VicsekParams), ``config`` (ControlConfig), ``render_mode``,
-    ``render_options`` (dict for ``vicsek_env.render.Renderer``), ``method`` (neighbour
+    ``render_options`` (dict for ``vicsek_env.envs.render.Renderer``), ``method`` (neighbour
     search), and keyword overrides of any VicsekParams / ControlConfig field or the
     shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles``.
 
@@ -252,7 +189,7 @@ class VicsekParallelEnv(ParallelEnv):
         return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
     def observation_layout(self):
-        """The observation columns, block by block (``control.ObsField`` list)."""
+        """The observation columns, block by block (``control.observations.ObsField`` list)."""
         return observation_layout(self.config, self.params)
 
     # -- episode
@@ -309,6 +246,7 @@ class VicsekParallelEnv(ParallelEnv):
         }
 
     def _actions_array(self, actions: dict) -> np.ndarray:
+        """The dict as (1, n, a): the front-end's one conversion (the engine validates)."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions = {type(actions).__name__} is invalid: must be a dict "
                              "{agent: action}")
@@ -319,42 +257,19 @@ class VicsekParallelEnv(ParallelEnv):
                 f"actions must have exactly one entry per agent: missing {missing[:5]}"
                 f"{' ...' if len(missing) > 5 else ''}, unknown {extra[:5]}"
             )
-        adim = self.core.action_dim
-        shape = (adim,)
-        vals = [actions[a] for a in self.agents]
-        # C-level passes over the n entries (all numpy arrays, their dtypes all numeric, the
-        # stack of the right shape); the slow diagnosis runs only on bad input.
-        ok = set(map(type, vals)) == _NDARRAY and all(
-            d.kind in "fiu" for d in set(map(_dtype, vals)))
-        if ok:
-            try:
-                arr = np.array(vals)
-            except ValueError:
-                ok = False
-            else:
-                ok = arr.shape == (len(vals), adim)
-        if not ok:
-            for a, x in zip(self.agents, vals):
-                arr_x = np.asarray(x)
-                if arr_x.dtype.kind not in "fiu":
-                    raise ValueError(f"actions[{a!r}] = {x!r} has dtype {arr_x.dtype}: "
-                                     "expected float or int")
-                if arr_x.shape != shape:
-                    raise ValueError(f"actions[{a!r}] has shape {arr_x.shape}: expected {shape}")
-            # array-likes (lists, tuples) of the right form
-            arr = np.array([np.asarray(x) for x in vals])
-        arr = arr.astype(np.float64, copy=False)
-        if not np.isfinite(arr).all():
-            i = int(np.argwhere(~np.isfinite(arr))[0][0])
-            raise ValueError(f"actions[{self.agents[i]!r}] = {arr[i]!r} contains NaN or inf")
-        return arr[None]
+        agents = self.agents
+        return stack_agent_actions([actions[a] for a in agents], agents,
+                                   self.core.action_dim)[None]
+
+    def _label(self, index: tuple[int, ...]) -> str:
+        return f"actions[{self.agents[index[1]]!r}]"
 
     def step(self, actions: dict[str, np.ndarray]):
         if self._done:
             if self._rng is None:
                 raise ResetNeeded("step() called before reset(): call reset() first")
             raise ResetNeeded("step() called after the episode ended: call reset() first")
-        r = self.core.step(self._actions_array(actions), self._rng, checked=True)
+        r = self.core.step(self._actions_array(actions), self._rng, label=self._label)
         agents = self.agents
         obs = dict(zip(agents, r.obs[0]))
         rewards = dict(zip(agents, r.rewards[0].tolist()))
@@ -386,7 +301,7 @@ class VicsekParallelEnv(ParallelEnv):
         if self.core.state is None:
             raise ResetNeeded("render() called before reset(): call reset() first")
         if self._renderer is None:
-            from vicsek_env.render import Renderer
+            from vicsek_env.envs.render import Renderer
 
             self._renderer = Renderer(self.params, mode=self.render_mode,
                                       fps=self.metadata["render_fps"], **self.render_options)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vicsek_env.params import VicsekParams
+from vicsek_env.core.params import VicsekParams
 
 __all__ = ["Renderer", "save_episode"]
 

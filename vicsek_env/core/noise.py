@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import special
 
-from vicsek_env.validation import check_positive_finite
+from vicsek_env.core.validation import check_positive_finite
 
 __all__ = ["Noise", "UniformNoise", "GaussianNoise", "CustomNoise", "ZeroNoise"]
 

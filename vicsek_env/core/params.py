@@ -15,8 +15,13 @@ from typing import Any, Literal
 
 import numpy as np
 
-from vicsek_env.noise import CustomNoise, GaussianNoise, Noise, UniformNoise, ZeroNoise
-from vicsek_env.validation import check_array, check_int, check_nonneg_finite, check_positive_finite
+from vicsek_env.core.noise import CustomNoise, GaussianNoise, Noise, UniformNoise, ZeroNoise
+from vicsek_env.core.validation import (
+    check_array,
+    check_int,
+    check_nonneg_finite,
+    check_positive_finite,
+)
 
 __all__ = [
     "VicsekParams",
@@ -26,6 +31,7 @@ __all__ = [
     "CustomWeights",
     "InitialCondition",
     "noise_from_dict",
+    "PAPER_SIM",
 ]
 
 System = Literal["I", "II"]
@@ -232,7 +238,7 @@ class VicsekParams:
             )
         if not isinstance(self.noise, Noise):
             raise ValueError(
-                f"VicsekParams.noise = {self.noise!r} is invalid: must be a vicsek_env.noise.Noise"
+                f"VicsekParams.noise = {self.noise!r} is invalid: must be a vicsek_env.core.noise.Noise"
             )
         if not isinstance(self.initial, InitialCondition):
             raise ValueError(
@@ -349,5 +355,14 @@ def noise_from_dict(d: dict) -> Noise:
     raise ValueError(f"noise kind = {kind!r} is invalid: must be uniform, gaussian or zero")
 
 
-# Re-exported for convenience: the noise classes live in vicsek_env.noise.
+# Re-exported for convenience: the noise classes live in vicsek_env.core.noise.
 __all__ += ["UniformNoise", "GaussianNoise", "CustomNoise", "ZeroNoise"]
+
+
+#: The paper's Section `sim` setting, as ``VicsekParams`` fields: periodic box L = 5, speed
+#: v = 0.01, radius r = 1, noise uniform on [-0.6, 0.6] (eta = 0.6 is the half-width), n = 40
+#: (Figs 1 and 3 use 10 to 80; ``vicsek reproduce`` varies n, the system and the noise).
+PAPER_SIM: dict[str, Any] = {
+    "n": 40, "system": "I", "boundary": "periodic", "L": 5.0, "v": 0.01, "radius": 1.0,
+    "noise": UniformNoise(0.6),
+}

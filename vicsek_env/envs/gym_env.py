@@ -4,7 +4,7 @@ One Gymnasium agent controls all n agents of one copy: its action is the vector 
 actions, its observation all n local observations (or the global state), its reward the mean
 over agents of the PettingZoo env's rewards. The paper's controllers are of this kind
 (centralised, with the global state); learning in this form does not share parameters
-across agents, so it is practical for small n only (use ``vicsek_env.vec_env`` beyond).
+across agents, so it is practical for small n only (use ``vicsek_env.envs.vec_env`` beyond).
 
 | Item              | Value                                                                  |
 |-------------------|------------------------------------------------------------------------|
@@ -27,9 +27,9 @@ Registration: importing this module registers ``vicsek_env/<task>-v0`` with
 (same defaults; keyword arguments of ``gymnasium.make`` override any VicsekParams /
 ControlConfig field or shorthand, and ``observation``). Needs no stable-baselines3:
 
-    import vicsek_env.gym_env
+    import vicsek_env.envs
     env = gymnasium.make("vicsek_env/order-v0", n=10)
-    # or without the import: gymnasium.make("vicsek_env.gym_env:vicsek_env/order-v0")
+    # or without the import: gymnasium.make("vicsek_env.envs:vicsek_env/order-v0")
 """
 
 from __future__ import annotations
@@ -40,16 +40,16 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from vicsek_env.control import ControlConfig, ControlledVicsek
-from vicsek_env.env import ResetNeeded, VicsekParallelEnv
-from vicsek_env.neighbors import Method
-from vicsek_env.params import VicsekParams
-from vicsek_env.registry import ENVS, resolve
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.control.engine import ControlledVicsek
+from vicsek_env.core.neighbors import Method
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.envs.parallel_env import ResetNeeded, VicsekParallelEnv
+from vicsek_env.registry import resolve
 
-__all__ = ["VicsekCentralEnv", "GYM_IDS", "gym_id", "register_envs", "OBSERVATIONS"]
+__all__ = ["VicsekCentralEnv", "OBSERVATIONS"]
 
 OBSERVATIONS = ("local", "state")
-NAMESPACE = "vicsek_env"
 
 
 class VicsekCentralEnv(gymnasium.Env):
@@ -129,10 +129,7 @@ class VicsekCentralEnv(gymnasium.Env):
             raise ResetNeeded("step() called before reset() or after the episode ended: "
                               "call reset() first")
         a = np.asarray(action)
-        if a.dtype.kind not in "fiu":
-            raise ValueError(f"action has dtype {a.dtype}: expected float or int")
-        if a.size != self.n * self._shape[2] or a.shape not in (
-                self.action_space.shape, self._shape[1:], self._shape):
+        if a.shape not in (self.action_space.shape, self._shape[1:], self._shape):
             raise ValueError(f"action has shape {a.shape}: expected {self.action_space.shape}")
         r = self.core.step(a.reshape(self._shape), self.np_random)
         term, trunc = bool(r.terminated[0]), bool(r.truncated[0])
@@ -156,7 +153,7 @@ class VicsekCentralEnv(gymnasium.Env):
             raise ResetNeeded("render() called before reset(): call reset() first")
         pz = self._pz
         if pz._renderer is None:
-            from vicsek_env.render import Renderer
+            from vicsek_env.envs.render import Renderer
 
             pz._renderer = Renderer(self.params, mode=self.render_mode,
                                     fps=self.metadata["render_fps"])
@@ -170,26 +167,3 @@ class VicsekCentralEnv(gymnasium.Env):
     def __repr__(self) -> str:
         return (f"VicsekCentralEnv(env_id={self.env_id!r}, n={self.n}, "
                 f"observation={self.observation_kind!r})")
-
-
-def gym_id(pz_id: str) -> str:
-    """``vicsek/order-v0`` -> ``vicsek_env/order-v0``."""
-    if not pz_id.startswith("vicsek/"):
-        raise ValueError(f"env id {pz_id!r} is invalid: expected 'vicsek/<task>-v0'")
-    return NAMESPACE + "/" + pz_id[len("vicsek/"):]
-
-
-#: Gymnasium id -> the PettingZoo id it wraps.
-GYM_IDS: dict[str, str] = {gym_id(i): i for i in ENVS}
-
-
-def register_envs() -> list[str]:
-    """Register every ``vicsek_env/<task>-v0`` id (idempotent). Returns the ids."""
-    for gid, pid in GYM_IDS.items():
-        if gid not in gymnasium.registry:
-            gymnasium.register(id=gid, entry_point="vicsek_env.gym_env:VicsekCentralEnv",
-                               kwargs={"env_id": pid})
-    return list(GYM_IDS)
-
-
-register_envs()

@@ -13,9 +13,15 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
-from vicsek_env.neighbors import Method, Neighbors, neighbor_lists
+from vicsek_env.core.neighbors import Method, Neighbors, neighbor_lists
 
 __all__ = [
+    "block_adjacency",
+    "component_labels",
+    "components_per_copy",
+    "n_components",
+    "component_sizes",
+    "disconnected",
     "adjacency",
     "graph_of",
     "n_weak_components",
@@ -24,6 +30,42 @@ __all__ = [
     "union_adjacency",
     "window_weakly_connected",
 ]
+
+
+def block_adjacency(nb: Neighbors) -> sparse.csr_matrix:
+    """G(t) of all B copies as one block-diagonal (B n, B n) adjacency (self-loops kept: they
+    change no component)."""
+    R = nb.B * nb.n
+    return sparse.csr_matrix(
+        (np.ones(nb.indices.size, np.int8), nb.global_indices, nb.indptr), shape=(R, R)
+    )
+
+
+def component_labels(A: sparse.spmatrix) -> np.ndarray:
+    """Weak component label of every vertex of ``A`` (labels unique across copies)."""
+    return csgraph.connected_components(A, directed=True, connection="weak")[1]
+
+
+def components_per_copy(A: sparse.spmatrix, B: int, n: int) -> np.ndarray:
+    """Number of weakly connected components of each copy of a block-diagonal graph: (B,)."""
+    s = np.sort(component_labels(A).reshape(B, n), axis=1)
+    return 1 + (np.diff(s, axis=1) != 0).sum(axis=1)
+
+
+def n_components(nb: Neighbors) -> np.ndarray:
+    """Number of weakly connected components of G of every copy: (B,) int."""
+    return components_per_copy(block_adjacency(nb), nb.B, nb.n)
+
+
+def component_sizes(nb: Neighbors) -> np.ndarray:
+    """Size of agent i's weak component: (B, n) int."""
+    lab = component_labels(block_adjacency(nb))
+    return np.bincount(lab)[lab].reshape(nb.B, nb.n)
+
+
+def disconnected(nb: Neighbors) -> np.ndarray:
+    """The disconnect target: G(t) is not weakly connected, (B,) bool."""
+    return n_components(nb) > 1
 
 
 def adjacency(nb: Neighbors, b: int = 0) -> sparse.csr_matrix:
@@ -82,7 +124,7 @@ def window_weakly_connected(graphs: list[sparse.spmatrix], T: int) -> np.ndarray
 def n_weak_components_batch(positions: np.ndarray, radii: np.ndarray, box: float | None,
                             method: Method = "auto") -> np.ndarray:
     """Number of weakly connected components of every copy: (B,) int."""
-    return np.array([n_weak_components(A) for A in graph_of(positions, radii, box, method)])
+    return n_components(neighbor_lists(positions, radii, box, method))
 
 
 __all__ += ["n_weak_components_batch"]

@@ -457,12 +457,17 @@ def periodic_grid_size(R, L, max_cells_per_axis):
 
 
 @njit(cache=True, inline="always")
-def _update_agent(sums, inc, x, y, v, L, periodic, system_one):
-    """thetã from the sums, new heading, move: (thetã, theta, cos, sin, x, y)."""
+def _aligned_from_sums(sums, system_one):
+    """thetã from the neighbour sums (sum cos, sum sin, sum theta, count): System I atan2
+    (pi mapped to -pi), System II the mean kept below pi."""
     if system_one:
-        a = _wrap_angle(np.arctan2(sums[1], sums[0]))
-    else:
-        a = min(sums[2] / sums[3], _BELOW_PI)
+        return _wrap_angle(np.arctan2(sums[1], sums[0]))
+    return min(sums[2] / sums[3], _BELOW_PI)
+
+
+@njit(cache=True, inline="always")
+def _move(a, inc, x, y, v, L, periodic):
+    """New heading wrap(thetã + increment) and the move with it: (theta, cos, sin, x, y)."""
     th = _wrap_angle(a + inc)
     c = np.cos(th)
     s = np.sin(th)
@@ -471,16 +476,22 @@ def _update_agent(sums, inc, x, y, v, L, periodic, system_one):
     if periodic:
         x = _wrap_pos(x, L)
         y = _wrap_pos(y, L)
+    return th, c, s, x, y
+
+
+@njit(cache=True, inline="always")
+def _update_agent(sums, inc, x, y, v, L, periodic, system_one):
+    """thetã from the sums, new heading, move: (thetã, theta, cos, sin, x, y)."""
+    a = _aligned_from_sums(sums, system_one)
+    th, c, s, x, y = _move(a, inc, x, y, v, L, periodic)
     return a, th, c, s, x, y
 
 
 @njit(cache=True)
-def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_per_axis):
-    """One fused step of B copies: returns new (X, Y, TH) and thetã, each (B, n)."""
+def align_all(X, Y, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis):
+    """thetã of B copies (B, n): the first half of ``step_all``, the same sums in the same
+    order, so the thetã an observer sees is bitwise the one the step applies."""
     B, n = TH.shape
-    X2 = np.empty_like(X)
-    Y2 = np.empty_like(Y)
-    TH2 = np.empty_like(TH)
     tilde = np.empty_like(TH)
     acc = np.empty((B, n, 4))
     e1 = np.zeros(1, np.int64)  # placeholders for the CSR arguments the sums do not use
@@ -490,12 +501,33 @@ def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_
               mode, acc, e1, e1, e1, e2)
     for b in range(B):
         for i in range(n):
-            a, th, _, _, x, y = _update_agent(acc[b, i], INC[b, i], X[b, i], Y[b, i], v, L,
-                                              periodic, system_one)
-            tilde[b, i] = a
+            tilde[b, i] = _aligned_from_sums(acc[b, i], system_one)
+    return tilde
+
+
+@njit(cache=True)
+def update_all(X, Y, TILDE, INC, v, L, periodic):
+    """The second half of ``step_all``: headings wrap(thetã + increment) and the move,
+    returns new (X, Y, TH), each (B, n)."""
+    B, n = TILDE.shape
+    X2 = np.empty_like(X)
+    Y2 = np.empty_like(Y)
+    TH2 = np.empty_like(TILDE)
+    for b in range(B):
+        for i in range(n):
+            th, _, _, x, y = _move(TILDE[b, i], INC[b, i], X[b, i], Y[b, i], v, L, periodic)
             TH2[b, i] = th
             X2[b, i] = x
             Y2[b, i] = y
+    return X2, Y2, TH2
+
+
+@njit(cache=True)
+def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_per_axis):
+    """One fused step of B copies: ``align_all`` then ``update_all``; returns new (X, Y, TH)
+    and thetã, each (B, n)."""
+    tilde = align_all(X, Y, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis)
+    X2, Y2, TH2 = update_all(X, Y, tilde, INC, v, L, periodic)
     return X2, Y2, TH2, tilde
 
 

@@ -18,17 +18,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vicsek_env import _kernels
-from vicsek_env.metrics import covering_arc, order_parameter
-from vicsek_env.neighbors import (
+from vicsek_env.core import _kernels
+from vicsek_env.core.metrics import covering_arc, order_parameter
+from vicsek_env.core.neighbors import (
     Method,
+    Neighbors,
     _max_cells_per_axis,
     choose_cells,
     neighbor_lists,
     neighbor_sums,
 )
-from vicsek_env.params import CustomWeights, DefaultWeights, LeaderFollowerWeights, VicsekParams
-from vicsek_env.validation import check_array
+from vicsek_env.core.params import (
+    CustomWeights,
+    DefaultWeights,
+    LeaderFollowerWeights,
+    VicsekParams,
+)
+from vicsek_env.core.validation import check_array
 
 __all__ = [
     "VicsekState",
@@ -37,6 +43,10 @@ __all__ = [
     "aligned_headings",
     "weighted_sums",
     "advance",
+    "Plan",
+    "Neighbourhood",
+    "neighbourhood",
+    "update",
     "step",
     "run_steps",
     "noisy_step",
@@ -219,10 +229,79 @@ def advance(
     return theta, pos
 
 
+@dataclass(frozen=True)
+class Plan:
+    """The radius-dependent part of the neighbour search of B copies, fixed from one reset to
+    the next: which copies use the cell list (``use_cells`` (B,) bool) and the cap on cells per
+    axis. Radii and the box do not change within an episode, so it is built once per reset."""
+
+    use_cells: np.ndarray
+    max_cells_per_axis: int
+
+    @classmethod
+    def of(cls, radii: np.ndarray, params: VicsekParams, method: Method = "auto") -> Plan:
+        R = np.ascontiguousarray(radii, dtype=float)
+        return cls(choose_cells(R, params.box, method), _max_cells_per_axis(R.shape[1]))
+
+
+@dataclass(frozen=True)
+class Neighbourhood:
+    """What the dynamics and the observers need of one state: thetã (B, n) and, when asked
+    for, the neighbour lists. One computation per state, shared by the step that follows and
+    by whoever observes the state, so the observed thetã is bitwise the applied one."""
+
+    aligned: np.ndarray
+    lists: Neighbors | None = None
+
+
+def _xy(state: VicsekState) -> tuple[np.ndarray, np.ndarray]:
+    return (np.ascontiguousarray(state.positions[..., 0], dtype=float),
+            np.ascontiguousarray(state.positions[..., 1], dtype=float))
+
+
+def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = None,
+                  lists: bool = False, method: Method = "auto") -> Neighbourhood:
+    """thetã(t) of ``state`` (and its neighbour lists when ``lists``). ``plan``: the state's
+    ``Plan`` (built here from the radii when None)."""
+    plan = Plan.of(state.radii, params, method) if plan is None else plan
+    box = params.box
+    nb = neighbor_lists(state.positions, state.radii, box, method) if lists else None
+    if isinstance(params.weights, DefaultWeights):
+        X, Y = _xy(state)
+        tilde = _kernels.align_all(X, Y, np.ascontiguousarray(state.headings, dtype=float),
+                                   np.ascontiguousarray(state.radii, dtype=float),
+                                   float(box or 0.0), box is not None, params.system == "I",
+                                   plan.use_cells, plan.max_cells_per_axis)
+    else:
+        tilde = aligned_headings(state.headings, state.positions, state.radii,
+                                 system=params.system, box=box, weights=params.weights,
+                                 method=method)
+    return Neighbourhood(tilde, nb)
+
+
+def update(state: VicsekState, aligned: np.ndarray, increments: np.ndarray,
+           params: VicsekParams) -> VicsekState:
+    """theta(t+1) = wrap(thetã(t) + increment) and the move: the state after ``state``, given
+    its thetã (B, n) and the increments (B, n) (checked)."""
+    return _update(state, aligned, check_array("increments", increments, state.headings.shape),
+                   params)
+
+
+def _update(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
+            params: VicsekParams) -> VicsekState:
+    if isinstance(params.weights, DefaultWeights):
+        X, Y = _xy(state)
+        box = params.box
+        X, Y, TH = _kernels.update_all(X, Y, np.ascontiguousarray(aligned, dtype=float), inc,
+                                       float(params.v), float(box or 0.0), box is not None)
+        return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + 1)
+    theta, pos = advance(aligned, inc, state.positions, params.v, params.box)
+    return VicsekState(pos, theta, state.radii, state.t + 1)
+
+
 def _kernel_args(state: VicsekState, params: VicsekParams, method: Method):
     box = params.box
-    X = np.ascontiguousarray(state.positions[..., 0], dtype=float)
-    Y = np.ascontiguousarray(state.positions[..., 1], dtype=float)
+    X, Y = _xy(state)
     TH = np.ascontiguousarray(state.headings, dtype=float)
     R = np.ascontiguousarray(state.radii, dtype=float)
     use_cells = choose_cells(R, box, method)
@@ -233,21 +312,15 @@ def _kernel_args(state: VicsekState, params: VicsekParams, method: Method):
 def step(
     state: VicsekState, increments: np.ndarray, params: VicsekParams, method: Method = "auto"
 ) -> tuple[VicsekState, np.ndarray]:
-    """One step with given heading increments (B, n). Returns (new state, thetã (B, n)).
+    """One step with given heading increments (B, n): ``neighbourhood`` then ``update``.
+    Returns (new state, thetã (B, n)).
 
-    Default weights take one fused numba kernel; other weights the numpy path below, which
-    computes the same formulas (they agree to rounding, ~1e-15).
+    Default weights run the numba kernels; other weights the numpy path, which computes the
+    same formulas (they agree to rounding, ~1e-15).
     """
     inc = check_array("increments", increments, state.headings.shape)
-    if isinstance(params.weights, DefaultWeights):
-        X, Y, TH, R, L, periodic, use_cells, mc = _kernel_args(state, params, method)
-        X, Y, TH, tilde = _kernels.step_all(X, Y, TH, R, inc, float(params.v), L, periodic,
-                                            params.system == "I", use_cells, mc)
-        return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + 1), tilde
-    tilde = aligned_headings(state.headings, state.positions, state.radii, system=params.system,
-                             box=params.box, weights=params.weights, method=method)
-    theta, pos = advance(tilde, inc, state.positions, params.v, params.box)
-    return VicsekState(pos, theta, state.radii, state.t + 1), tilde
+    tilde = neighbourhood(state, params, method=method).aligned
+    return _update(state, tilde, inc, params), tilde
 
 
 def run_steps(

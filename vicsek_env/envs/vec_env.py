@@ -56,14 +56,15 @@ try:
     from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise ImportError(
-        "vicsek_env.vec_env needs stable-baselines3: install the `train` extra, "
+        "vicsek_env.envs.vec_env needs stable-baselines3: install the `train` extra, "
         'pip install "vicsek-env[train]"'
     ) from exc
 
-from vicsek_env.control import ControlConfig, ControlledVicsek, StepResult
-from vicsek_env.env import VicsekParallelEnv
-from vicsek_env.neighbors import Method
-from vicsek_env.params import VicsekParams
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.control.engine import ControlledVicsek, StepResult
+from vicsek_env.core.neighbors import Method
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.envs.parallel_env import VicsekParallelEnv
 
 __all__ = ["VicsekVecEnv", "make_vec_env"]
 
@@ -146,30 +147,29 @@ class VicsekVecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
 
-    def _check(self, actions: Any) -> np.ndarray:
+    def _as_batch(self, actions: Any) -> np.ndarray:
+        """(B n, a) or (B n,) slots -> (B, n, a): the front-end's one conversion (the engine
+        validates dtype and finiteness)."""
         a = np.asarray(actions)
         N, ad = self.num_envs, self.action_dim
-        if a.dtype.kind not in "fiu":
-            raise ValueError(f"actions have dtype {a.dtype}: expected float or int")
         if a.shape == (N,) and ad == 1:
             a = a[:, None]
         if a.shape != (N, ad):
             raise ValueError(f"actions have shape {a.shape}: expected {(N, ad)}"
                              + (f" or {(N,)}" if ad == 1 else ""))
-        a = a.astype(np.float64, copy=False)
-        if not np.isfinite(a).all():
-            i = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ValueError(f"actions[{i}] = {a[i]!r} contains NaN or inf")
         return a.reshape(self.B, self.n, ad)
+
+    def _label(self, index: tuple[int, ...]) -> str:
+        return f"actions[{index[0] * self.n + index[1]}]"
 
     def step_wait(self):
         if self._rng is None:
             raise ValueError("step() before reset(): call reset() first")
         if self._actions is None:
             raise ValueError("step_wait() without step_async(actions)")
-        a = self._check(self._actions)
+        a = self._as_batch(self._actions)
         self._actions = None
-        r = self.core.step(a, self._rng, checked=True)
+        r = self.core.step(a, self._rng, label=self._label)
         self.last_result = r
         N = self.num_envs
         np.copyto(self._obs, r.obs.reshape(N, -1))
@@ -220,7 +220,7 @@ class VicsekVecEnv(VecEnv):
             return []
         env = self._spec_env
         if env._renderer is None:
-            from vicsek_env.render import Renderer
+            from vicsek_env.envs.render import Renderer
 
             env._renderer = Renderer(self.params, mode="rgb_array",
                                      fps=env.metadata["render_fps"])

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from vicsek_env.metrics import covering_arc, mean_heading
+from vicsek_env.core.metrics import covering_arc, mean_heading
 
 __all__ = [
     "Event",
@@ -269,7 +269,7 @@ def group_labels(headings: np.ndarray, *, sync_bound: float = math.pi / 2,
     two = (~one & (g["arc_a"] <= sync_bound) & (g["arc_b"] <= sync_bound)
            & (np.minimum(g["size_a"], g["size_b"]) >= min_group) & (sep >= separation))
     if positions is not None:
-        from vicsek_env.neighbors import neighbor_lists
+        from vicsek_env.core.neighbors import neighbor_lists
 
         pos = np.asarray(positions, float)
         if pos.shape != h.shape + (2,):

@@ -1,0 +1,117 @@
+"""Actions of the control view: their box, the one validator and the clip into the admissible
+set, shared by every front-end (PettingZoo dicts, the VecEnv, the Gymnasium form, the
+baselines in ``agents``).
+
+A front-end only reshapes its input into (B, n, a) (a = 1: u; a = 2: (u, delta)); the engine
+validates it once with ``check_actions`` and clips it with ``clip_actions``:
+
+    fixed:    |u_i| <= eta - delta                 (delta fixed by the config)
+    adaptive: delta_i in [delta_min, eta], then |u_i| <= eta - delta_i
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.core.params import VicsekParams
+
+__all__ = ["CLIP_TOL", "action_bounds", "check_actions", "clip_actions", "stack_agent_actions"]
+
+#: An action component counts as clipped only if it lies outside its bound by more than this
+#: fraction of eta: float32 action spaces round their bounds, which is not a real violation.
+CLIP_TOL = 1e-6
+
+
+def action_bounds(cfg: ControlConfig, params: VicsekParams) -> tuple[np.ndarray, np.ndarray]:
+    """Box bounds of one agent's action: fixed (u,) in [-(eta - delta), eta - delta];
+    adaptive (u, delta) in [-(eta - delta_min), eta - delta_min] x [delta_min, eta]."""
+    cfg = cfg if cfg.delta is not None else cfg.resolved(params)
+    eta = params.eta
+    if cfg.action_mode == "fixed":
+        m = eta - cfg.delta
+        return np.array([-m]), np.array([m])
+    m = eta - cfg.delta_min
+    return np.array([-m, cfg.delta_min]), np.array([m, eta])
+
+
+def _default_label(index: tuple[int, ...]) -> str:
+    return f"actions[{', '.join(map(str, index))}]"
+
+
+def check_actions(actions: Any, B: int, n: int, action_dim: int,
+                  label: Callable[[tuple[int, ...]], str] = _default_label) -> np.ndarray:
+    """Actions as a float64 (B, n, action_dim) array; ValueError on dtype, shape, NaN, inf.
+
+    ``label(index)`` names an offending entry in the message (a front-end passes its own
+    names: the agent's key, the VecEnv slot)."""
+    a = np.asarray(actions)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(
+            f"actions have dtype {a.dtype}: expected a real number type (float or int)"
+        )
+    if a.shape != (B, n, action_dim):
+        raise ValueError(f"actions have shape {a.shape}: expected {(B, n, action_dim)}")
+    a = a.astype(np.float64, copy=False)
+    if not np.isfinite(a).all():
+        bad = tuple(int(x) for x in np.argwhere(~np.isfinite(a))[0])
+        raise ValueError(
+            f"{label(bad)} = {a[bad]!r} is invalid: it contains NaN or inf (must be finite)"
+        )
+    return a
+
+
+_NDARRAY = {np.ndarray}
+
+
+def stack_agent_actions(values: Sequence[Any], names: Sequence[str], action_dim: int) -> np.ndarray:
+    """One action per agent (arrays or array-likes of shape (action_dim,)) -> (n, action_dim).
+
+    The conversion step of dict front-ends; a value of the wrong dtype or shape is named by
+    its agent. Values are not checked for finiteness here: ``check_actions`` does that."""
+    shape = (action_dim,)
+    # Fast path, C-level passes: all numpy arrays of a numeric dtype stacking to (n, a).
+    if set(map(type, values)) == _NDARRAY and all(v.dtype.kind in "fiu" for v in values):
+        try:
+            arr = np.array(values)
+        except ValueError:
+            arr = None
+        if arr is not None and arr.shape == (len(values), action_dim):
+            return arr
+    for name, x in zip(names, values):
+        arr_x = np.asarray(x)
+        if arr_x.dtype.kind not in "fiu":
+            raise ValueError(f"actions[{name!r}] = {x!r} has dtype {arr_x.dtype}: "
+                             "expected float or int")
+        if arr_x.shape != shape:
+            raise ValueError(f"actions[{name!r}] has shape {arr_x.shape}: expected {shape}")
+    return np.array([np.asarray(x) for x in values])
+
+
+def clip_actions(
+    actions: np.ndarray, cfg: ControlConfig, params: VicsekParams, tol: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Clip (B, n, a) actions into the admissible set: (u, delta, clipped), each (B, n).
+
+    Adaptive mode clips delta into [delta_min, eta] first, then u into +-(eta - delta_i).
+    ``clipped`` is true where some component was out of range by more than ``tol``
+    (default CLIP_TOL * eta).
+    """
+    eta = params.eta
+    tol = CLIP_TOL * eta if tol is None else tol
+    if cfg.action_mode == "fixed":
+        delta = np.full(actions.shape[:2], cfg.delta)
+        raw_u = actions[..., 0]
+        m = eta - cfg.delta
+        u = np.minimum(np.maximum(raw_u, -m), m)
+        clipped = np.abs(raw_u) > m + tol
+        return u, delta, clipped
+    raw_u, raw_d = actions[..., 0], actions[..., 1]
+    delta = np.clip(raw_d, cfg.delta_min, eta)
+    m = eta - delta
+    u = np.clip(raw_u, -m, m)
+    clipped = (np.abs(raw_u) > m + tol) | (raw_d < cfg.delta_min - tol) | (raw_d > eta + tol)
+    return u, delta, clipped

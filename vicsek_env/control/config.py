@@ -1,0 +1,245 @@
+"""``ControlConfig``: the env-level options of the control problem, and ``split_overrides``,
+the one place that maps keyword overrides onto (``VicsekParams``, ``ControlConfig``).
+
+Its vocabularies are fixed once: tasks (and so rewards) are the task files of
+``vicsek_env.tasks``; the uncertainty modes are ``vicsek_env.control.uncertainty.UNCERTAINTIES``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Literal
+
+import numpy as np
+
+from vicsek_env.control.uncertainty import UNCERTAINTIES, Adversary
+from vicsek_env.core.noise import CustomNoise, UniformNoise, ZeroNoise
+from vicsek_env.core.params import LeaderFollowerWeights, VicsekParams
+from vicsek_env.core.validation import check_int, check_positive_finite
+
+__all__ = ["ControlConfig", "ACTION_MODES", "STARTS", "SHORTHANDS",
+           "split_overrides", "task_names"]
+
+PI = math.pi
+TWO_PI = 2.0 * math.pi
+
+ACTION_MODES = ("fixed", "adaptive")
+STARTS = ("params", "ordered")
+#: Override names that are not fields: eta (uniform noise), leader, leader_gain, max_cycles.
+SHORTHANDS = ("eta", "leader", "leader_gain", "max_cycles")
+
+
+def task_names() -> tuple[str, ...]:
+    """The registered tasks (one per file of ``vicsek_env.tasks``); rewards use the same names."""
+    from vicsek_env.tasks import TASKS
+
+    return tuple(TASKS)
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Env-level options of the control problem; with ``VicsekParams`` it fixes an env.
+
+    Fields (angles in radians):
+        task: a task of ``vicsek_env.tasks`` ("order": S1_alpha, "disorder": S2_eps,
+            "spread": (S3_pi)^c, "turn": S1_alpha rotated to ``target_heading``,
+            "disconnect": G not weakly connected).
+        K: neighbour slots in the observation (>= 0).
+        action_mode: "fixed" (action = u, delta = ``delta``) or "adaptive" (action =
+            (u, delta_i), delta_i in [delta_min, eta]).
+        delta: the fixed uncertainty width, in (0, eta]; None: eta / 4. delta = eta forces
+            u = 0 (the uncontrolled model under uniform b).
+        delta_min: the smallest delta in adaptive mode, in (0, eta]; None: eta / 100.
+        uncertainty: how b in [-delta, delta] is drawn, one of
+            ``vicsek_env.control.uncertainty.UNCERTAINTIES`` ("uniform" default, "zero",
+            "plus", "minus", "extreme", "noise", "adversary"), a tuple of them (one per copy),
+            or an adversary ``fn(state, u (B,n), delta (B,n)) -> b (B,n)``, checked to satisfy
+            |b| <= delta.
+        reward: a task name whose reward is used; None: the task's own.
+        reward_scope: "shared" (every agent gets the global value) or "local" (a
+            neighbourhood version, see the task files).
+        terminate_on_target: end the episode (terminated) when the target set is reached.
+        max_steps: truncation horizon (>= 1).
+        alpha: width of S1 (order, turn), in (0, 2 pi]; None: eta.
+        eps: S2_eps threshold (disorder), in (0, 1).
+        target_heading: the turn task's heading, in [-pi, pi).
+        start: "params" (the params' initial condition) or "ordered" (positions as params,
+            headings then redrawn uniform on [-alpha/2, alpha/2], i.e. inside S1_alpha,
+            the starting set of the paper's disorder, spread, turn and disconnect results).
+        obs_position: add own position / L to the observation.
+        obs_time: add t / max_steps.
+        egocentric: express thetã, neighbour offsets and headings in the agent's frame.
+    """
+
+    task: str = "order"
+    K: int = 8
+    action_mode: Literal["fixed", "adaptive"] = "fixed"
+    delta: float | None = None
+    delta_min: float | None = None
+    uncertainty: str | tuple[str, ...] | Adversary = "uniform"
+    reward: str | None = None
+    reward_scope: Literal["shared", "local"] = "shared"
+    terminate_on_target: bool = False
+    max_steps: int = 500
+    alpha: float | None = None
+    eps: float = 0.1
+    target_heading: float = PI / 2
+    start: Literal["params", "ordered"] = "params"
+    obs_position: bool = False
+    obs_time: bool = False
+    egocentric: bool = False
+
+    def __post_init__(self) -> None:
+        def choice(name: str, value: Any, allowed: tuple) -> None:
+            if not isinstance(value, str) or value not in allowed:
+                raise ValueError(
+                    f"ControlConfig.{name} = {value!r} is invalid: must be one of {allowed}"
+                )
+
+        tasks = task_names()
+        choice("task", self.task, tasks)
+        check_int("ControlConfig.K", self.K, 0)
+        choice("action_mode", self.action_mode, ACTION_MODES)
+        if self.delta is not None:
+            check_positive_finite("ControlConfig.delta", self.delta, "a finite width in (0, eta]")
+        if self.delta_min is not None:
+            check_positive_finite("ControlConfig.delta_min", self.delta_min,
+                                  "a finite width in (0, eta]")
+        unc = self.uncertainty
+        if isinstance(unc, (tuple, list)):
+            if not unc:
+                raise ValueError("ControlConfig.uncertainty = () is invalid: a per-copy tuple "
+                                 "needs one mode per copy")
+            for k, m in enumerate(unc):
+                choice(f"uncertainty[{k}]", m, UNCERTAINTIES)
+            object.__setattr__(self, "uncertainty", tuple(unc))
+        elif not callable(unc):
+            choice("uncertainty", unc, UNCERTAINTIES)
+        if self.reward is not None:
+            choice("reward", self.reward, tasks)
+        choice("reward_scope", self.reward_scope, ("shared", "local"))
+        for name in ("terminate_on_target", "obs_position", "obs_time", "egocentric"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(
+                    f"ControlConfig.{name} = {getattr(self, name)!r} is invalid: must be a bool"
+                )
+        check_int("ControlConfig.max_steps", self.max_steps, 1)
+        if self.alpha is not None:
+            check_positive_finite("ControlConfig.alpha", self.alpha, "a width in (0, 2 pi]")
+            if self.alpha > TWO_PI:
+                raise ValueError(
+                    f"ControlConfig.alpha = {self.alpha!r} is invalid: must be in (0, 2 pi]"
+                )
+        check_positive_finite("ControlConfig.eps", self.eps, "a threshold in (0, 1)")
+        if self.eps >= 1:
+            raise ValueError(f"ControlConfig.eps = {self.eps!r} is invalid: must be in (0, 1)")
+        th = self.target_heading
+        if not isinstance(th, (int, float, np.floating, np.integer)) or isinstance(th, bool) \
+                or not (-PI <= float(th) < PI):
+            raise ValueError(
+                f"ControlConfig.target_heading = {th!r} is invalid: must be in [-pi, pi)"
+            )
+        choice("start", self.start, STARTS)
+
+    @property
+    def reward_name(self) -> str:
+        return self.reward if self.reward is not None else self.task
+
+    @property
+    def action_dim(self) -> int:
+        return 1 if self.action_mode == "fixed" else 2
+
+    def replace(self, **changes: Any) -> ControlConfig:
+        return replace(self, **changes)
+
+    def resolved(self, params: VicsekParams) -> ControlConfig:
+        """A copy with every None filled in from ``params``, checked against its eta."""
+        eta = params.eta
+        if isinstance(params.noise, ZeroNoise) or not eta > 0:
+            raise ValueError(
+                f"VicsekParams.noise = {params.noise!r} is invalid for the control view: it "
+                "needs a noise with eta > 0 (the interval [-eta, eta] of `noise_cond_2`)"
+            )
+        delta = eta / 4.0 if self.delta is None else float(self.delta)
+        delta_min = eta / 100.0 if self.delta_min is None else float(self.delta_min)
+        for name, value in (("delta", delta), ("delta_min", delta_min)):
+            if value > eta * (1 + 1e-12):
+                raise ValueError(
+                    f"ControlConfig.{name} = {value!r} is invalid: must be in (0, eta] = "
+                    f"(0, {eta!r}]"
+                )
+        modes = self.uncertainty if isinstance(self.uncertainty, tuple) else (self.uncertainty,)
+        if "noise" in modes and isinstance(params.noise, CustomNoise) \
+                and params.noise.ppf_fn is None:
+            raise ValueError(
+                "ControlConfig.uncertainty = 'noise' is invalid for this CustomNoise: "
+                "conditioned sampling needs its ppf_fn (the inverse CDF)"
+            )
+        alpha = eta if self.alpha is None else float(self.alpha)
+        return replace(self, delta=min(delta, eta), delta_min=min(delta_min, eta), alpha=alpha)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        if callable(self.uncertainty):
+            d["uncertainty"] = getattr(self.uncertainty, "__name__", "adversary")
+        return d
+
+
+_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(VicsekParams))
+_CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(ControlConfig))
+
+
+def split_overrides(
+    params: VicsekParams | None, config: ControlConfig | None, overrides: dict[str, Any]
+) -> tuple[VicsekParams, ControlConfig]:
+    """Apply keyword overrides to (params, config): each key is a ``VicsekParams`` field, a
+    ``ControlConfig`` field or a shorthand: ``eta`` (uniform noise half-width: noise =
+    UniformNoise(eta)), ``leader`` (index of the single leader every other agent follows,
+    or None: default weights; built after n is known), ``leader_gain`` (its f_ij, default
+    10), ``max_cycles`` (PettingZoo's name for ``max_steps``)."""
+    params = VicsekParams() if params is None else params
+    config = ControlConfig() if config is None else config
+    if not isinstance(params, VicsekParams):
+        raise ValueError(f"params = {params!r} is invalid: must be a VicsekParams or None")
+    if not isinstance(config, ControlConfig):
+        raise ValueError(f"config = {config!r} is invalid: must be a ControlConfig or None")
+    p_kw: dict[str, Any] = {}
+    c_kw: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key in _PARAM_FIELDS:
+            p_kw[key] = value
+        elif key in _CONFIG_FIELDS:
+            c_kw[key] = value
+        elif key not in SHORTHANDS:
+            raise ValueError(
+                f"{key} = {value!r} is not an option: allowed are the VicsekParams fields "
+                f"{_PARAM_FIELDS}, the ControlConfig fields {_CONFIG_FIELDS} and {SHORTHANDS}"
+            )
+    if overrides.get("max_cycles") is not None:
+        if "max_steps" in c_kw and c_kw["max_steps"] != overrides["max_cycles"]:
+            raise ValueError(
+                f"max_cycles = {overrides['max_cycles']!r} and max_steps = {c_kw['max_steps']!r}"
+                " disagree: give one of them"
+            )
+        c_kw["max_steps"] = overrides["max_cycles"]
+    if "eta" in overrides:
+        if "noise" in p_kw:
+            raise ValueError("eta and noise are both given: eta is short for "
+                             "noise=UniformNoise(eta), give one of them")
+        p_kw["noise"] = UniformNoise(overrides["eta"])
+    if p_kw:
+        params = params.replace(**p_kw)
+    leader = overrides.get("leader")
+    if leader is not None:
+        if isinstance(leader, bool) or not isinstance(leader, (int, np.integer)) \
+                or not 0 <= leader < params.n:
+            raise ValueError(
+                f"leader = {leader!r} is invalid: must be an agent index in [0, {params.n - 1}]"
+            )
+        params = params.replace(weights=LeaderFollowerWeights.single_leader(
+            params.n, int(leader), float(overrides.get("leader_gain", 10.0))))
+    if c_kw:
+        config = config.replace(**c_kw)
+    return params, config

@@ -1,0 +1,314 @@
+"""The control engine: B copies of the controlled Systems I and II (`model2_new`, `model2`)
+with their episode bookkeeping, arrays only. Every front-end (the PettingZoo env, the
+Gymnasium form, the SB3 VecEnv, ``agents.rollout`` and ``vicsek evaluate``) steps through it.
+
+    theta_i(t+1) = wrap(thetã_i(t) + u_i(t) + b_i(t)),  X_i(t+1) = X_i(t) + v e(theta_i(t+1))
+    |u_i(t)| <= eta - delta_i(t),   |b_i(t)| <= delta_i(t),   delta_i(t) in (0, eta]
+
+One step: validate the (B, n, a) actions once (``actions.check_actions``), clip them into
+the admissible set, draw b (``uncertainty``), add the Lemma `robust` log-probability, then
+``core.dynamics.update`` with the thetã already known for the current state. After the step
+the engine computes the new state's ``Neighbourhood`` once (thetã and the neighbour lists)
+and serves the observations, rewards and target test from it, so the thetã an agent observes
+is bitwise the thetã the next step applies. The cell plan depends on the radii and the box
+only, so it is built once per reset.
+
+Random stream (one ``np.random.Generator``, owned by the caller): ``reset`` draws
+``initial_state(params, rng, B)`` exactly as ``VicsekModel.reset`` does (then, with
+``start="ordered"``, the headings again); each ``step`` draws only the uncertainty b. So with
+u = 0, delta = eta and uniform b the controlled system reproduces ``VicsekModel`` draw for
+draw (same seed, same trajectory, bit for bit).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from vicsek_env.control.actions import CLIP_TOL, action_bounds, check_actions, clip_actions
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.control.observations import obs_dim, observation_bounds, observe
+from vicsek_env.control.uncertainty import (
+    Adversary,
+    log_prob_agents,
+    sample_uncertainty,
+    uses_adversary,
+)
+from vicsek_env.core.dynamics import (
+    Plan,
+    VicsekState,
+    initial_state,
+    neighbourhood,
+    step,
+    update,
+    wrap_angle,
+)
+from vicsek_env.core.neighbors import Method
+from vicsek_env.core.noise import UniformNoise
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.validation import check_int
+
+__all__ = ["StepResult", "ControlledVicsek", "controlled_step"]
+
+TWO_PI = 2.0 * math.pi
+
+
+def controlled_step(
+    state: VicsekState,
+    u: np.ndarray,
+    b: np.ndarray,
+    params: VicsekParams,
+    tilde: np.ndarray | None = None,
+    method: Method = "auto",
+) -> tuple[VicsekState, np.ndarray]:
+    """theta(t+1) = wrap(thetã(t) + u + b) and the move, through the core.
+
+    Without ``tilde`` this is ``core.dynamics.step(state, u + b, params)``; with ``tilde``
+    (thetã(t) of ``state``, from its ``neighbourhood``) only ``update``: bitwise the same.
+    Returns (new state, thetã(t)).
+    """
+    if tilde is None:
+        return step(state, u + b, params, method)
+    return update(state, tilde, u + b, params), tilde
+
+
+@dataclass
+class StepResult:
+    """What one batched step returns. B copies, n agents."""
+
+    obs: np.ndarray | None     # (B, n, obs_dim) float32, of the new state (None: not observed)
+    rewards: np.ndarray | None  # (B, n) float64 (None: not observed)
+    in_target: np.ndarray      # (B,) bool
+    terminated: np.ndarray     # (B,) bool: terminate_on_target and in_target
+    truncated: np.ndarray      # (B,) bool: t == max_steps and not terminated
+    phi: np.ndarray            # (B,)
+    d_theta: np.ndarray        # (B,)
+    clipped: np.ndarray        # (B, n) bool, this step
+    log_prob: np.ndarray       # (B,) this step's log path-probability bound
+    u: np.ndarray = field(repr=False, default=None)      # (B, n) applied control
+    delta: np.ndarray = field(repr=False, default=None)  # (B, n) applied width
+    b: np.ndarray = field(repr=False, default=None)      # (B, n) drawn uncertainty
+
+
+@njit(cache=True)
+def _measures_kernel(theta, cos_t, sin_t, phi, d_theta, max_abs):
+    """Per copy of (B, n) headings: phi, d_theta (as ``metrics.covering_arc``), max |theta|."""
+    B, n = theta.shape
+    for b in range(B):
+        sc = 0.0
+        ss = 0.0
+        m = 0.0
+        for i in range(n):
+            sc += cos_t[b, i]
+            ss += sin_t[b, i]
+            m = max(m, abs(theta[b, i]))
+        phi[b] = math.sqrt(sc * sc + ss * ss) / n
+        max_abs[b] = m
+        h = np.sort(theta[b])
+        gap = h[0] + TWO_PI - h[n - 1]
+        for i in range(n - 1):
+            gap = max(gap, h[i + 1] - h[i])
+        d_theta[b] = max(TWO_PI - gap, 0.0)
+
+
+class ControlledVicsek:
+    """B copies of the controlled system with their episode bookkeeping, arrays only.
+
+    Arguments: ``params``, ``config`` (resolved here against params), ``batch`` (B),
+    ``method`` (neighbour search), ``adversary`` (the function of the "adversary"
+    uncertainty mode), ``observe`` (False: no observations and rewards, for rollouts of
+    baselines that read the state) and ``clip_tol`` (how far outside its bound an action
+    component may lie before it counts as clipped; default CLIP_TOL * eta).
+
+    Attributes after ``reset``: state (VicsekState), aligned (thetã of state, (B, n)),
+    neighbors (its Neighbors, or None when not observed), t (B,) int, clip_counts (B, n)
+    int64 (episode totals), log_prob (B,) and log_prob_agents (B, n) (episode totals of the
+    Lemma `robust` bound), obs (B, n, obs_dim). The caller owns the generator.
+    """
+
+    def __init__(self, params: VicsekParams, config: ControlConfig | None = None,
+                 batch: int = 1, method: Method = "auto", *, adversary: Adversary | None = None,
+                 observe: bool = True, clip_tol: float | None = None) -> None:
+        from vicsek_env.tasks import get_task
+
+        if not isinstance(params, VicsekParams):
+            raise ValueError(f"params = {params!r} is invalid: must be a VicsekParams")
+        config = ControlConfig() if config is None else config
+        if not isinstance(config, ControlConfig):
+            raise ValueError(f"config = {config!r} is invalid: must be a ControlConfig")
+        check_int("batch", batch, 1)
+        self.params = params
+        self.config = config.resolved(params)
+        self.B = int(batch)
+        self.n = params.n
+        self.method = method
+        unc = self.config.uncertainty
+        if isinstance(unc, tuple) and len(unc) != self.B:
+            raise ValueError(f"ControlConfig.uncertainty has {len(unc)} per-copy modes: "
+                             f"expected one per copy, B = {self.B}")
+        if uses_adversary(unc) and adversary is None:
+            raise ValueError("ControlConfig.uncertainty = 'adversary' needs an adversary "
+                             "function: ControlledVicsek(..., adversary=fn), fn(state, u, "
+                             "delta) -> b (or give fn itself as the uncertainty)")
+        self.adversary = adversary
+        self.observing = bool(observe)
+        self.clip_tol = CLIP_TOL * params.eta if clip_tol is None else float(clip_tol)
+        self.task = get_task(self.config.task)
+        self.reward_task = get_task(self.config.reward_name)
+        self.obs_dim = obs_dim(self.config)
+        self.action_dim = self.config.action_dim
+        self.obs_low, self.obs_high = observation_bounds(self.config, params)
+        B, n = self.B, self.n
+        self._no_clip = np.zeros((B, n), bool)
+        self._delta_fixed = np.full((B, n), self.config.delta)
+        self._lp_fixed = log_prob_agents(params.noise, np.zeros((B, n)), self._delta_fixed)
+        self._lp_fixed_sum = self._lp_fixed.sum(axis=1)
+        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed, self._lp_fixed_sum):
+            arr.flags.writeable = False
+        self.action_low, self.action_high = action_bounds(self.config, params)
+        self.state: VicsekState | None = None
+        self.obs: np.ndarray | None = None
+
+    # -- state
+    def _refresh(self) -> None:
+        """The neighbourhood of the current state, once: thetã, lists, obs and measures."""
+        from vicsek_env.tasks import Snapshot
+
+        s = self.state
+        p, cfg = self.params, self.config
+        nbh = neighbourhood(s, p, self._plan, lists=self.observing, method=self.method)
+        self.aligned = nbh.aligned
+        self.neighbors = nbh.lists
+        headings = np.ascontiguousarray(s.headings, float)
+        cos_t, sin_t = np.cos(headings), np.sin(headings)
+        if self.observing:
+            self.obs = observe(s, self.aligned, self.neighbors, cfg, p, self.t, cos_t, sin_t)
+        self._phi = np.empty(self.B)
+        self._d_theta = np.empty(self.B)
+        self._max_abs = np.empty(self.B)
+        _measures_kernel(headings, cos_t, sin_t, self._phi, self._d_theta, self._max_abs)
+        self.snapshot = Snapshot(s.headings, cfg, self.neighbors, phi=self._phi,
+                                 d_theta=self._d_theta, max_abs=self._max_abs,
+                                 positions=s.positions, radii=s.radii, box=p.box)
+
+    def _draw(self, rng: np.random.Generator, k: int) -> VicsekState:
+        s = initial_state(self.params, rng, k)
+        if self.config.start == "ordered":
+            a = self.config.alpha / 2.0
+            s = VicsekState(s.positions, wrap_angle(rng.uniform(-a, a, size=(k, self.n))),
+                            s.radii, 0)
+        return s
+
+    def _clear(self, which: np.ndarray | slice = slice(None)) -> None:
+        if self.state is None or isinstance(which, slice):
+            self.t = np.zeros(self.B, np.int64)
+            self.clip_counts = np.zeros((self.B, self.n), np.int64)
+            self.log_prob = np.zeros(self.B)
+            self.log_prob_agents = np.zeros((self.B, self.n))
+            return
+        self.t[which] = 0
+        self.clip_counts[which] = 0
+        self.log_prob[which] = 0.0
+        self.log_prob_agents[which] = 0.0
+
+    def reset(self, rng: np.random.Generator, which: np.ndarray | None = None) -> np.ndarray:
+        """Draw new initial states (all copies, or those where ``which`` (B,) bool is true)
+        and clear their bookkeeping. Returns obs (B, n, obs_dim)."""
+        if which is None or self.state is None:
+            self.state = self._draw(rng, self.B)
+            self._clear()
+        else:
+            which = np.asarray(which, bool)
+            k = int(which.sum())
+            if k == 0:
+                return self.obs
+            new = self._draw(rng, k)
+            pos, hd, rad = (self.state.positions.copy(), self.state.headings.copy(),
+                            self.state.radii.copy())
+            pos[which], hd[which], rad[which] = new.positions, new.headings, new.radii
+            self.state = VicsekState(pos, hd, rad, 0)
+            self._clear(which)
+        self._plan = Plan.of(self.state.radii, self.params, self.method)
+        self._refresh()
+        return self.obs
+
+    def set_state(self, state: VicsekState) -> np.ndarray:
+        """Start every copy from ``state`` (validated; B must match). Returns obs."""
+        state.validate(self.params)
+        if state.B != self.B:
+            raise ValueError(f"state has B = {state.B} copies: expected {self.B}")
+        self.state = VicsekState(np.array(state.positions, float), np.array(state.headings, float),
+                                 np.array(state.radii, float), 0)
+        self._clear()
+        self._plan = Plan.of(self.state.radii, self.params, self.method)
+        self._refresh()
+        return self.obs
+
+    def in_target(self) -> np.ndarray:
+        """(B,) bool: the current state is in the task's target set (its task file)."""
+        return np.asarray(self.task.target(self.snapshot), bool)
+
+    def measures(self) -> tuple[np.ndarray, np.ndarray]:
+        """(phi (B,), d_theta (B,)) of the current state."""
+        return self._phi.copy(), self._d_theta.copy()
+
+    def global_state(self) -> np.ndarray:
+        """(B, 4 n) float32: positions (x, y per agent), headings, radii; see env.state()."""
+        s = self.state
+        return np.concatenate(
+            (s.positions.reshape(self.B, -1), s.headings, s.radii), axis=1
+        ).astype(np.float32)
+
+    # -- dynamics
+    def _controls(self, a: np.ndarray):
+        """(u, delta, clipped, log-prob per agent) of validated actions a (B, n, action_dim)."""
+        cfg, p = self.config, self.params
+        if cfg.action_mode == "fixed":
+            # Fast path: the common case of no clipping, the constant delta and log bound.
+            raw = a[..., 0]
+            m = p.eta - cfg.delta
+            if raw.min() >= -m and raw.max() <= m:
+                u, clipped = raw.astype(float, copy=False), self._no_clip
+            else:
+                u, _, clipped = clip_actions(a, cfg, p, self.clip_tol)
+            delta = self._delta_fixed
+            # log(delta / eta) whatever u is for uniform noise; other noises depend on u.
+            lp_agents = (self._lp_fixed if isinstance(p.noise, UniformNoise)
+                         else log_prob_agents(p.noise, u, delta))
+            return u, delta, clipped, lp_agents
+        u, delta, clipped = clip_actions(a, cfg, p, self.clip_tol)
+        return u, delta, clipped, log_prob_agents(p.noise, u, delta)
+
+    def step(self, actions: np.ndarray, rng: np.random.Generator,
+             label: Callable[[tuple[int, ...]], str] | None = None) -> StepResult:
+        """Apply (B, n, action_dim) actions: validated (the one check of every front-end;
+        ``label(index)`` names a bad entry in the front-end's terms), clipped and counted.
+        The state is untouched if validation or the adversary raises."""
+        if self.state is None:
+            raise ValueError("step() before reset(): call reset(rng) first")
+        a = (check_actions(actions, self.B, self.n, self.action_dim) if label is None
+             else check_actions(actions, self.B, self.n, self.action_dim, label))
+        cfg, p = self.config, self.params
+        u, delta, clipped, lp_agents = self._controls(a)
+        b = sample_uncertainty(cfg.uncertainty, p, rng, self.state, u, delta, self.adversary)
+        new = update(self.state, self.aligned, u + b, p)
+        # Commit only after everything that can raise.
+        self.state = new
+        self.t = self.t + 1
+        if clipped is not self._no_clip:
+            self.clip_counts += clipped
+        lp = self._lp_fixed_sum if lp_agents is self._lp_fixed else lp_agents.sum(axis=1)
+        self.log_prob = self.log_prob + lp
+        self.log_prob_agents = self.log_prob_agents + lp_agents
+        self._refresh()
+        rew = (self.reward_task.reward(cfg.reward_scope, self.snapshot) if self.observing
+               else None)
+        hit = self.in_target()
+        term = hit & bool(cfg.terminate_on_target)
+        trunc = (self.t >= cfg.max_steps) & ~term
+        return StepResult(self.obs, rew, hit, term, trunc, self._phi.copy(),
+                          self._d_theta.copy(), clipped, lp, u, delta, b)

@@ -1,0 +1,229 @@
+"""Local observations of the control view: the layout (the env docstring's table is this)
+and one compiled pass that writes every agent's row from the neighbour lists.
+
+Agent i sees its own heading, thetã_i, its neighbour count and its K nearest neighbours
+(offset / r_i, heading, mask), optionally its position and the time; ``egocentric`` rotates
+everything but its own heading into its frame. Shapes: (B, n, obs_dim) float32.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.neighbors import Neighbors
+from vicsek_env.core.params import VicsekParams
+
+__all__ = ["ObsField", "observation_layout", "observation_bounds", "obs_dim", "k_nearest",
+           "observe"]
+
+PI = math.pi
+
+
+@dataclass(frozen=True)
+class ObsField:
+    """One block of the observation vector: columns [start, stop), bounds and meaning."""
+
+    name: str
+    start: int
+    stop: int
+    low: float
+    high: float
+    description: str
+
+
+def observation_layout(cfg: ControlConfig, params: VicsekParams) -> list[ObsField]:
+    """The observation vector of one agent, block by block (the docstring table is this)."""
+    out: list[ObsField] = []
+    pos = 0
+
+    def add(name: str, width: int, low: float, high: float, desc: str) -> None:
+        nonlocal pos
+        out.append(ObsField(name, pos, pos + width, low, high, desc))
+        pos += width
+
+    frame = "relative to own heading" if cfg.egocentric else "absolute"
+    add("heading", 2, -1.0, 1.0, "own heading theta_i: (cos, sin)")
+    add("aligned", 2, -1.0, 1.0, f"thetã_i, the neighbourhood's aligned heading ({frame}): "
+        "(cos, sin)")
+    add("n_neighbors", 1, 0.0, 1.0, "number of other agents inside r_i, divided by n - 1")
+    for k in range(cfg.K):
+        add(f"nb{k}_offset", 2, -1.0, 1.0,
+            f"{k}-th nearest neighbour: X_j - X_i (minimal image) / r_i ({frame}); 0 if empty")
+        add(f"nb{k}_heading", 2, -1.0, 1.0, f"{k}-th nearest neighbour heading ({frame}): "
+            "(cos, sin); 0 if empty")
+        add(f"nb{k}_mask", 1, 0.0, 1.0, f"1 if slot {k} holds a neighbour, else 0")
+    if cfg.obs_position:
+        if params.periodic:
+            add("position", 2, 0.0, 1.0, "own position X_i / L")
+        else:
+            add("position", 2, -np.inf, np.inf, "own position X_i / L (open plane: unbounded)")
+    if cfg.obs_time:
+        add("time", 1, 0.0, 1.0, "step counter t / max_steps")
+    return out
+
+
+def observation_bounds(cfg: ControlConfig, params: VicsekParams) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high): (obs_dim,) float32 each."""
+    layout = observation_layout(cfg, params)
+    dim = layout[-1].stop
+    low = np.empty(dim, np.float32)
+    high = np.empty(dim, np.float32)
+    for f in layout:
+        low[f.start:f.stop] = f.low
+        high[f.start:f.stop] = f.high
+    return low, high
+
+
+def obs_dim(cfg: ControlConfig) -> int:
+    return 5 + 5 * cfg.K + 2 * bool(cfg.obs_position) + bool(cfg.obs_time)
+
+
+def _others(nb: Neighbors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Entries of nb that are not the agent itself: (entry ids, rows, counts per row)."""
+    rows = nb.rows
+    keep = np.flatnonzero(nb.indices != rows % nb.n)
+    return keep, rows[keep], np.bincount(rows[keep], minlength=nb.B * nb.n)
+
+
+def k_nearest(nb: Neighbors, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """The K nearest other agents of every row, nearest first (ties: stable by list order).
+
+    Returns (entry (B*n, K) int64: index into nb.indices / nb.offsets, -1 for an empty slot;
+    count (B*n,): number of other agents inside r_i).
+    """
+    R = nb.B * nb.n
+    keep, rows, cnt = _others(nb)
+    entry = np.full((R, K), -1, np.int64)
+    if K == 0 or keep.size == 0:
+        return entry, cnt
+    start = np.zeros(R + 1, np.int64)
+    np.cumsum(cnt, out=start[1:])
+    col = np.arange(keep.size) - start[rows]
+    width = int(cnt.max())
+    off = nb.offsets[keep]
+    D = np.full((R, width), np.inf)
+    D[rows, col] = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]
+    E = np.full((R, width), -1, np.int64)
+    E[rows, col] = keep
+    if width > K:
+        part = np.argpartition(D, K - 1, axis=1)[:, :K]
+        order = np.argsort(np.take_along_axis(D, part, axis=1), axis=1, kind="stable")
+        sel = np.take_along_axis(part, order, axis=1)
+    else:
+        sel = np.argsort(D, axis=1, kind="stable")
+    chosen = np.take_along_axis(E, sel, axis=1)
+    entry[:, : chosen.shape[1]] = chosen
+    return entry, cnt
+
+
+@njit(cache=True)
+def _obs_kernel(indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, tilde, out):
+    """One pass over the CSR neighbour lists of all R = B*n rows, writing obs columns
+    [0, 5 + 5K) of ``out`` (R, obs_dim) float32. ``tilde`` (R,): thetã from the state's
+    ``Neighbourhood`` (any weights), the one the next step applies. The K nearest others come
+    from an insertion into a sorted buffer (nearest first, ties by list order).
+    """
+    R = cos_t.shape[0]
+    bd = np.empty(max(K, 1))
+    be = np.empty(max(K, 1), np.int64)
+    inv_n = 1.0 / max(n - 1, 1)
+    for r in range(R):
+        base = (r // n) * n
+        i = r - base
+        m = 0
+        if K > 0:
+            for e in range(indptr[r], indptr[r + 1]):
+                if indices[e] == i:
+                    continue
+                d = offsets[e, 0] * offsets[e, 0] + offsets[e, 1] * offsets[e, 1]
+                if m < K:
+                    pos = m
+                    m += 1
+                elif d < bd[K - 1]:
+                    pos = K - 1
+                else:
+                    continue
+                while pos > 0 and bd[pos - 1] > d:
+                    bd[pos] = bd[pos - 1]
+                    be[pos] = be[pos - 1]
+                    pos -= 1
+                bd[pos] = d
+                be[pos] = e
+        deg = indptr[r + 1] - indptr[r]
+        ci = cos_t[r]
+        si = sin_t[r]
+        ct = math.cos(tilde[r])
+        sn = math.sin(tilde[r])
+        if ego:
+            ct, sn = ct * ci + sn * si, sn * ci - ct * si
+        out[r, 0] = ci
+        out[r, 1] = si
+        out[r, 2] = ct
+        out[r, 3] = sn
+        out[r, 4] = (deg - 1) * inv_n
+        inv = 1.0 / radii[r] if radii[r] > 0 else 0.0
+        for k in range(K):
+            c0 = 5 + 5 * k
+            if k >= m:
+                for q in range(5):
+                    out[r, c0 + q] = 0.0
+                continue
+            e = be[k]
+            g = base + indices[e]
+            dx = offsets[e, 0] * inv
+            dy = offsets[e, 1] * inv
+            cj = cos_t[g]
+            sj = sin_t[g]
+            if ego:
+                dx, dy = dx * ci + dy * si, dy * ci - dx * si
+                cj, sj = cj * ci + sj * si, sj * ci - cj * si
+            out[r, c0] = min(max(dx, -1.0), 1.0)
+            out[r, c0 + 1] = min(max(dy, -1.0), 1.0)
+            out[r, c0 + 2] = cj
+            out[r, c0 + 3] = sj
+            out[r, c0 + 4] = 1.0
+
+
+def observe(
+    state: VicsekState,
+    tilde: np.ndarray,
+    nb: Neighbors,
+    cfg: ControlConfig,
+    params: VicsekParams,
+    t: np.ndarray | None = None,
+    cos_t: np.ndarray | None = None,
+    sin_t: np.ndarray | None = None,
+) -> np.ndarray:
+    """Local observations of all B*n agents: (B, n, obs_dim) float32, layout
+    ``observation_layout``. tilde: thetã (B, n) of ``state``; nb: its neighbour lists;
+    t: (B,) step counters (for ``obs_time``); cos_t, sin_t: cos and sin of the headings when
+    the caller has them. One compiled pass over the lists (no per-agent Python loop);
+    ``k_nearest`` is the same selection in plain numpy."""
+    B, n = state.headings.shape
+    R = B * n
+    if cos_t is None or sin_t is None:
+        theta = np.ascontiguousarray(state.headings, float)
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+    out = np.empty((R, obs_dim(cfg)), np.float32)
+    _obs_kernel(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), n,
+                np.ascontiguousarray(cos_t, float).reshape(R),
+                np.ascontiguousarray(sin_t, float).reshape(R),
+                np.ascontiguousarray(state.radii, float).reshape(R), cfg.K,
+                bool(cfg.egocentric), np.ascontiguousarray(tilde, float).reshape(R), out)
+    col = 5 + 5 * cfg.K
+    if cfg.obs_position:
+        p = state.positions.reshape(R, 2) / params.L
+        if params.periodic:
+            p = np.clip(p, 0.0, 1.0)
+        out[:, col: col + 2] = p
+        col += 2
+    if cfg.obs_time:
+        tt = np.zeros(B) if t is None else np.asarray(t, float)
+        out[:, col] = np.clip(np.repeat(tt / cfg.max_steps, n), 0.0, 1.0)
+    return out.reshape(B, n, -1)

@@ -1,0 +1,126 @@
+"""What a task file defines (``Task``, ``EnvId``) and what its functions see (``Snapshot``).
+
+A task is one file of this package with a module-level ``TASK = Task(...)``: its target set,
+its shared and local rewards, the start distribution and default parameters of its ids, its
+description, the ids it registers and the baseline policies the paper proves for it. The
+registry, the Gymnasium and PettingZoo ids, ``vicsek envs`` and ``vicsek evaluate``'s
+task-to-policy table are all read from these files: adding a task is adding a file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.metrics import covering_arc, order_parameter
+from vicsek_env.core.neighbors import Neighbors, neighbor_lists
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.targets import max_abs_heading
+
+__all__ = ["Task", "EnvId", "Snapshot"]
+
+
+class Snapshot:
+    """One state as the task functions see it: headings (B, n), the resolved ``ControlConfig``
+    and, computed on first use unless given, phi (B,), d_theta (B,), max_i |theta_i| (B,) and
+    the neighbour lists (from positions, radii and the box)."""
+
+    def __init__(self, headings: np.ndarray, cfg, nb: Neighbors | None = None, *,
+                 phi: np.ndarray | None = None, d_theta: np.ndarray | None = None,
+                 max_abs: np.ndarray | None = None, positions: np.ndarray | None = None,
+                 radii: np.ndarray | None = None, box: float | None = None) -> None:
+        self.headings = headings
+        self.cfg = cfg
+        self._nb = nb
+        self._positions, self._radii, self._box = positions, radii, box
+        for name, value in (("phi", phi), ("d_theta", d_theta), ("max_abs", max_abs)):
+            if value is not None:
+                self.__dict__[name] = value  # pre-seeds the cached_property
+
+    @classmethod
+    def of_state(cls, state: VicsekState, params: VicsekParams, cfg) -> Snapshot:
+        """A snapshot of ``state`` whose neighbour lists are built only if a function asks."""
+        return cls(state.headings, cfg, positions=state.positions, radii=state.radii,
+                   box=params.box)
+
+    @property
+    def B(self) -> int:
+        return self.headings.shape[0]
+
+    @property
+    def n(self) -> int:
+        return self.headings.shape[1]
+
+    @cached_property
+    def phi(self) -> np.ndarray:
+        return order_parameter(self.headings)
+
+    @cached_property
+    def d_theta(self) -> np.ndarray:
+        return covering_arc(self.headings)
+
+    @cached_property
+    def max_abs(self) -> np.ndarray:
+        return max_abs_heading(self.headings)
+
+    @property
+    def nb(self) -> Neighbors:
+        if self._nb is None:
+            if self._positions is None:
+                raise ValueError("this task needs the neighbour lists: build the Snapshot "
+                                 "with nb=..., or with positions and radii")
+            self._nb = neighbor_lists(self._positions, self._radii, self._box)
+        return self._nb
+
+
+@dataclass(frozen=True)
+class EnvId:
+    """One registered id ``vicsek/<name>-v<version>``: its description and the overrides of
+    the task's defaults. ``evaluate``: part of ``vicsek evaluate``'s default set."""
+
+    name: str
+    description: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+    version: int = 0
+    evaluate: bool = False
+
+    @property
+    def id(self) -> str:
+        return f"vicsek/{self.name}-v{self.version}"
+
+
+@dataclass(frozen=True)
+class Task:
+    """A task of the control view (see the module docstring).
+
+    target(snapshot) -> (B,) bool, with ``vicsek_env.core.targets``' tolerance;
+    shared_reward(snapshot) -> (B,); local_reward(snapshot) -> (B, n). ``defaults``: the
+    overrides every id of the task starts from (its start distribution among them).
+    ``baseline``: the ``agents.make`` name of the paper's controller for this task;
+    ``baselines``: every policy name that is a baseline for it. ``rank`` orders the tasks
+    in listings."""
+
+    name: str
+    description: str
+    target: Callable[[Snapshot], np.ndarray]
+    shared_reward: Callable[[Snapshot], np.ndarray]
+    local_reward: Callable[[Snapshot], np.ndarray]
+    ids: tuple[EnvId, ...]
+    defaults: dict[str, Any] = field(default_factory=dict)
+    baseline: str | None = None
+    baselines: tuple[str, ...] = ()
+    rank: int = 100
+
+    def reward(self, scope: str, snap: Snapshot) -> np.ndarray:
+        """Every agent's reward (B, n), float64: the shared value repeated, or the local one."""
+        if scope == "shared":
+            v = np.asarray(self.shared_reward(snap), dtype=float)
+            return np.repeat(v[:, None], snap.n, axis=1)
+        if scope == "local":
+            return np.asarray(self.local_reward(snap), dtype=float)
+        raise ValueError(f"reward_scope = {scope!r} is invalid: must be 'shared' or 'local'")

@@ -1,0 +1,45 @@
+"""Turn: steer the ordered flock to heading psi = ``target_heading``: reach
+{max_i |wrap(theta_i - psi)| <= alpha / 2} (`turn_1`; repeated, a vortex, `vortex_1`).
+
+Start: headings uniform on [-alpha/2, alpha/2] (``start="ordered"``).
+Rewards: shared mean_i cos(theta_i - psi); local cos(theta_i - psi).
+"""
+
+import math
+
+import numpy as np
+
+from vicsek_env.core.targets import turned_within
+from vicsek_env.tasks.base import EnvId, Snapshot, Task
+
+
+def target(s: Snapshot):
+    """The target set: (B,) bool."""
+    return turned_within(s.headings, s.cfg.target_heading, s.cfg.alpha)
+
+
+def shared_reward(s: Snapshot):
+    """The shared reward of every copy: (B,)."""
+    return np.cos(s.headings - s.cfg.target_heading).mean(axis=-1)
+
+
+def local_reward(s: Snapshot):
+    """Each agent's local reward: (B, n)."""
+    return np.cos(s.headings - s.cfg.target_heading)
+
+
+TASK = Task(
+    name="turn",
+    description="steer the ordered flock to heading target_heading",
+    target=target,
+    shared_reward=shared_reward,
+    local_reward=local_reward,
+    defaults={"start": "ordered", "target_heading": math.pi / 2},
+    baseline="turn",
+    baselines=("turn", "vortex"),
+    rank=3,
+    ids=(
+        EnvId("turn", "turn: steer the ordered flock to heading pi/2, System I, periodic",
+              evaluate=True),
+    ),
+)
