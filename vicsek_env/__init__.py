@@ -25,5 +25,5 @@ def make(env_id: str, **overrides):
     return _make(env_id, **overrides)
 
 
-if "pettingzoo" in _sys.modules or "gymnasium" in _sys.modules:
+if any(_sys.modules.get(m) is not None for m in ("pettingzoo", "gymnasium")):
     import vicsek_env.envs  # noqa: F401  (registers the ids where the RL stack is loaded)

@@ -94,7 +94,7 @@ def test_script_is_the_same_run(tmp_path):
     import sys
     from pathlib import Path
 
-    path = Path(__file__).resolve().parent.parent / "scripts" / "evaluate_baselines.py"
+    path = Path(__file__).resolve().parents[2] / "scripts" / "evaluate_baselines.py"
     spec = importlib.util.spec_from_file_location("evaluate_baselines", path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # dataclasses and inspect look the module up there

@@ -13,7 +13,7 @@ from extras import require  # noqa: E402
 
 require("stable_baselines3", "train")
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _script():

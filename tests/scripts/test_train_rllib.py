@@ -11,7 +11,7 @@ from extras import require  # noqa: E402
 
 require("ray.rllib", "ray")
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _script():

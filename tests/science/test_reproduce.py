@@ -153,7 +153,7 @@ def test_script_arguments_mirror_the_options():
     from dataclasses import fields
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_paper.py"
+    path = Path(__file__).resolve().parents[2] / "scripts" / "reproduce_paper.py"
     spec = importlib.util.spec_from_file_location("reproduce_paper", path)
     mod = importlib.util.module_from_spec(spec)
     import sys
