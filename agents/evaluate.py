@@ -4,15 +4,18 @@
     vicsek evaluate --policy lem3 --policy zero --env vicsek/disorder-v0 --seeds 5
     vicsek evaluate --policy sb3:runs/<run>/model.zip --env vicsek/order-II-v0
 
-For every (policy, env id, seed) one episode on the PettingZoo env (``vicsek_env.registry``),
-in the env's ``action_mode="adaptive"`` so every agent sends its own (u_i, delta_i)
-(``EnvAdapter``). A lemma policy runs for its time bound T (capped by ``--max-steps``), a
-policy without a bound (zero, random, learned) for the env's ``max_steps``. Task aliases get
-the env's own target parameters (``eps``, ``alpha``). Pairing "task" (default) runs each task
-policy on the ids of its task (``order`` on order ids, ``disorder`` on disorder ids, ...) and
-the task-free ones (zero, random, learned) on every id; "all" runs every pair. A pair whose
-parameters break the lemma's preconditions is listed as skipped with the reason; a start
-outside the lemma's starting set gets an order prelude ("order+NAME") when one applies.
+Every (policy, env id) pair runs its seeds as one batch through the control engine the env
+itself steps (``agents.rollout.policy_engine``: adaptive actions, every agent sends its own
+(u_i, delta_i)); copy b starts from the state ``env.reset(seed=seeds[b])`` draws and draws its
+uncertainty from that seed's generator, so each episode is exactly the PettingZoo env's with
+that seed. A lemma policy runs for its time bound T (capped by ``--max-steps``), a policy
+without a bound (zero, random, learned) for the env's ``max_steps``. Task aliases get the
+env's own target parameters (``eps``, ``alpha``). Pairing "task" (default) runs each task
+policy on the ids of its task (the task files' ``baselines``: ``order`` on order ids,
+``disorder`` on disorder ids, ...) and the task-free ones (zero, random, learned) on every id;
+"all" runs every pair. A pair whose parameters break the lemma's preconditions is listed as
+skipped with the reason; the copies whose start lies outside the lemma's starting set get an
+order prelude ("order+NAME") when one applies.
 
 Outputs in ``--out`` (default runs/evaluate): ``evaluation.csv`` (the table), ``episodes.csv``
 (one row per episode), ``<policy>.png`` (phi(t) and d_theta(t), one line per id and seed) and
@@ -23,7 +26,7 @@ Table columns: success (fraction of seeds whose lemma target set, or for policie
 lemma the env's task target, is reached within the bound / episode), steps (mean first step
 in that target; NaN if never), bound (the lemma's T), env_target (fraction reaching the env
 task's own target set), return (mean episode return: the sum over steps of the agents' mean
-reward), log_p (mean of the env's ``log_path_prob`` info at the first step in the target:
+reward), log_p (mean of the engine's log path-probability at the first step in the target:
 log of Lemma `robust`'s lower bound on the probability that the uncontrolled noisy model
 follows the controlled path that far; NaN if never).
 """
@@ -43,78 +46,28 @@ import numpy as np
 
 from agents import load_policy, make
 from agents.base import Policy
-from vicsek_env.core.dynamics import VicsekState, aligned_headings
+from agents.rollout import UNCERTAINTIES, drive, policy_engine
+from vicsek_env import registry
+from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.tasks import TASKS
 
-__all__ = ["EnvAdapter", "EpisodeResult", "run_episode", "evaluate", "summarise", "write_csv",
-           "plot_policy", "save_gif", "register_cli", "main", "DEFAULT_POLICIES", "DEFAULT_ENVS",
-           "TASK_OF", "UNCERTAINTY_CHOICES"]
+__all__ = ["EpisodeResult", "run_episodes", "run_episode", "evaluate", "summarise",
+           "write_csv", "plot_policy", "save_gif", "register_cli", "main", "DEFAULT_POLICIES",
+           "DEFAULT_ENVS", "TASK_OF", "UNCERTAINTY_CHOICES"]
 
-DEFAULT_POLICIES = ("order", "disorder", "spread", "turn", "disconnect", "zero", "random")
-DEFAULT_ENVS = ("vicsek/order-II-v0", "vicsek/disorder-v0", "vicsek/disorder-periodic-v0",
-                "vicsek/spread-v0", "vicsek/spread-periodic-v0", "vicsek/turn-v0",
-                "vicsek/disconnect-v0")
-#: The env task each policy name is a baseline for (names not listed run on every id).
-TASK_OF = {
-    "order": "order", "lem1": "order", "lem1_2": "order", "bifurcate_merge": "order",
-    "disorder": "disorder", "lem3": "disorder", "lem4": "disorder", "switch": "disorder",
-    "spread": "spread", "lem3_new": "spread", "lem4_new": "spread",
-    "turn": "turn", "vortex": "turn",
-    "disconnect": "disconnect", "result_2": "disconnect", "result_4": "disconnect",
-}
-UNCERTAINTY_CHOICES = ("uniform", "zero", "extreme", "noise", "adversary")
-
-
-def _base_env(env):
-    return getattr(env, "unwrapped", env)
-
-
-class EnvAdapter:
-    """A ``Policy`` acting on a ``VicsekParallelEnv`` in adaptive action mode.
-
-    ``reset(seed)`` resets the env and the policy on the env's initial state; ``step(t)`` asks
-    the policy for (u, delta) on the env's current state and thetã and sends each agent the
-    action (u_i, delta_i) as float64 (the env takes float64 arrays as they are; float32
-    rounding would move headings off the proofs' closed bands by ~1e-7). The state comes from
-    the env's batch core (exact); without one it is rebuilt from ``env.state()`` (float32)
-    and thetã recomputed with the core's ``aligned_headings``."""
-
-    def __init__(self, policy: Policy, env) -> None:
-        base = _base_env(env)
-        if base.config.action_mode != "adaptive":
-            raise ValueError("EnvAdapter needs the env's action_mode='adaptive' (each agent "
-                             f"chooses delta_i); got {base.config.action_mode!r}")
-        self.policy, self.env, self.base = policy, env, base
-        self.params = base.params
-
-    def state(self) -> tuple[VicsekState, np.ndarray]:
-        core = getattr(self.base, "core", None)
-        if core is not None:
-            return core.state, core.aligned
-        n = self.params.n
-        s = np.asarray(self.env.state(), float)
-        st = VicsekState(s[:2 * n].reshape(1, n, 2), s[2 * n:3 * n].reshape(1, n),
-                         s[3 * n:].reshape(1, n))
-        p = self.params
-        return st, aligned_headings(st.headings, st.positions, st.radii, system=p.system,
-                                    box=p.box, weights=p.weights)
-
-    def reset(self, seed: int | None, strict: bool = True):
-        obs, infos = self.env.reset(seed=seed)
-        st, _ = self.state()
-        self.policy.reset(self.params, st, strict=strict)
-        return obs, infos
-
-    def step(self, t: int):
-        st, al = self.state()
-        u, delta = self.policy.act(st, al, t)
-        self.last = (al, u, delta)
-        actions = {a: np.array([u[0, i], delta[0, i]]) for i, a in enumerate(self.env.agents)}
-        return self.env.step(actions)
+#: Each task's own controller, then the two task-free references.
+DEFAULT_POLICIES = (*(t.baseline for t in TASKS.values() if t.baseline), "zero", "random")
+#: The ids the task files mark for the default evaluation.
+DEFAULT_ENVS = tuple(i for i, e in registry.ENVS.items() if e.evaluate)
+#: The env task each policy name is a baseline for, from the task files (names not listed run
+#: on every id).
+TASK_OF = {name: t.name for t in TASKS.values() for name in t.baselines}
+UNCERTAINTY_CHOICES = UNCERTAINTIES
 
 
 @dataclass
 class EpisodeResult:
-    """One episode. phi, d_theta: (steps + 1,) from the env's infos."""
+    """One episode. phi, d_theta: (steps + 1,) from the engine's measures."""
 
     policy: str
     env_id: str
@@ -150,119 +103,129 @@ def _policy_kwargs(name: str, config) -> dict[str, Any]:
     return kw
 
 
-def _make_env(env_id: str, overrides: dict[str, Any], steps: int | None, uncertainty,
-              render: bool = False):
-    from vicsek_env import registry
-
-    probe = registry.make(env_id, **overrides)
-    eta = probe.params.eta
-    kw = dict(overrides)
-    kw.update(action_mode="adaptive", delta_min=eta * 1e-6, terminate_on_target=False)
-    if steps is not None:
-        kw["max_steps"] = max(int(steps), 1)
-    if uncertainty is not None and not callable(uncertainty):
-        kw["uncertainty"] = uncertainty
-    if render:
-        kw["render_mode"] = "rgb_array"
-    return registry.make(env_id, **kw), probe.config.resolved(probe.params)
-
-
-def _prepare(spec: str, env_id: str, overrides: dict[str, Any], max_steps: int,
-             uncertainty: str) -> tuple[Policy, Any, dict, str, int, int | None]:
-    """The policy (maybe with an order prelude), the env and the episode length."""
-    from vicsek_env import registry
-
-    probe = registry.make(env_id, **overrides)
-    params, cfg = probe.params, probe.config.resolved(probe.params)
-    note = ""
+def _prepare(spec: str, params, cfg, max_steps: int) -> tuple[Policy, str, int, int | None]:
+    """The policy, a note, the episode length and the lemma's bound."""
     pol = load_policy(spec, **_policy_kwargs(spec, cfg))
     pol.check(params)  # raises ValueError: skipped
     bound = pol.bound(params)
     steps = cfg.max_steps if bound is None else min(bound, max_steps)
-    if bound is not None and bound > max_steps:
-        note = f"bound {bound} > --max-steps {max_steps}: cut"
-    return pol, params, cfg, note, steps, bound
+    note = f"bound {bound} > --max-steps {max_steps}: cut" if bound is not None \
+        and bound > max_steps else ""
+    return pol, note, steps, bound
+
+
+def _take(state: VicsekState, idx: np.ndarray) -> VicsekState:
+    return VicsekState(state.positions[idx], state.headings[idx], state.radii[idx], 0)
+
+
+def _run_batch(spec: str, pol: Policy, params, cfg, env_id: str, seeds: list[int],
+               starts: VicsekState, rngs: list[np.random.Generator], steps: int,
+               bound: int | None, uncertainty: str, note: str,
+               frames: list | None, frame_every: int) -> list[EpisodeResult]:
+    B = len(seeds)
+    engine = policy_engine(pol, params, B, uncertainty, config=cfg, observe=True,
+                           max_steps=steps)
+    engine.set_state(starts)
+    lemma_target = bound is not None
+    hit = np.full(B, -1)
+    env_hit = np.where(engine.in_target(), 0, -1)
+    if lemma_target:
+        hit[pol.in_target(params, engine.state)] = 0
+    else:
+        hit[:] = env_hit
+    log_p_hit = np.where(hit == 0, 0.0, math.nan)
+    phi = np.empty((steps + 1, B))
+    dth = np.empty((steps + 1, B))
+    phi[0], dth[0] = engine.measures()
+    ret = np.zeros(B)
+    renderer = None
+    if frames is not None:
+        from vicsek_env.envs.render import Renderer
+
+        renderer = Renderer(params, mode="rgb_array")
+
+        def frame() -> None:
+            s = engine.state
+            frames.append(renderer.draw(s.positions[0], s.headings[0], s.radii[0],
+                                        t=int(engine.t[0])))
+
+        frame()
+
+    def on_step(t: int, u, delta, r) -> None:
+        phi[t + 1], dth[t + 1] = r.phi, r.d_theta
+        ret[:] += r.rewards.mean(axis=1)
+        env_hit[(env_hit < 0) & r.in_target] = t + 1
+        inside = pol.in_target(params, engine.state) if lemma_target else r.in_target
+        new = (hit < 0) & inside
+        hit[new] = t + 1
+        log_p_hit[new] = engine.log_prob[new]
+        if renderer is not None and ((t + 1) % frame_every == 0 or t + 1 == steps):
+            frame()
+
+    try:
+        drive(pol, engine, rngs, steps, on_step)
+    finally:
+        if renderer is not None:
+            renderer.close()
+    return [EpisodeResult(spec, env_id, seeds[b], steps, bound,
+                          int(hit[b]) if hit[b] >= 0 else None,
+                          int(env_hit[b]) if env_hit[b] >= 0 else None, float(ret[b]),
+                          float(log_p_hit[b]), float(engine.log_prob[b]), phi[:, b].copy(),
+                          dth[:, b].copy(), note) for b in range(B)]
+
+
+def run_episodes(spec: str, env_id: str, seeds, overrides: dict[str, Any] | None = None,
+                 max_steps: int = 5000, uncertainty: str = "uniform",
+                 frames: list | None = None, frame_every: int = 1) -> list[EpisodeResult]:
+    """The episodes of policy ``spec`` on ``env_id``, one per seed, as one batch through the
+    engine (see the module doc). ``frames``: append rgb_array frames of the first seed's
+    episode (every ``frame_every`` steps) for a GIF."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds is empty: give at least one seed")
+    params, cfg = registry.resolve(env_id, **dict(overrides or {}))
+    cfg = cfg.resolved(params)
+    pol, note, steps, bound = _prepare(spec, params, cfg, max_steps)
+    # Copy b: the start and the generator of env.reset(seed=seeds[b]).
+    drawer = policy_engine(pol, params, 1, "uniform", config=cfg)
+    rngs = [np.random.default_rng(s) for s in seeds]
+    drawn = [drawer.draw_states(g, 1) for g in rngs]
+    starts = VicsekState(*(np.concatenate([getattr(d, f) for d in drawn])
+                           for f in ("positions", "headings", "radii")))
+    inside = np.asarray(pol.in_start(params, starts), bool)
+    groups = [(np.flatnonzero(inside), spec, pol, note, steps, bound)]
+    if not inside.all():
+        if ":" in spec:
+            raise ValueError(f"{spec}: seeds {[seeds[b] for b in np.flatnonzero(~inside)]} "
+                             "start outside its starting set")
+        pre = f"order+{spec}"
+        pol2, note2, steps2, bound2 = _prepare(pre, params, cfg, max_steps)
+        note2 = (note2 + "; " if note2 else "") + "start outside the starting set: order prelude"
+        groups.append((np.flatnonzero(~inside), pre, pol2, note2, steps2, bound2))
+    results: dict[int, EpisodeResult] = {}
+    for idx, name, p, nt, st, bd in groups:
+        if idx.size == 0:
+            continue
+        film = frames if (frames is not None and 0 in idx) else None
+        if film is not None:  # the filmed seed first
+            idx = np.concatenate(([0], idx[idx != 0]))
+        eps = _run_batch(name, p, params, cfg, env_id, [seeds[b] for b in idx],
+                         _take(starts, idx), [rngs[b] for b in idx], st, bd, uncertainty, nt,
+                         film, frame_every)
+        results.update(zip(idx.tolist(), eps))
+    return [results[b] for b in range(len(seeds))]
 
 
 def run_episode(spec: str, env_id: str, seed: int, overrides: dict[str, Any] | None = None,
                 max_steps: int = 5000, uncertainty: str = "uniform",
                 frames: list | None = None, frame_every: int = 1) -> EpisodeResult:
-    """One episode of policy ``spec`` on ``env_id`` (see the module doc). ``frames``: append
-    the env's rgb_array frames (every ``frame_every`` steps) for a GIF."""
-    overrides = dict(overrides or {})
-    pol, params, cfg, note, steps, bound = _prepare(spec, env_id, overrides, max_steps,
-                                                    uncertainty)
-    holder: dict[str, Any] = {}
-
-    def adversary(state, u, delta):
-        al = holder["adapter"].last[0]
-        return holder["adapter"].policy.adverse_sign(al, u) * delta
-
-    unc = adversary if uncertainty == "adversary" else uncertainty
-    if uncertainty == "adversary":
-        overrides["uncertainty"] = adversary
-    env, _ = _make_env(env_id, overrides, steps, None if uncertainty == "adversary" else unc,
-                       render=frames is not None)
-    adapter = EnvAdapter(pol, env)
-    holder["adapter"] = adapter
-    name = spec
-    try:
-        obs, infos = adapter.reset(seed)
-    except ValueError as e:
-        if "starting set" not in str(e) or ":" in spec:
-            raise
-        name = f"order+{spec}"
-        pol = load_policy(name, **_policy_kwargs(spec, cfg))
-        pol.check(params)
-        bound = pol.bound(params)
-        steps = min(bound, max_steps) if bound is not None else cfg.max_steps
-        env, _ = _make_env(env_id, overrides, steps, None if uncertainty == "adversary" else unc,
-                           render=frames is not None)
-        adapter = EnvAdapter(pol, env)
-        holder["adapter"] = adapter
-        obs, infos = adapter.reset(seed)
-        note = (note + "; " if note else "") + "start outside the starting set: order prelude"
-    a0 = env.agents[0]
-    phi = [infos[a0]["phi"]]
-    dth = [infos[a0]["d_theta"]]
-    st, _ = adapter.state()
-    lemma_target = bound is not None
-    hit = 0 if (lemma_target and pol.in_target(params, st)[0]) else None
-    env_hit = 0 if infos[a0]["in_target"] else None
-    if not lemma_target and env_hit == 0:
-        hit = 0
-    log_p_hit = 0.0 if hit == 0 else math.nan
-    ret = 0.0
-    if frames is not None:
-        frames.append(env.render())
-    for t in range(steps):
-        obs, rew, term, trunc, infos = adapter.step(t)
-        inf = infos[a0]
-        phi.append(inf["phi"])
-        dth.append(inf["d_theta"])
-        ret += float(np.mean(list(rew.values())))
-        if env_hit is None and inf["in_target"]:
-            env_hit = t + 1
-        if hit is None:
-            st, _ = adapter.state()
-            inside = pol.in_target(params, st)[0] if lemma_target else inf["in_target"]
-            if inside:
-                hit, log_p_hit = t + 1, inf["log_path_prob"]
-        if frames is not None and ((t + 1) % frame_every == 0 or t + 1 == steps):
-            frames.append(env.render())
-        if not env.agents:
-            break
-    env.close()
-    return EpisodeResult(name, env_id, seed, steps, bound, hit, env_hit, ret, log_p_hit,
-                         float(inf["log_path_prob"]) if steps else 0.0, np.array(phi),
-                         np.array(dth), note)
+    """One episode of policy ``spec`` on ``env_id`` with ``seed`` (``run_episodes``)."""
+    return run_episodes(spec, env_id, [seed], overrides, max_steps, uncertainty, frames,
+                        frame_every)[0]
 
 
 def _env_task(env_id: str) -> str:
-    from vicsek_env import registry
-
-    return registry.ENVS[env_id].kwargs.get("task", "order") if env_id in registry.ENVS \
-        else "?"
+    return registry.ENVS[env_id].task if env_id in registry.ENVS else "?"
 
 
 def evaluate(policies, env_ids, seeds, overrides=None, max_steps: int = 5000,
@@ -279,8 +242,7 @@ def evaluate(policies, env_ids, seeds, overrides=None, max_steps: int = 5000,
                 continue
             t0 = time.time()
             try:
-                eps = [run_episode(spec, env_id, s, overrides, max_steps, uncertainty)
-                       for s in seeds]
+                eps = run_episodes(spec, env_id, seeds, overrides, max_steps, uncertainty)
             except ValueError as e:
                 skipped.append((spec, env_id, str(e)))
                 log(f"  skip {spec} on {env_id}: {str(e)[:120]}")
@@ -390,8 +352,9 @@ def save_gif(spec: str, env_id: str, seed: int, path: Path, overrides=None,
     """One controlled episode as a GIF (about ``max_frames`` frames)."""
     from vicsek_env.envs.render import save_episode
 
-    pol, params, cfg, note, steps, bound = _prepare(spec, env_id, dict(overrides or {}),
-                                                    max_steps, uncertainty)
+    params, cfg = registry.resolve(env_id, **dict(overrides or {}))
+    cfg = cfg.resolved(params)
+    steps = _prepare(spec, params, cfg, max_steps)[2]
     frames: list = []
     run_episode(spec, env_id, seed, overrides, max_steps, uncertainty, frames=frames,
                 frame_every=max(1, math.ceil(steps / max_frames)))

@@ -1,4 +1,4 @@
-"""``vicsek evaluate`` and the env adapter (small envs, a few seconds)."""
+"""``vicsek evaluate`` through the control engine (small envs, a few seconds)."""
 
 from __future__ import annotations
 
@@ -8,33 +8,46 @@ import numpy as np
 import pytest
 
 import agents
-from agents.evaluate import EnvAdapter, main, run_episode
-from agents.rollout import rollout
+from agents.evaluate import UNCERTAINTY_CHOICES, main, run_episode, run_episodes
+from agents.rollout import DELTA_MIN
 from vicsek_env import registry
 from vicsek_env.cli import main as vicsek_main
 
 
-def test_adapter_follows_the_core_rollout_exactly():
-    """Through the env (adaptive actions, b = 0) lem3 makes the same trajectory as the
-    controlled core rollout from the same initial state."""
-    env = registry.make("vicsek/disorder-v0", n=6, action_mode="adaptive", delta_min=1e-9,
-                        uncertainty="zero", max_steps=400)
-    pol = agents.make("lem3", eps=0.1)
-    ad = EnvAdapter(pol, env)
-    ad.reset(seed=3)
-    s0, _ = ad.state()
-    T = pol.bound(env.params)
-    for t in range(T):
-        ad.step(t)
-    ref = rollout(agents.make("lem3", eps=0.1), env.params, s0, T, "zero")
-    np.testing.assert_allclose(env.core.state.headings, ref.state.headings, atol=1e-12)
-    assert pol.in_target(env.params, env.core.state).all()
+def test_episode_is_the_pettingzoo_env_with_that_seed():
+    """Evaluate's batched engine run of seed s is bit for bit the PettingZoo env reset with
+    seed s and stepped with the policy's (u_i, delta_i) as dict actions (adaptive mode)."""
+    kw = {"n": 6}
+    seeds = [3, 4, 5]
+    eps = run_episodes("lem3", "vicsek/disorder-v0", seeds, kw, uncertainty="uniform")
+    for seed, ep in zip(seeds, eps):
+        env = registry.make("vicsek/disorder-v0", **kw, action_mode="adaptive",
+                            delta_min=env_eta(env_id="vicsek/disorder-v0") * DELTA_MIN,
+                            max_steps=ep.steps)
+        env.reset(seed=seed)
+        pol = agents.make("lem3", eps=0.1)
+        pol.reset(env.params, env.core.state)
+        phi = [env.core.measures()[0][0]]
+        for t in range(ep.steps):
+            u, delta = pol.act(env.core.state, env.core.aligned, t)
+            _, _, _, _, infos = env.step({a: np.array([u[0, i], delta[0, i]])
+                                          for i, a in enumerate(env.possible_agents)})
+            phi.append(infos["agent_0"]["phi"])
+        np.testing.assert_array_equal(np.array(phi), ep.phi)
+        assert ep.hit is not None and ep.hit <= ep.bound
 
 
-def test_adapter_needs_adaptive_mode():
-    env = registry.make("vicsek/disorder-v0", n=4)
-    with pytest.raises(ValueError, match="adaptive"):
-        EnvAdapter(agents.make("lem3"), env)
+def env_eta(env_id):
+    return registry.make(env_id).params.eta
+
+
+def test_uncertainty_vocabulary_is_the_engines():
+    from vicsek_env.control.uncertainty import UNCERTAINTIES
+
+    assert UNCERTAINTY_CHOICES == UNCERTAINTIES
+    for mode in ("plus", "minus", "zero"):
+        r = run_episode("lem3", "vicsek/disorder-v0", 0, {"n": 6}, uncertainty=mode)
+        assert r.hit is not None and r.hit <= r.bound
 
 
 @pytest.mark.parametrize("uncertainty", ["uniform", "extreme", "adversary"])
@@ -118,38 +131,3 @@ def test_task_policies_take_the_env_targets():
     assert r.bound == agents.make("lem3", eps=0.9).bound(env.params)
     assert r.bound != agents.make("lem3", eps=0.1).bound(env.params)
     assert r.hit is not None and r.phi[r.hit] <= 0.9 + 1e-9
-
-
-def test_adapter_without_core_uses_the_state_vector():
-    """An env exposing only the PettingZoo API (state(), no batch core): the adapter rebuilds
-    the state from the float32 state vector and recomputes thetã; lem3 still succeeds."""
-    real = registry.make("vicsek/disorder-v0", n=6, action_mode="adaptive", delta_min=1e-9,
-                         max_steps=400)
-
-    class Proxy:
-        def __init__(self, env):
-            self._env = env
-            self.params, self.config = env.params, env.config
-
-        @property
-        def agents(self):
-            return self._env.agents
-
-        def state(self):
-            return self._env.state()
-
-        def reset(self, seed=None, options=None):
-            return self._env.reset(seed=seed, options=options)
-
-        def step(self, actions):
-            return self._env.step(actions)
-
-    env = Proxy(real)
-    pol = agents.make("lem3", eps=0.1)
-    ad = EnvAdapter(pol, env)
-    ad.reset(seed=2)
-    st, al = ad.state()
-    assert st.headings.shape == (1, 6) and al.shape == (1, 6)
-    for t in range(pol.bound(real.params)):
-        ad.step(t)
-    assert pol.in_target(real.params, real.core.state).all()

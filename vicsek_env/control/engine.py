@@ -34,6 +34,7 @@ from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.observations import obs_dim, observation_bounds, observe
 from vicsek_env.control.uncertainty import (
     Adversary,
+    Rng,
     log_prob_agents,
     sample_uncertainty,
     uses_adversary,
@@ -195,7 +196,9 @@ class ControlledVicsek:
                                  d_theta=self._d_theta, max_abs=self._max_abs,
                                  positions=s.positions, radii=s.radii, box=p.box)
 
-    def _draw(self, rng: np.random.Generator, k: int) -> VicsekState:
+    def draw_states(self, rng: np.random.Generator, k: int) -> VicsekState:
+        """k initial states as ``reset`` draws them: the params' initial condition, then with
+        ``start="ordered"`` the headings uniform on [-alpha/2, alpha/2]."""
         s = initial_state(self.params, rng, k)
         if self.config.start == "ordered":
             a = self.config.alpha / 2.0
@@ -219,14 +222,14 @@ class ControlledVicsek:
         """Draw new initial states (all copies, or those where ``which`` (B,) bool is true)
         and clear their bookkeeping. Returns obs (B, n, obs_dim)."""
         if which is None or self.state is None:
-            self.state = self._draw(rng, self.B)
+            self.state = self.draw_states(rng, self.B)
             self._clear()
         else:
             which = np.asarray(which, bool)
             k = int(which.sum())
             if k == 0:
                 return self.obs
-            new = self._draw(rng, k)
+            new = self.draw_states(rng, k)
             pos, hd, rad = (self.state.positions.copy(), self.state.headings.copy(),
                             self.state.radii.copy())
             pos[which], hd[which], rad[which] = new.positions, new.headings, new.radii
@@ -283,11 +286,12 @@ class ControlledVicsek:
         u, delta, clipped = clip_actions(a, cfg, p, self.clip_tol)
         return u, delta, clipped, log_prob_agents(p.noise, u, delta)
 
-    def step(self, actions: np.ndarray, rng: np.random.Generator,
+    def step(self, actions: np.ndarray, rng: Rng,
              label: Callable[[tuple[int, ...]], str] | None = None) -> StepResult:
         """Apply (B, n, action_dim) actions: validated (the one check of every front-end;
         ``label(index)`` names a bad entry in the front-end's terms), clipped and counted.
-        The state is untouched if validation or the adversary raises."""
+        ``rng``: one generator, or one per copy (``uncertainty.sample_uncertainty``). The
+        state is untouched if validation or the adversary raises."""
         if self.state is None:
             raise ValueError("step() before reset(): call reset(rng) first")
         a = (check_actions(actions, self.B, self.n, self.action_dim) if label is None

@@ -15,11 +15,15 @@ Modes (``UNCERTAINTIES``), per step and agent:
     adversary b from an adversary function ``fn(state, u, delta) -> b`` (a baseline's
               ``adverse_sign`` times delta in ``agents.rollout``), checked |b| <= delta
 A mode may also be given per copy (a tuple of B modes), or directly as the function.
+
+Randomness comes from one ``np.random.Generator`` for the whole batch, or from one generator
+per copy (a sequence of B), so that copy b's draws do not depend on the other copies (how
+``vicsek evaluate`` runs a batch of seeds, each as the env with that seed would).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -40,6 +44,23 @@ def uses_adversary(kind) -> bool:
     return kind == "adversary" or (isinstance(kind, tuple) and "adversary" in kind)
 
 
+Rng = np.random.Generator | Sequence[np.random.Generator]
+
+
+def _uniform01(rng: Rng, shape: tuple[int, int]) -> np.ndarray:
+    """U[0, 1) draws (B, n): from one generator, or row b from copy b's own generator."""
+    if isinstance(rng, np.random.Generator):
+        return rng.random(shape)
+    return np.stack([g.random(shape[1:]) for g in rng])
+
+
+def _conditioned(params: VicsekParams, rng: Rng, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    if isinstance(rng, np.random.Generator):
+        return params.noise.sample_interval(rng, lo, hi)
+    return np.concatenate([params.noise.sample_interval(g, lo[b:b + 1], hi[b:b + 1])
+                           for b, g in enumerate(rng)])
+
+
 def _checked(b: np.ndarray, u: np.ndarray, delta: np.ndarray) -> np.ndarray:
     b = np.asarray(b, dtype=float)
     if b.shape != u.shape:
@@ -56,13 +77,13 @@ def _checked(b: np.ndarray, u: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return np.clip(b, -delta, delta)
 
 
-def _one_mode(kind: str, params: VicsekParams, rng: np.random.Generator, state: VicsekState,
+def _one_mode(kind: str, params: VicsekParams, rng: Rng, state: VicsekState,
               u: np.ndarray, delta: np.ndarray, adversary: Adversary | None,
               r: np.ndarray | None = None) -> np.ndarray:
     if kind == "uniform":
         # numpy's uniform(low, high) is low + (high - low) * random(): written out (faster
         # with array bounds), and with delta = eta it is draw for draw UniformNoise(eta).sample.
-        r = rng.random(delta.shape) if r is None else r
+        r = _uniform01(rng, delta.shape) if r is None else r
         return -delta + (delta + delta) * r
     if kind == "zero":
         return np.zeros_like(u)
@@ -71,10 +92,10 @@ def _one_mode(kind: str, params: VicsekParams, rng: np.random.Generator, state: 
     if kind == "minus":
         return -delta
     if kind == "extreme":
-        r = rng.random(u.shape) if r is None else r
+        r = _uniform01(rng, u.shape) if r is None else r
         return np.where(r < 0.5, -delta, delta)
     if kind == "noise":
-        xi = params.noise.sample_interval(rng, u - delta, u + delta)
+        xi = _conditioned(params, rng, u - delta, u + delta)
         return np.clip(xi - u, -delta, delta)
     if kind == "adversary":
         if adversary is None:
@@ -88,13 +109,17 @@ def _one_mode(kind: str, params: VicsekParams, rng: np.random.Generator, state: 
 def sample_uncertainty(
     kind: str | tuple[str, ...] | Adversary,
     params: VicsekParams,
-    rng: np.random.Generator,
+    rng: Rng,
     state: VicsekState,
     u: np.ndarray,
     delta: np.ndarray,
     adversary: Adversary | None = None,
 ) -> np.ndarray:
-    """b: (B, n), |b| <= delta, by ``kind`` (see the module docstring). u, delta: (B, n)."""
+    """b: (B, n), |b| <= delta, by ``kind`` (see the module docstring). u, delta: (B, n);
+    rng: one generator, or one per copy."""
+    if not isinstance(rng, np.random.Generator) and len(rng) != u.shape[0]:
+        raise ValueError(f"rng is a sequence of {len(rng)} generators: expected one per copy, "
+                         f"B = {u.shape[0]}")
     if callable(kind):
         return _checked(kind(state, u, delta), u, delta)
     if not isinstance(kind, tuple):
@@ -108,7 +133,7 @@ def sample_uncertainty(
         return _one_mode(present[0], params, rng, state, u, delta, adversary)
     # One draw of the random numbers serves every random mode, so the stream does not depend
     # on which copies use which mode.
-    r = rng.random(u.shape) if {"uniform", "extreme"} & set(present) else None
+    r = _uniform01(rng, u.shape) if {"uniform", "extreme"} & set(present) else None
     b = np.zeros_like(u)
     for m in present:
         b = np.where((modes == m)[:, None], _one_mode(m, params, rng, state, u, delta, adversary,
