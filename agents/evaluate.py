@@ -140,16 +140,10 @@ def _run_batch(spec: str, pol: Policy, params, cfg, env_id: str, seeds: list[int
     ret = np.zeros(B)
     renderer = None
     if frames is not None:
-        from vicsek_env.envs.render import Renderer
+        from vicsek_env.envs.render import EngineRenderer
 
-        renderer = Renderer(params, mode="rgb_array")
-
-        def frame() -> None:
-            s = engine.state
-            frames.append(renderer.draw(s.positions[0], s.headings[0], s.radii[0],
-                                        t=int(engine.t[0])))
-
-        frame()
+        renderer = EngineRenderer(params)
+        frames.append(renderer.draw(engine))
 
     def on_step(t: int, u, delta, r) -> None:
         phi[t + 1], dth[t + 1] = r.phi, r.d_theta
@@ -160,7 +154,7 @@ def _run_batch(spec: str, pol: Policy, params, cfg, env_id: str, seeds: list[int
         hit[new] = t + 1
         log_p_hit[new] = engine.log_prob[new]
         if renderer is not None and ((t + 1) % frame_every == 0 or t + 1 == steps):
-            frame()
+            frames.append(renderer.draw(engine))
 
     try:
         drive(pol, engine, rngs, steps, on_step)

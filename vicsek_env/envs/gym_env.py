@@ -44,7 +44,9 @@ from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.engine import ControlledVicsek
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
-from vicsek_env.envs.parallel_env import ResetNeeded, VicsekParallelEnv
+from vicsek_env.envs.parallel_env import ResetNeeded, given_state
+from vicsek_env.envs.render import EngineRenderer
+from vicsek_env.envs.spaces import state_space
 from vicsek_env.registry import resolve
 
 __all__ = ["VicsekCentralEnv", "OBSERVATIONS"]
@@ -77,8 +79,6 @@ class VicsekCentralEnv(gymnasium.Env):
             raise ValueError(f"observation = {observation!r} is invalid: must be one of "
                              f"{OBSERVATIONS}")
         params, config = resolve(env_id, params, config, **overrides)
-        # The PettingZoo env gives the spaces, the state space and the renderer.
-        self._pz = VicsekParallelEnv(params, config, render_mode=render_mode, method=method)
         self.core = ControlledVicsek(params, config, batch=1, method=method)
         self.params = params
         self.config = self.core.config
@@ -95,8 +95,10 @@ class VicsekCentralEnv(gymnasium.Env):
                                                 np.tile(self.core.obs_high, n),
                                                 dtype=np.float32)
         else:
-            self.observation_space = self._pz.state_space
+            self.observation_space = state_space(params)
         self._shape = (1, n, a)
+        self._renderer = EngineRenderer(params, mode=render_mode or "rgb_array",
+                                        fps=self.metadata["render_fps"])
         self._done = True
 
     def _observation(self) -> np.ndarray:
@@ -113,8 +115,7 @@ class VicsekCentralEnv(gymnasium.Env):
         super().reset(seed=seed)
         given = (options or {}).get("state")
         if given is not None:
-            self._pz._rng = self.np_random
-            self.core.set_state(self._pz._as_state(given))
+            self.core.set_state(given_state(given, self.params, self.np_random))
         else:
             self.core.reset(self.np_random)
         self._done = False
@@ -151,18 +152,10 @@ class VicsekCentralEnv(gymnasium.Env):
             return None
         if self.core.state is None:
             raise ResetNeeded("render() called before reset(): call reset() first")
-        pz = self._pz
-        if pz._renderer is None:
-            from vicsek_env.envs.render import Renderer
-
-            pz._renderer = Renderer(self.params, mode=self.render_mode,
-                                    fps=self.metadata["render_fps"])
-        s = self.core.state
-        return pz._renderer.draw(s.positions[0], s.headings[0], s.radii[0],
-                                 t=int(self.core.t[0]))
+        return self._renderer.draw(self.core)
 
     def close(self) -> None:
-        self._pz.close()
+        self._renderer.close()
 
     def __repr__(self) -> str:
         return (f"VicsekCentralEnv(env_id={self.env_id!r}, n={self.n}, "

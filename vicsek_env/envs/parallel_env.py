@@ -6,7 +6,6 @@ docstring of ``VicsekParallelEnv``.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -21,12 +20,41 @@ from vicsek_env.control.observations import observation_layout
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
+from vicsek_env.envs.render import EngineRenderer
+from vicsek_env.envs.spaces import agent_spaces, state_space
 
-__all__ = ["VicsekParallelEnv", "ResetNeeded", "parallel_env", "aec_env", "env"]
+__all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "aec_env", "env"]
 
 
 class ResetNeeded(RuntimeError):
     """step() was called before reset() or after the episode ended."""
+
+
+def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> VicsekState:
+    """``reset(options={"state": ...})`` as a one-copy state: a ``VicsekState`` (one copy, or
+    unbatched (n,) headings) or a dict of positions, headings and optionally radii (drawn from
+    ``rng`` when missing). Validated by the engine's ``set_state``."""
+    n = params.n
+    if isinstance(given, VicsekState):
+        s = given
+        if s.headings.ndim == 1:
+            s = VicsekState(s.positions[None], s.headings[None], s.radii[None])
+    elif isinstance(given, dict):
+        unknown = set(given) - {"positions", "headings", "radii"}
+        if unknown:
+            raise ValueError(f"options['state'] has unknown keys {sorted(unknown)}: "
+                             "allowed are positions, headings, radii")
+        pos = np.asarray(given["positions"], float).reshape(1, n, 2)
+        hd = np.asarray(given["headings"], float).reshape(1, n)
+        if "radii" in given:
+            rad = np.asarray(given["radii"], float).reshape(1, n)
+        else:
+            rad = params.sample_radii(rng, 1)
+        s = VicsekState(pos, hd, rad)
+    else:
+        raise ValueError(f"options['state'] = {given!r} is invalid: must be a VicsekState "
+                         "or a dict with positions, headings and optionally radii")
+    return s
 
 
 class VicsekParallelEnv(ParallelEnv):
@@ -156,19 +184,14 @@ class VicsekParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._agent_set = frozenset(self.possible_agents)
-        olow, ohigh = self.core.obs_low, self.core.obs_high
-        alow = self.core.action_low.astype(np.float32)
-        ahigh = self.core.action_high.astype(np.float32)
-        self.observation_spaces = {
-            a: spaces.Box(olow, ohigh, dtype=np.float32) for a in self.possible_agents
-        }
-        self.action_spaces = {
-            a: spaces.Box(alow, ahigh, dtype=np.float32) for a in self.possible_agents
-        }
-        self.state_space = self._make_state_space()
+        obs_space, act_space = agent_spaces(self.core)
+        self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
+        self.action_spaces = dict.fromkeys(self.possible_agents, act_space)
+        self.state_space = state_space(params)
         self._rng: np.random.Generator | None = None
         self._done = True
-        self._renderer = None
+        self._renderer = EngineRenderer(params, mode=render_mode or "rgb_array",
+                                        fps=self.metadata["render_fps"], **self.render_options)
         self.max_cycles = self.config.max_steps
 
     # -- spaces
@@ -177,16 +200,6 @@ class VicsekParallelEnv(ParallelEnv):
 
     def action_space(self, agent: str) -> spaces.Box:
         return self.action_spaces[agent]
-
-    def _make_state_space(self) -> spaces.Box:
-        p = self.params
-        n = p.n
-        pos_hi = p.L if p.periodic else np.inf
-        pos_lo = 0.0 if p.periodic else -np.inf
-        low = np.concatenate([np.full(2 * n, pos_lo), np.full(n, -math.pi), np.zeros(n)])
-        high = np.concatenate([np.full(2 * n, pos_hi), np.full(n, math.pi),
-                               np.full(n, p.r_max)])
-        return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
     def observation_layout(self):
         """The observation columns, block by block (``control.observations.ObsField`` list)."""
@@ -200,7 +213,7 @@ class VicsekParallelEnv(ParallelEnv):
             self._rng = np.random.default_rng(seed)
         given = (options or {}).get("state")
         if given is not None:
-            self.core.set_state(self._as_state(given))
+            self.core.set_state(given_state(given, self.params, self._rng))
         else:
             self.core.reset(self._rng)
         self.agents = self.possible_agents[:]
@@ -212,29 +225,6 @@ class VicsekParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, infos
-
-    def _as_state(self, given: Any) -> VicsekState:
-        n = self.params.n
-        if isinstance(given, VicsekState):
-            s = given
-            if s.headings.ndim == 1:
-                s = VicsekState(s.positions[None], s.headings[None], s.radii[None])
-        elif isinstance(given, dict):
-            unknown = set(given) - {"positions", "headings", "radii"}
-            if unknown:
-                raise ValueError(f"options['state'] has unknown keys {sorted(unknown)}: "
-                                 "allowed are positions, headings, radii")
-            pos = np.asarray(given["positions"], float).reshape(1, n, 2)
-            hd = np.asarray(given["headings"], float).reshape(1, n)
-            if "radii" in given:
-                rad = np.asarray(given["radii"], float).reshape(1, n)
-            else:
-                rad = self.params.sample_radii(self._rng, 1)
-            s = VicsekState(pos, hd, rad)
-        else:
-            raise ValueError(f"options['state'] = {given!r} is invalid: must be a VicsekState "
-                             "or a dict with positions, headings and optionally radii")
-        return s
 
     def _infos(self, phi: float, d_theta: float, hit: bool) -> dict[str, dict]:
         lp = float(self.core.log_prob[0])
@@ -300,24 +290,10 @@ class VicsekParallelEnv(ParallelEnv):
             return None
         if self.core.state is None:
             raise ResetNeeded("render() called before reset(): call reset() first")
-        if self._renderer is None:
-            from vicsek_env.envs.render import Renderer
-
-            self._renderer = Renderer(self.params, mode=self.render_mode,
-                                      fps=self.metadata["render_fps"], **self.render_options)
-        s = self.core.state
-        return self._renderer.draw(s.positions[0], s.headings[0], s.radii[0],
-                                   t=int(self.core.t[0]))
+        return self._renderer.draw(self.core)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __getstate__(self) -> dict:
-        d = self.__dict__.copy()
-        d["_renderer"] = None  # a matplotlib figure does not pickle; rebuilt on demand
-        return d
+        self._renderer.close()
 
     def __repr__(self) -> str:
         return (f"VicsekParallelEnv(task={self.config.task!r}, n={self.params.n}, "

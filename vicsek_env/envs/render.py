@@ -19,7 +19,7 @@ import numpy as np
 
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["Renderer", "save_episode"]
+__all__ = ["Renderer", "EngineRenderer", "save_episode"]
 
 
 def _matplotlib():
@@ -149,6 +149,35 @@ class Renderer:
 
             plt.close(self.fig)
         self.fig = None
+
+
+class EngineRenderer:
+    """Copy ``copy`` of a control engine, drawn by a ``Renderer`` built on the first frame:
+    what every front-end renders (the PettingZoo and Gymnasium envs, the VecEnv, evaluate's
+    GIF). Pickles without its figure, which is rebuilt on demand."""
+
+    def __init__(self, params: VicsekParams, mode: str = "rgb_array", fps: int = 20,
+                 copy: int = 0, **options) -> None:
+        self.params, self.mode, self.fps, self.copy, self.options = params, mode, fps, copy, options
+        self._renderer: Renderer | None = None
+
+    def draw(self, engine) -> np.ndarray | None:
+        """The frame of the engine's current state (``engine``: a ``ControlledVicsek``)."""
+        if self._renderer is None:
+            self._renderer = Renderer(self.params, mode=self.mode, fps=self.fps, **self.options)
+        s, b = engine.state, self.copy
+        return self._renderer.draw(s.positions[b], s.headings[b], s.radii[b],
+                                   t=int(engine.t[b]))
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        d = self.__dict__.copy()
+        d["_renderer"] = None  # a matplotlib figure does not pickle
+        return d
 
 
 def save_episode(frames: list[np.ndarray], path: str | os.PathLike, fps: int = 20) -> Path:

@@ -65,6 +65,8 @@ from vicsek_env.control.engine import ControlledVicsek, StepResult
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.envs.parallel_env import VicsekParallelEnv
+from vicsek_env.envs.render import EngineRenderer
+from vicsek_env.envs.spaces import agent_spaces
 
 __all__ = ["VicsekVecEnv", "make_vec_env"]
 
@@ -106,13 +108,10 @@ class VicsekVecEnv(VecEnv):
         self.core = ControlledVicsek(params, config, batch=int(num_copies), method=method)
         self.config = self.core.config
         self.B, self.n = self.core.B, self.core.n
-        # One PettingZoo env for its spaces (the same objects every agent gets), renderer.
-        self._spec_env = VicsekParallelEnv(params, self.config, method=method,
-                                           render_mode=render_mode)
-        agent = self._spec_env.possible_agents[0]
         self.render_mode = render_mode
-        super().__init__(self.B * self.n, self._spec_env.observation_space(agent),
-                         self._spec_env.action_space(agent))
+        self._renderer = EngineRenderer(params, mode="rgb_array",
+                                        fps=VicsekParallelEnv.metadata["render_fps"])
+        super().__init__(self.B * self.n, *agent_spaces(self.core))
         N, a = self.num_envs, self.core.action_dim
         self.action_dim = a
         self._obs = np.zeros((N, self.core.obs_dim), np.float32)
@@ -196,7 +195,7 @@ class VicsekVecEnv(VecEnv):
         return self._obs.copy(), self._rew.copy(), self._done.copy(), infos
 
     def close(self) -> None:
-        self._spec_env.close()
+        self._renderer.close()
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         """Attributes of the one underlying batch (the same value for every slot)."""
@@ -218,15 +217,7 @@ class VicsekVecEnv(VecEnv):
         """One image of copy 0 (``render_mode="rgb_array"``), else []."""
         if self.render_mode != "rgb_array" or self.core.state is None:
             return []
-        env = self._spec_env
-        if env._renderer is None:
-            from vicsek_env.envs.render import Renderer
-
-            env._renderer = Renderer(self.params, mode="rgb_array",
-                                     fps=env.metadata["render_fps"])
-        s = self.core.state
-        return [env._renderer.draw(s.positions[0], s.headings[0], s.radii[0],
-                                   t=int(self.core.t[0]))]
+        return [self._renderer.draw(self.core)]
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
         images = self.get_images()
