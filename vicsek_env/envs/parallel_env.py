@@ -184,9 +184,10 @@ class VicsekParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._agent_set = frozenset(self.possible_agents)
-        obs_space, act_space = agent_spaces(self.core)
-        self.observation_spaces = dict.fromkeys(self.possible_agents, obs_space)
-        self.action_spaces = dict.fromkeys(self.possible_agents, act_space)
+        # One Box per agent, as PettingZoo envs do: each samples from its own generator.
+        boxes = {a: agent_spaces(self.core) for a in self.possible_agents}
+        self.observation_spaces = {a: b[0] for a, b in boxes.items()}
+        self.action_spaces = {a: b[1] for a, b in boxes.items()}
         self.state_space = state_space(params)
         self._rng: np.random.Generator | None = None
         self._done = True
