@@ -35,7 +35,10 @@ from typing import Any
 import numpy as np
 
 from agents.base import Policy
-from vicsek_env.control import ControlConfig, clip_actions, observe
+from vicsek_env.control.actions import clip_actions
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.control.observations import observe
+from vicsek_env.control.uncertainty import UNCERTAINTIES
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.neighbors import neighbor_lists
 from vicsek_env.core.params import VicsekParams
@@ -111,9 +114,9 @@ class SB3Policy(Policy):
         self.local = form == "shared"
         self.train_params = VicsekParams.from_dict(meta["params"])
         cfg = dict(meta["config"])
-        if not isinstance(cfg.get("uncertainty"), str) or cfg["uncertainty"] not in (
-                "uniform", "zero", "extreme", "noise"):
-            cfg["uncertainty"] = "uniform"  # a user adversary does not travel; obs ignore it
+        if not isinstance(cfg.get("uncertainty"), str) or cfg["uncertainty"] not in \
+                UNCERTAINTIES or cfg["uncertainty"] == "adversary":
+            cfg["uncertainty"] = "uniform"  # an adversary function does not travel; obs ignore it
         self.train_config = ControlConfig(**cfg)
         if name is not None:
             self.name = name
