@@ -87,11 +87,12 @@ class VicsekParallelEnv(ParallelEnv):
     dtype, a missing or an extra agent key raise ``ValueError`` and leave the state as it
     was. delta = eta forces u = 0.
 
-    Uncertainty b_i in [-delta_i, delta_i] (``uncertainty``): "uniform" (default), "zero",
-    "extreme" (+-delta_i, random sign), "noise" (xi from the model's noise conditioned on
-    [u_i - delta_i, u_i + delta_i], b = xi - u: the env then samples the uncontrolled noisy
-    model conditioned on the controller's event), or ``fn(state, u, delta) -> b`` (an
-    adversary; |b| <= delta is checked). With u = 0, delta = eta and uniform b the env is
+    Uncertainty b_i in [-delta_i, delta_i] (``uncertainty``, the vocabulary of
+    ``vicsek_env.control.uncertainty``): "uniform" (default), "zero", "plus" (+delta_i),
+    "minus" (-delta_i), "extreme" (+-delta_i, random sign), "noise" (xi from the model's
+    noise conditioned on [u_i - delta_i, u_i + delta_i], b = xi - u: the env then samples the
+    uncontrolled noisy model conditioned on the controller's event), or
+    ``fn(state, u, delta) -> b`` (an adversary; |b| <= delta is checked). With u = 0, delta = eta and uniform b the env is
     the original noisy model, draw for draw the same as ``VicsekModel`` with the same seed.
 
     Observation of agent i (columns; k = 0 ... K - 1; p = 1 if obs_position else 0)
@@ -129,9 +130,10 @@ class VicsekParallelEnv(ParallelEnv):
 
     Episode end. Truncation at ``max_steps`` (PettingZoo's ``max_cycles`` is an alias).
     With ``terminate_on_target`` the episode terminates when the task's target set is
-    reached: order S1_alpha (max |theta_i| <= alpha/2, alpha default eta), disorder S2_eps
-    (phi <= eps), spread (S3_pi)^c (d_theta >= pi), turn (max |theta_i - psi| <= alpha/2),
-    disconnect (G not weakly connected). All agents end together; ``agents`` is then empty
+    reached (its task file in ``vicsek_env.tasks``): order S1_alpha (max |theta_i| <= alpha/2,
+    alpha default eta), disorder S2_eps (phi <= eps), spread (S3_pi)^c (d_theta >= pi), turn
+    (max |theta_i - psi| <= alpha/2), disconnect (G not weakly connected); the closed sets
+    with 1e-9 of slack (``core.targets.TARGET_TOL``, the controllers' tolerance). All agents end together; ``agents`` is then empty
     and ``step`` raises ``ResetNeeded`` until ``reset``. ``step`` before ``reset`` too.
 
     Infos (every agent, every step and at reset): ``phi``, ``d_theta``, ``in_target``
@@ -149,7 +151,8 @@ class VicsekParallelEnv(ParallelEnv):
     Randomness: only the env's generator, seeded by ``reset(seed=...)`` (reset without a
     seed continues the stream). Pickles (a user adversary must be picklable).
 
-    Version history: v0, the first version.
+    Version history: v0, the first version (its target sets take the controllers' 1e-9
+    slack, so a controller landing on the closed edge of its band counts as reached).
     """
 
     metadata = {
