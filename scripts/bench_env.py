@@ -13,18 +13,27 @@ is the median over ``--repeats`` timed runs (after a warm-up). Target (issue 4):
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 import vicsek_env.registry as registry
+from vicsek_env.cli import parse
 
 CASES = ((40, 2000), (1000, 40))  # (n, steps per timed run)
+
+
+@dataclass
+class Args:
+    json: bool = False
+    """print JSON instead of a table"""
+    repeats: int = 5
+    """timed runs per case (the figure is their median)"""
 
 
 def _actions(env, rng: np.random.Generator, k: int = 8) -> list[dict]:
@@ -61,12 +70,11 @@ def measure(repeats: int = 5) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    ap.add_argument("--repeats", type=int, default=5, help="timed runs per case (median)")
-    args = ap.parse_args(argv)
+    args = parse(Args, argv, prog="bench_env.py", description=(__doc__ or "").splitlines()[0])
     if args.repeats < 1:
-        ap.error(f"--repeats = {args.repeats} is invalid: must be >= 1")
+        print(f"bench_env.py: --repeats = {args.repeats} is invalid: must be >= 1",
+              file=sys.stderr)
+        return 2
     result = measure(args.repeats)
     if args.json:
         print(json.dumps(result, indent=2))

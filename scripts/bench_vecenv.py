@@ -1,6 +1,7 @@
 """Speed of the parameter-sharing VecEnv, and the env's share of a short PPO run.
 
     python scripts/bench_vecenv.py            # prints the figures (JSON)
+    python scripts/bench_vecenv.py --no-ppo   # figure 1 only; --help lists the options
     python scripts/benchmark.py               # includes them (imports ``measure``)
 
 1. ``VicsekVecEnv("vicsek/order-v0", B=64, n=40)`` (2560 slots, K = 8): agent-steps per second
@@ -17,13 +18,29 @@ import json
 import statistics
 import sys
 import time
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from vicsek_env.cli import parse
+
+
+@dataclass
+class Args:
+    B: int = 64
+    """copies of the VecEnv of figure 1 (B n slots)"""
+    n: int = 40
+    """agents per copy (both figures)"""
+    steps: int = 200
+    """VecEnv steps per timed run of figure 1"""
+    repeats: int = 3
+    """timed runs of figure 1 (the figure is their median)"""
+    ppo: bool = True
+    """also measure figure 2, the env's share of a short PPO run (needs the train extra)"""
+    ppo_copies: int = 16
+    """copies of the PPO run's VecEnv"""
+    timesteps: int = 200_000
+    """timesteps of the measured PPO run"""
 
 
 def vecenv_rate(B: int = 64, n: int = 40, steps: int = 200, repeats: int = 3,
@@ -87,16 +104,24 @@ def ppo_env_share(B: int = 16, n: int = 40, timesteps: int = 200_000, seed: int 
             "torch_threads": 1}
 
 
-def measure() -> dict:
-    """Both figures (the ``scripts/benchmark.py`` hook)."""
-    out = {"vecenv": vecenv_rate()}
-    try:
-        out["ppo"] = ppo_env_share()
-    except ImportError as exc:  # pragma: no cover - SB3 is the `train` extra
-        out["ppo"] = {"skipped": str(exc)}
+def measure(args: Args | None = None) -> dict:
+    """Both figures (the ``scripts/benchmark.py`` hook calls it with the defaults)."""
+    args = args or Args()
+    out = {"vecenv": vecenv_rate(args.B, args.n, args.steps, args.repeats)}
+    if args.ppo:
+        try:
+            out["ppo"] = ppo_env_share(args.ppo_copies, args.n, args.timesteps)
+        except ImportError as exc:  # pragma: no cover - SB3 is the `train` extra
+            out["ppo"] = {"skipped": str(exc)}
     out["targets"] = {"agent_steps_per_s": 1e6, "env_share": 0.20}
     return out
 
 
+def main(argv: list[str] | None = None) -> int:
+    args = parse(Args, argv, prog="bench_vecenv.py", description=(__doc__ or "").splitlines()[0])
+    print(json.dumps(measure(args), indent=2))
+    return 0
+
+
 if __name__ == "__main__":
-    print(json.dumps(measure(), indent=2))
+    sys.exit(main())

@@ -14,18 +14,14 @@ policy and ``episode.gif`` into ``--out`` and prints the table and the paths (se
 from __future__ import annotations
 
 import ast
-import sys
 from dataclasses import dataclass
-from pathlib import Path
+from typing import Literal
 
-ROOT = Path(__file__).resolve().parent.parent
-for _p in (ROOT, ROOT / "scripts"):  # `agents` lives in the repository root
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+from agents.evaluate import DEFAULT_ENVS, DEFAULT_POLICIES, UNCERTAINTY_CHOICES
+from vicsek_env.cli import parse
 
-import dataclass_args  # noqa: E402
-
-from agents.evaluate import DEFAULT_ENVS, DEFAULT_POLICIES, UNCERTAINTY_CHOICES  # noqa: E402
+#: The choices of --uncertainty: the one vocabulary of the engine (as in `vicsek evaluate`).
+Uncertainty = Literal[tuple(UNCERTAINTY_CHOICES)]  # type: ignore[valid-type]
 
 
 @dataclass
@@ -42,9 +38,9 @@ class Args:
     """env overrides as a Python/JSON dict, e.g. '{"n": 20, "eta": 0.4}'"""
     max_steps: int = 5000
     """cap on the episode length of a lemma policy (its time bound otherwise)"""
-    uncertainty: str = "uniform"
-    """the env's uncertainty b: uniform, zero, extreme, noise or adversary"""
-    pairing: str = "task"
+    uncertainty: Uncertainty = "uniform"
+    """the env's uncertainty b (adversary: each step the sign against the policy's goal)"""
+    pairing: Literal["task", "all"] = "task"
     """task: each task policy on the ids of its task, the others on all; all: every pair"""
     gif: str = "lem3@vicsek/disorder-v0"
     """POLICY@ENV of the episode saved as episode.gif ('' for none)"""
@@ -54,9 +50,8 @@ class Args:
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """``Args`` from the command line: one ``--field-name`` per field, help = its docstring."""
-    return dataclass_args.parse_args(
-        Args, argv, __doc__.split("\n\n")[0],
-        choices={"uncertainty": list(UNCERTAINTY_CHOICES), "pairing": ["task", "all"]})
+    return parse(Args, argv, prog="evaluate_baselines.py",
+                 description=(__doc__ or "").split("\n\n")[0])
 
 
 def run(args: Args) -> dict:

@@ -31,18 +31,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from train_sb3 import env_overrides, evaluate  # the shared helpers (a sibling script)
 
-ROOT = Path(__file__).resolve().parent.parent
-for p in (ROOT, ROOT / "scripts"):
-    if str(p) not in sys.path:
-        sys.path.insert(0, str(p))
-
-from train_sb3 import (  # noqa: E402  (shared helpers)
-    env_overrides,
-    evaluate,
-    make_baseline,
-    parse_args,
-)
+import agents
+from vicsek_env.cli import parse
 
 POLICY_ID = "shared"
 
@@ -226,7 +218,7 @@ def train(args: Args) -> dict:
         if args.eval_episodes:
             env = make(args.env_id, **overrides)
             pols = {"learned": RLlibPolicy(algo.get_module(POLICY_ID), env.params, env.config)}
-            pols.update({b.strip(): make_baseline(b.strip(), args.seed)
+            pols.update({b.strip(): agents.make(b.strip())
                          for b in args.baselines.split(",") if b.strip()})
             result["eval"] = evaluate(pols, env.params, env.config, args.eval_episodes,
                                       args.eval_steps or args.max_steps, args.seed + 10_000)
@@ -239,8 +231,13 @@ def train(args: Args) -> dict:
             ray.shutdown()
 
 
+def parse_args(argv: list[str] | None = None) -> Args:
+    """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring."""
+    return parse(Args, argv, prog="train_rllib.py", description=(__doc__ or "").split("\n\n")[0])
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(Args, argv)
+    args = parse_args(argv)
     result = train(args)
     print(json.dumps({k: result[k] for k in ("run_dir", "train_s", "eval") if k in result},
                      indent=2))

@@ -29,31 +29,28 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import inspect
 import json
 import math
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-for _p in (ROOT, ROOT / "scripts"):  # `agents` lives in the repository root
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+import agents
+from agents.sb3_policy import ALGOS
+from vicsek_env.cli import parse
 
-import dataclass_args  # noqa: E402
-from dataclass_args import field_docs  # noqa: E402, F401  (re-exported for the scripts' users)
+#: The choices of --algo: the SB3 algorithms agents.sb3_policy can load back.
+Algo = Literal[tuple(ALGOS)]  # type: ignore[valid-type]
 
 
 @dataclass
 class Args:
     env_id: str = "vicsek/order-II-v0"
-    """registered PettingZoo id (``vicsek envs`` lists them); the Gymnasium form uses
-    vicsek_env/<task>-v0 of the same task"""
+    """registered PettingZoo id (`vicsek envs` lists them); the central form: its task's Gym id"""
     exp_name: str = "ppo"
     """experiment name, part of the run directory"""
     seed: int = 1
@@ -66,11 +63,11 @@ class Args:
     """episode length (truncation)"""
     overrides: str = "{}"
     """further env overrides as JSON, e.g. '{"K": 4, "egocentric": true}'"""
-    algo: str = "ppo"
-    """ppo, a2c (on-policy) or sac, td3 (off-policy)"""
-    form: str = "shared"
+    algo: Algo = "ppo"
+    """ppo, a2c (on-policy) or sac, td3, ddpg (off-policy)"""
+    form: Literal["shared", "central"] = "shared"
     """shared: one policy for all agents on VicsekVecEnv; central: one agent for all n"""
-    observation: str = "local"
+    observation: Literal["local", "state"] = "local"
     """central form only: local (all n local observations) or state (the global state)"""
     num_copies: int = 16
     """B, copies of the system stepped together (shared form: B n slots)"""
@@ -111,19 +108,18 @@ class Args:
     figure: str | None = None
     """also write the learning curve PNG here (e.g. docs/figures/order.png)"""
     vicsek_evaluate: bool = True
-    """at the end, also write the `vicsek evaluate` table (agents.evaluate) of the model and
-    the baselines to vicsek_evaluate.csv"""
+    """at the end, also write the `vicsek evaluate` table of the model and baselines (CSV)"""
     progress: bool = True
     """show a progress bar"""
     device: str = "cpu"
     """torch device"""
 
 
-# ---- arguments: argparse from the dataclass and its field docstrings ---------------------
+# ---- arguments: the dataclass through vicsek_env.cli.parse (tyro) ------------------------
 
-def parse_args(cls: type = Args, argv: list[str] | None = None):
-    """Parse ``--field-name value`` options for every field of the dataclass ``cls``."""
-    return dataclass_args.parse_args(cls, argv, (__doc__ or "").split("\n\n")[0])
+def parse_args(argv: list[str] | None = None) -> Args:
+    """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring."""
+    return parse(Args, argv, prog="train_sb3.py", description=(__doc__ or "").split("\n\n")[0])
 
 
 # ---- env and policy pieces -----------------------------------------------------------------
@@ -165,8 +161,6 @@ def build_model(args: Args, venv, run_dir: Path):
     import stable_baselines3 as sb3
     from stable_baselines3.common.logger import configure
 
-    from agents.sb3_policy import ALGOS
-
     if args.algo not in ALGOS:
         raise ValueError(f"--algo = {args.algo!r} is invalid: must be one of {list(ALGOS)}")
     arch = [int(x) for x in args.net_arch.split(",") if x.strip()]
@@ -186,85 +180,34 @@ def build_model(args: Args, venv, run_dir: Path):
     return model
 
 
-class _RandomPolicy:
-    """u_i ~ U[-(eta - delta), eta - delta], delta = eta / 4 (seeded)."""
-
-    name = "random"
-
-    def __init__(self, seed: int = 0) -> None:
-        self.rng = np.random.default_rng(seed)
-
-    def reset(self, params, state) -> None:
-        self.params = params
-
-    def act(self, state, aligned, t):
-        eta = self.params.eta
-        delta = np.full(aligned.shape, eta / 4)
-        return self.rng.uniform(-1, 1, aligned.shape) * (eta - delta), delta
-
-
-class _ZeroPolicy:
-    """u = 0, delta = eta (nudged inside (0, eta)): the plain noisy model."""
-
-    name = "zero"
-
-    def reset(self, params, state) -> None:
-        self.params = params
-
-    def act(self, state, aligned, t):
-        return np.zeros(aligned.shape), np.full(aligned.shape, self.params.eta * (1 - 1e-9))
-
-
-def make_baseline(name: str, seed: int):
-    """``agents.make(name)`` when the registry exists, else the built-in zero / random."""
-    try:
-        import agents
-
-        if hasattr(agents, "make"):
-            return agents.make(name)
-    except ImportError:
-        pass
-    if name == "zero":
-        return _ZeroPolicy()
-    if name == "random":
-        return _RandomPolicy(seed)
-    from agents.disorder import Lem3, Lem4
-    from agents.order import Lem1, Lem1_2
-
-    table = {"lem1": Lem1, "lem1_2": Lem1_2, "lem3": Lem3, "lem4": Lem4}
-    if name not in table:
-        raise ValueError(f"baseline {name!r} is unknown (agents.make is not available): "
-                         f"use one of zero, random, {', '.join(table)}")
-    return table[name]()
-
-
 def rollout_metrics(policy, params, config, episodes: int, steps: int, seed: int) -> dict:
-    """Run ``policy`` on ``episodes`` copies for ``steps`` steps (uniform b, each policy its
-    own delta_i): mean phi and d_theta over steps 1..T and copies, success rate (target
-    reached at some step), mean return per agent (the env's reward)."""
-    from vicsek_env.control import ControlledVicsek
+    """Run ``policy`` on ``episodes`` copies for ``steps`` steps through the control engine
+    (``agents.rollout.policy_engine``: adaptive, uniform b, each policy its own delta_i): mean
+    phi and d_theta over steps 1..T and copies, success rate (target reached at some step),
+    mean return per agent (the env's reward), final phi."""
+    from agents.rollout import drive, policy_engine
 
-    cfg = config.replace(action_mode="adaptive", delta_min=None, uncertainty="uniform",
-                         terminate_on_target=False, max_steps=steps)
-    core = ControlledVicsek(params, cfg, batch=episodes)
+    engine = policy_engine(policy, params, episodes, "uniform", config=config, observe=True,
+                           max_steps=steps)
     rng = np.random.default_rng(seed)
-    core.reset(rng)
-    strict = {"strict": False} if "strict" in inspect.signature(policy.reset).parameters else {}
-    policy.reset(params, core.state, **strict)
+    engine.reset(rng)
     phi = np.zeros(episodes)
     arc = np.zeros(episodes)
     ret = np.zeros(episodes)
     hit = np.zeros(episodes, bool)
-    for t in range(steps):
-        u, delta = policy.act(core.state, core.aligned, t)
-        r = core.step(np.stack((u, delta), axis=-1), rng)
-        phi += r.phi
-        arc += r.d_theta
-        ret += r.rewards.mean(axis=1)
-        hit |= r.in_target
+    last: dict[str, Any] = {}
+
+    def on_step(t: int, u: np.ndarray, delta: np.ndarray, r) -> None:
+        phi[:] += r.phi
+        arc[:] += r.d_theta
+        ret[:] += r.rewards.mean(axis=1)
+        hit[:] |= r.in_target
+        last["phi"] = r.phi
+
+    drive(policy, engine, rng, steps, on_step, strict=False)
     return {"mean_phi": float(phi.mean() / steps), "mean_d_theta": float(arc.mean() / steps),
             "success": float(hit.mean()), "return": float(ret.mean()),
-            "final_phi": float(r.phi.mean())}
+            "final_phi": float(last["phi"].mean())}
 
 
 def evaluate(policies: dict[str, Any], params, config, episodes: int, steps: int,
@@ -355,7 +298,7 @@ def train(args: Args) -> dict:
     steps = args.eval_steps or args.max_steps
     eval_seed = args.seed + 10_000
     names = [b.strip() for b in args.baselines.split(",") if b.strip()]
-    base = evaluate({b: make_baseline(b, args.seed) for b in names}, params, config,
+    base = evaluate({b: agents.make(b) for b in names}, params, config,
                     args.eval_episodes, steps, eval_seed)
     meta = {"algo": args.algo, "form": args.form, "observation": args.observation,
             "params": params.to_dict(), "config": config.to_dict()}
@@ -438,7 +381,7 @@ def train(args: Args) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(Args, argv)
+    args = parse_args(argv)
     summary = train(args)
     print(json.dumps({"run_dir": summary["run_dir"], "train_s": round(summary["train_s"], 1),
                       "learned": summary["final"], "baselines": summary["baselines"]},

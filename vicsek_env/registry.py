@@ -16,15 +16,16 @@ shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles`` (``control.split
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
+from vicsek_env.cli import Command
 from vicsek_env.tasks import ENV_IDS
 
 __all__ = ["EnvEntry", "ENVS", "GYM_NAMESPACE", "gym_id", "make", "make_aec", "list_envs",
-           "describe", "resolve", "register_all", "register_cli"]
+           "describe", "resolve", "register_all", "EnvsOptions",
+           "COMMAND"]
 
 GYM_NAMESPACE = "vicsek_env"
 
@@ -133,15 +134,18 @@ def describe(env_id: str) -> str:
     return _entry(env_id).description
 
 
-def _run(args: argparse.Namespace) -> int:
+@dataclass
+class EnvsOptions:
+    """``vicsek envs`` takes no options."""
+
+
+def _run(opts: EnvsOptions) -> int:
     width = max(len(i) for i in ENVS)
     for entry in ENVS.values():
         print(f"{entry.id:<{width}}  {entry.description}")
     return 0
 
 
-def register_cli(sub) -> None:
-    """Add ``vicsek envs`` (lists every id with a one-line description)."""
-    p = sub.add_parser("envs", help="list the registered environment ids",
-                       description="List every registered vicsek/<task>-v0 id.")
-    p.set_defaults(func=_run)
+#: ``vicsek envs`` (lists every id with a one-line description).
+COMMAND = Command("envs", EnvsOptions, _run, "list the registered environment ids",
+                  "List every registered vicsek/<task>-v0 id.")

@@ -164,7 +164,9 @@ def test_script_arguments_mirror_the_options():
     assert {f.name for f in fields(mod.Args)} == {f.name for f in fields(rp.ReproduceOptions)}
     for f in fields(mod.Args):
         assert getattr(mod.Args(), f.name) == getattr(opts, f.name), f.name
-    docs = mod._field_docs(mod.Args)
+    from vicsek_env.cli import field_docs
+
+    docs = field_docs(mod.Args)
     assert set(docs) == {f.name for f in fields(mod.Args)}  # a docstring per field
     args = mod.parse_args(["--full", "--fig4-noise", "std", "--figures", "1", "4"])
     assert args.full and args.fig4_noise == "std" and args.figures == (1, 4)

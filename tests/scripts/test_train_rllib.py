@@ -15,7 +15,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _script():
-    sys.path.insert(0, str(ROOT / "scripts"))
+    # the script imports its sibling train_sb3, as `python scripts/train_rllib.py` does
+    if str(ROOT / "scripts") not in sys.path:
+        sys.path.insert(0, str(ROOT / "scripts"))
     spec = importlib.util.spec_from_file_location("train_rllib",
                                                   ROOT / "scripts" / "train_rllib.py")
     mod = importlib.util.module_from_spec(spec)
@@ -26,7 +28,7 @@ def _script():
 
 def test_one_iteration_shared_policy(tmp_path):
     mod = _script()
-    args = mod.parse_args(mod.Args, [
+    args = mod.parse_args([
         "--n", "4", "--max-steps", "20", "--iterations", "1", "--train-batch-size", "200",
         "--minibatch-size", "64", "--num-epochs", "1", "--num-env-runners", "0",
         "--eval-episodes", "2", "--baselines", "zero", "--runs-dir", str(tmp_path)])

@@ -30,18 +30,21 @@ def _run(tmp_path, *extra):
             "--batch-size", "32", "--n-epochs", "1", "--total-timesteps", "256",
             "--eval-every", "128", "--eval-episodes", "2", "--checkpoint-every", "128",
             "--runs-dir", str(tmp_path), "--progress", "false", *extra]
-    return mod, mod.train(mod.parse_args(mod.Args, argv))
+    return mod, mod.train(mod.parse_args(argv))
 
 
 def test_args_from_dataclass_with_field_docs():
+    from vicsek_env.cli import field_docs
+
     mod = _script()
-    docs = mod.field_docs(mod.Args)
+    docs = field_docs(mod.Args)
     assert set(docs) == {f for f in mod.Args.__dataclass_fields__}
-    a = mod.parse_args(mod.Args, ["--eta", "none", "--n", "7", "--progress", "false",
-                                  "--eval-steps", "3"])
+    a = mod.parse_args(["--eta", "none", "--n", "7", "--progress", "false",
+                        "--eval-steps", "3"])
     assert a.eta is None and a.n == 7 and a.progress is False and a.eval_steps == 3
+    assert mod.parse_args(["--no-progress", "--eta", "0.4"]).progress is False
     with pytest.raises(SystemExit):
-        mod.parse_args(mod.Args, ["--n", "x"])
+        mod.parse_args(["--n", "x"])
 
 
 def test_shared_form_end_to_end(tmp_path):

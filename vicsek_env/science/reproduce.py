@@ -31,7 +31,6 @@ The four claims of `sim`, each evaluated from the summary numbers:
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -46,6 +45,7 @@ from typing import Literal
 
 import numpy as np
 
+from vicsek_env.cli import Command
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
 from vicsek_env.core.params import PAPER_SIM, UniformRadius, VicsekParams
 from vicsek_env.science.switching import (
@@ -67,7 +67,8 @@ __all__ = [
     "ReproduceReport",
     "format_table",
     "reproduce",
-    "register_cli",
+    "main_options",
+    "COMMAND",
     "DEFAULT_STEPS",
     "FULL_STEPS",
 ]
@@ -143,28 +144,49 @@ def paper_settings(*, seed: int = 0, fig4_n: int = 40,
 
 @dataclass
 class ReproduceOptions:
-    """Options of ``vicsek reproduce`` (the CLI flags and scripts/reproduce_paper.py)."""
+    """Options of ``vicsek reproduce`` and of ``scripts/reproduce_paper.py``: one dataclass,
+    the command line of both parsed from it by ``vicsek_env.cli.parse``."""
 
-    full: bool = False  # the paper's 10^6 steps instead of 10^5
-    steps: int | None = None  # overrides the steps of full / default
-    seed: int = 0  # base seed; run i gets 1000 * seed + i
-    jobs: int | None = None  # worker processes (None: all cores)
+    full: bool = False
+    """run the paper's 10^6 steps per setting instead of the fast default of 10^5"""
+    steps: int | None = None
+    """steps per run; overrides --full when given"""
+    seed: int = 0
+    """base seed: run i (in figure order) uses seed 1000 * seed + i (recorded in the outputs)"""
+    jobs: int | None = None
+    """worker processes running the settings in parallel (None: all cores)"""
     out_dir: str = "runs/reproduce"
+    """where fig1-4.png, survival.png, summary.csv, claims.json, run_info.json go"""
     fig4_n: int = 40
+    """n of Fig 4, which the paper does not state (40: where it compares Figs 1 and 3)"""
     fig4_noise: Literal["variance", "std"] = "variance"
-    figures: tuple[int, ...] = (1, 2, 3, 4)
-    eps: float = 0.1  # switching thresholds phi >= 1 - eps and phi <= eps (`result_1`)
-    ordered: float = 0.9  # claim (a): an ordered moment is phi >= this
-    disordered: float = 0.5  # claim (a): a disordered moment is phi < this
-    min_moments: int = 1  # claim (a): samples of each kind needed per setting
+    """read Fig 4's delta = 0.06, 0.12, 0.18 as the Gaussian variance (the caption) or std"""
+    figures: tuple[Literal[1, 2, 3, 4], ...] = (1, 2, 3, 4)
+    """which figures to run"""
+    eps: float = 0.1
+    """switching thresholds of Theorem result_1: phi >= 1 - eps (order), phi <= eps (disorder)"""
+    ordered: float = 0.9
+    """claim (a): a sample with phi >= this is an ordered moment"""
+    disordered: float = 0.5
+    """claim (a): a sample with phi < this is a disordered moment"""
+    min_moments: int = 1
+    """claim (a): ordered and disordered samples needed in every setting"""
     excursion_thresholds: tuple[float, ...] = (0.5, 0.3)
-    spread_threshold: float = math.pi  # recurrences of d_theta >= this (`result_org_1`)
-    tail_quantile: float = 0.5  # switching cycles: geometric tail fitted beyond this quantile
-    spread_tail_quantile: float = 0.9  # d_theta gaps (mostly 1-step gaps inside one excursion)
-    burn_in: int | None = None  # steps left out of the statistics (None: the first 10%)
+    """count the excursions of phi below each of these"""
+    spread_threshold: float = math.pi
+    """recurrences of d_theta >= this (Theorem result_org_1 uses pi)"""
+    tail_quantile: float = 0.5
+    """fit the geometric tail of the switching cycles beyond this quantile"""
+    spread_tail_quantile: float = 0.9
+    """fit the geometric tail of the d_theta >= pi gaps beyond this quantile"""
+    burn_in: int | None = None
+    """steps left out of the statistics, the transient from the random start (None: 10%)"""
     plots: bool = True
-    save_runs: bool = False  # also write each run's .npz under out_dir/runs
+    """write the PNG figures (--no-plots: none)"""
+    save_runs: bool = False
+    """also write each run's .npz (phi, d_theta, final state) under out_dir/runs"""
     quiet: bool = False
+    """print nothing"""
 
     @property
     def n_burn_in(self) -> int:
@@ -525,55 +547,6 @@ def _plot_all(settings, series, opts: ReproduceOptions, out: Path) -> list[str]:
 
 # ---- CLI ---------------------------------------------------------------------------------
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    d = ReproduceOptions()
-    p.add_argument("--full", action="store_true",
-                   help=f"the paper's {FULL_STEPS:.0e} steps (default {DEFAULT_STEPS:.0e})")
-    p.add_argument("--steps", type=int, default=None, help="steps per run (overrides --full)")
-    p.add_argument("--seed", type=int, default=d.seed, help="base seed; run i: 1000*seed + i")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--out-dir", default=d.out_dir)
-    p.add_argument("--fig4-n", type=int, default=d.fig4_n,
-                   help="n of Fig 4, which the paper does not give (default 40)")
-    p.add_argument("--fig4-noise", choices=["variance", "std"], default=d.fig4_noise,
-                   help="read Fig 4's delta as the variance (default, the caption) or the std")
-    p.add_argument("--figures", type=int, nargs="+", default=list(d.figures),
-                   choices=[1, 2, 3, 4])
-    p.add_argument("--eps", type=float, default=d.eps,
-                   help="switching thresholds phi >= 1 - eps and phi <= eps")
-    p.add_argument("--ordered", type=float, default=d.ordered,
-                   help="claim (a): ordered moment phi >= this")
-    p.add_argument("--disordered", type=float, default=d.disordered,
-                   help="claim (a): disordered moment phi < this")
-    p.add_argument("--min-moments", type=int, default=d.min_moments)
-    p.add_argument("--excursion-thresholds", type=float, nargs="+",
-                   default=list(d.excursion_thresholds))
-    p.add_argument("--spread-threshold", type=float, default=d.spread_threshold,
-                   help="recurrences of d_theta >= this (default pi)")
-    p.add_argument("--tail-quantile", type=float, default=d.tail_quantile,
-                   help="switching cycles: fit the geometric tail beyond this quantile")
-    p.add_argument("--spread-tail-quantile", type=float, default=d.spread_tail_quantile,
-                   help="d_theta >= pi gaps: fit the geometric tail beyond this quantile")
-    p.add_argument("--burn-in", type=int, default=None,
-                   help="steps left out of the statistics, the transient from the random "
-                        "initial state (default: the first 10%%)")
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--save-runs", action="store_true", help="write each run's .npz too")
-    p.add_argument("--quiet", action="store_true")
-
-
-def options_from_args(args: argparse.Namespace) -> ReproduceOptions:
-    return ReproduceOptions(
-        full=args.full, steps=args.steps, seed=args.seed, jobs=args.jobs, out_dir=args.out_dir,
-        fig4_n=args.fig4_n, fig4_noise=args.fig4_noise, figures=tuple(args.figures),
-        eps=args.eps, ordered=args.ordered, disordered=args.disordered,
-        min_moments=args.min_moments, excursion_thresholds=tuple(args.excursion_thresholds),
-        spread_threshold=args.spread_threshold, tail_quantile=args.tail_quantile,
-        spread_tail_quantile=args.spread_tail_quantile,
-        burn_in=args.burn_in, plots=not args.no_plots, save_runs=args.save_runs,
-        quiet=args.quiet)
-
-
 def print_report(rep: ReproduceReport, opts: ReproduceOptions, file=None) -> None:
     file = file or sys.stdout
     print(f"vicsek reproduce: {len(rep.settings)} runs x {opts.n_steps} steps, B = 1, "
@@ -599,12 +572,5 @@ def main_options(opts: ReproduceOptions) -> int:
     return 0
 
 
-def _run(args: argparse.Namespace) -> int:
-    return main_options(options_from_args(args))
-
-
-def register_cli(sub) -> None:
-    p = sub.add_parser("reproduce", help="rerun the paper's Figs 1-4 and check its claims",
-                       description=__doc__.split("\n\n")[0])
-    add_arguments(p)
-    p.set_defaults(func=_run)
+COMMAND = Command("reproduce", ReproduceOptions, main_options,
+                  "rerun the paper's Figs 1-4 and check its claims", __doc__.split("\n\n")[0])

@@ -19,16 +19,17 @@ output file is byte-for-byte the one an uninterrupted run writes.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
+from vicsek_env.cli import Command
 from vicsek_env.core.dynamics import VicsekModel, VicsekState, initial_state, run_steps
 from vicsek_env.core.graph import n_weak_components_batch
 from vicsek_env.core.metrics import covering_arc, order_parameter
@@ -36,8 +37,8 @@ from vicsek_env.core.noise import GaussianNoise, UniformNoise
 from vicsek_env.core.params import UniformRadius, VicsekParams
 from vicsek_env.science import checkpoint as ck
 
-__all__ = ["SimulationResult", "simulate", "add_model_arguments", "params_from_args",
-           "register_cli", "run_steps", "DEFAULT_CHUNK"]
+__all__ = ["SimulationResult", "simulate", "ModelOptions", "SimulateOptions", "COMMAND",
+           "run_steps", "DEFAULT_CHUNK"]
 
 #: Steps per fused call: big enough to amortise the call, small enough for ~MBs of noise.
 DEFAULT_CHUNK = 8192
@@ -331,56 +332,102 @@ def _assemble(params, seed, steps, stride, comp_every, snap_every, segments, sta
     return res
 
 
-def add_model_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags that define a ``VicsekParams``; shared by the commands that run the model."""
-    p.add_argument("--system", choices=["I", "II"], default="I", help="I: atan2 rule; II: linear mean")
-    p.add_argument("--boundary", choices=["periodic", "open"], default="periodic")
-    p.add_argument("--n", type=int, default=40, help="number of agents")
-    p.add_argument("--L", type=float, default=5.0, help="box side (open: initial region side)")
-    p.add_argument("--v", type=float, default=0.03, help="speed per step")
-    p.add_argument("--radius", type=float, default=1.0, help="interaction radius r")
-    p.add_argument("--radius-max", type=float, default=None,
-                   help="if given, radii are drawn uniformly on [--radius, --radius-max] per agent")
-    p.add_argument("--noise", choices=["uniform", "gaussian"], default="uniform")
-    p.add_argument("--eta", type=float, default=0.5,
-                   help="uniform: half-width eta of [-eta, eta] (radians)")
-    p.add_argument("--sigma", type=float, default=None, help="gaussian: standard deviation")
-    p.add_argument("--variance", type=float, default=None, help="gaussian: variance")
+@dataclass
+class ModelOptions:
+    """The options that define a ``VicsekParams`` (``params()``), for the commands that run
+    the model."""
+
+    system: Literal["I", "II"] = "I"
+    """I: the atan2 rule; II: the linear mean of the headings"""
+    boundary: Literal["periodic", "open"] = "periodic"
+    """periodic box of side L, or the open plane"""
+    n: int = 40
+    """number of agents"""
+    L: float = 5.0
+    """box side (open: the side of the initial region)"""
+    v: float = 0.03
+    """speed per step"""
+    radius: float = 1.0
+    """interaction radius r"""
+    radius_max: float | None = None
+    """if given, the radii are drawn uniformly on [radius, radius_max] per agent"""
+    noise: Literal["uniform", "gaussian"] = "uniform"
+    """the noise law"""
+    eta: float = 0.5
+    """uniform: half-width of [-eta, eta] (radians); gaussian: the std if no sigma or variance"""
+    sigma: float | None = None
+    """gaussian: standard deviation"""
+    variance: float | None = None
+    """gaussian: variance"""
+
+    def params(self) -> VicsekParams:
+        """The model; ValueError when the options are inconsistent or out of range."""
+        if self.noise == "uniform":
+            noise = UniformNoise(self.eta)
+        elif self.sigma is not None and self.variance is not None:
+            raise ValueError("give only one of --sigma and --variance")
+        elif self.variance is not None:
+            noise = GaussianNoise(variance=self.variance)
+        else:
+            noise = GaussianNoise(std=self.sigma if self.sigma is not None else self.eta)
+        radius = (self.radius if self.radius_max is None
+                  else UniformRadius(self.radius, self.radius_max))
+        return VicsekParams(n=self.n, system=self.system, boundary=self.boundary, L=self.L,
+                            v=self.v, radius=radius, noise=noise)
 
 
-def params_from_args(args: argparse.Namespace) -> VicsekParams:
-    if args.noise == "uniform":
-        noise = UniformNoise(args.eta)
-    elif args.sigma is not None and args.variance is not None:
-        raise SystemExit("vicsek: give only one of --sigma and --variance")
-    elif args.variance is not None:
-        noise = GaussianNoise(variance=args.variance)
-    else:
-        noise = GaussianNoise(std=args.sigma if args.sigma is not None else args.eta)
-    radius = args.radius if args.radius_max is None else UniformRadius(args.radius, args.radius_max)
-    return VicsekParams(n=args.n, system=args.system, boundary=args.boundary, L=args.L, v=args.v,
-                        radius=radius, noise=noise)
+@dataclass
+class SimulateOptions(ModelOptions):
+    """Options of ``vicsek simulate``: the model, then the run."""
+
+    steps: int = 1000
+    """number of steps"""
+    batch: int = 1
+    """number of independent copies B"""
+    seed: int = 0
+    """seed of the run's one generator"""
+    out: str = "runs/simulate.npz"
+    """output .npz (phi, d_theta, params_json, the final state, ...)"""
+    quiet: bool = False
+    """no progress bar"""
+    record_stride: int = 1
+    """record phi and d_theta every that many steps"""
+    record_dtype: Literal["float64", "float32"] = "float64"
+    """dtype of the records (float32 halves their memory; the dynamics stay float64)"""
+    components_every: int = 0
+    """record the number of weakly connected components every that many steps (0: off)"""
+    snapshot_every: int = 0
+    """record positions and headings every that many steps (0: off)"""
+    checkpoint_every: int = 0
+    """write a checkpoint every that many steps (0: off)"""
+    checkpoint: str | None = None
+    """checkpoint directory (None: OUT.ckpt)"""
+    resume: bool = False
+    """continue from the checkpoint (refused if its settings differ)"""
+    chunk: int = DEFAULT_CHUNK
+    """steps per fused kernel call (does not change the result)"""
 
 
-def _run(args: argparse.Namespace) -> int:
+def run_cli(opts: SimulateOptions) -> int:
+    """``vicsek simulate``: run, write ``opts.out``, print a JSON summary."""
     try:
-        params = params_from_args(args)
-        ckdir = args.checkpoint or (str(args.out) + ".ckpt")
-        use_ck = bool(args.checkpoint_every or args.resume)
-        if args.resume and not (Path(ckdir) / ck.STATE_FILE).exists():
+        params = opts.params()
+        ckdir = opts.checkpoint or (str(opts.out) + ".ckpt")
+        use_ck = bool(opts.checkpoint_every or opts.resume)
+        if opts.resume and not (Path(ckdir) / ck.STATE_FILE).exists():
             print(f"vicsek simulate: no checkpoint in {ckdir}; starting afresh", file=sys.stderr)
         res = simulate(
-            params, args.steps, batch=args.batch, seed=args.seed,
-            progress=not args.quiet and args.steps * args.batch * params.n > 10**6,
-            record_stride=args.record_stride, record_dtype=args.record_dtype,
-            components_every=args.components_every, snapshot_every=args.snapshot_every,
-            chunk=args.chunk, checkpoint_dir=ckdir if use_ck else None,
-            checkpoint_every=args.checkpoint_every, resume=args.resume, out=args.out,
+            params, opts.steps, batch=opts.batch, seed=opts.seed,
+            progress=not opts.quiet and opts.steps * opts.batch * params.n > 10**6,
+            record_stride=opts.record_stride, record_dtype=opts.record_dtype,
+            components_every=opts.components_every, snapshot_every=opts.snapshot_every,
+            chunk=opts.chunk, checkpoint_dir=ckdir if use_ck else None,
+            checkpoint_every=opts.checkpoint_every, resume=opts.resume, out=opts.out,
         )
     except ValueError as exc:
         raise SystemExit(f"vicsek simulate: {exc}") from None
     phi = res.phi[:, -1]
-    print(json.dumps({"out": str(args.out), "steps": args.steps, "batch": args.batch,
+    print(json.dumps({"out": str(opts.out), "steps": opts.steps, "batch": opts.batch,
                       "seed": res.seed, "record_stride": res.record_stride,
                       "final_phi_mean": float(phi.mean()),
                       "mean_phi": float(res.phi.mean()),
@@ -389,30 +436,8 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def register_cli(sub) -> None:
-    p = sub.add_parser("simulate", help="run the noisy model and write phi, d_theta to .npz",
-                       description="Run the noisy model; long runs can be checkpointed and "
-                                   "resumed bit-for-bit (see docs/long_runs.md).")
-    add_model_arguments(p)
-    p.add_argument("--steps", type=int, default=1000)
-    p.add_argument("--batch", type=int, default=1, help="number of independent copies B")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/simulate.npz")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--record-stride", type=int, default=1,
-                   help="record phi and d_theta every that many steps (default 1)")
-    p.add_argument("--record-dtype", choices=list(_DTYPES), default="float64",
-                   help="dtype of the records (float32 halves their memory)")
-    p.add_argument("--components-every", type=int, default=0,
-                   help="record the number of weakly connected components every K steps (0: off)")
-    p.add_argument("--snapshot-every", type=int, default=0,
-                   help="record positions and headings every K steps (0: off)")
-    p.add_argument("--checkpoint-every", type=int, default=0,
-                   help="write a checkpoint every K steps (0: off)")
-    p.add_argument("--checkpoint", default=None,
-                   help="checkpoint directory (default: OUT.ckpt)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue from the checkpoint (refused if its settings differ)")
-    p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
-                   help="steps per fused kernel call (does not change the result)")
-    p.set_defaults(func=_run)
+COMMAND = Command(
+    "simulate", SimulateOptions, run_cli,
+    "run the noisy model and write phi, d_theta to .npz",
+    "Run the noisy model; long runs can be checkpointed and resumed bit-for-bit "
+    "(see docs/long_runs.md).")

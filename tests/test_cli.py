@@ -1,0 +1,262 @@
+"""The one configuration surface: ``vicsek_env.cli`` (tyro over dataclasses with field
+docstrings) behind every ``vicsek`` command and every script."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import subprocess
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from vicsek_env import cli
+from vicsek_env.cli import Command, field_docs, main, parse
+from vicsek_env.science.reproduce import ReproduceOptions
+from vicsek_env.science.simulate import SimulateOptions
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMANDS = {ep.name: ep.load() for ep in entry_points(group=cli.GROUP)}
+CONFIG_COMMANDS = sorted(n for n, c in COMMANDS.items() if isinstance(c, Command))
+
+
+def _script(name: str):
+    if str(ROOT / "scripts") not in sys.path:  # train_rllib imports its sibling train_sb3
+        sys.path.insert(0, str(ROOT / "scripts"))
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # dataclasses and tyro look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _shortest_doc(cls: type) -> str:
+    docs = field_docs(cls)
+    return min(docs.values(), key=len)
+
+
+def _exit_code(fn, *args) -> int:
+    with pytest.raises(SystemExit) as info:
+        fn(*args)
+    return info.value.code
+
+
+def test_the_entry_points_are_commands():
+    assert {"simulate", "reproduce", "envs"} <= set(CONFIG_COMMANDS)
+    for name in CONFIG_COMMANDS:
+        cmd = COMMANDS[name]
+        assert cmd.name == name and dataclasses.is_dataclass(cmd.config) and cmd.help
+    # TRANSITION: evaluate is still an argparse register_cli, served by the fallback
+    assert "evaluate" in COMMANDS
+
+
+def test_vicsek_alone_prints_the_commands_and_returns_2(capsys):
+    assert main([]) == 2
+    out = capsys.readouterr().out
+    for name in COMMANDS:
+        assert name in out
+    assert COMMANDS["simulate"].help in out
+
+
+def test_vicsek_help_lists_every_command_with_its_help(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for name in CONFIG_COMMANDS:
+        assert f"  {name}" in out and COMMANDS[name].help in out
+    assert "run baseline / learned policies" in out  # evaluate, through the fallback
+
+
+def test_unknown_command_returns_2(capsys):
+    assert main(["no-such-command"]) == 2
+    assert "unknown command" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", CONFIG_COMMANDS)
+def test_every_command_help_shows_its_field_docs(name, capsys):
+    assert _exit_code(main, [name, "--help"]) == 0
+    out = capsys.readouterr().out
+    cmd = COMMANDS[name]
+    assert f"vicsek {name}" in out
+    fields = dataclasses.fields(cmd.config)
+    if not fields:  # `vicsek envs` takes no options: its help is the description
+        assert (cmd.description or cmd.help) in out
+        return
+    for f in fields:
+        assert "--" + f.name.replace("_", "-") in out, f.name
+    assert _shortest_doc(cmd.config) in out
+    assert set(field_docs(cmd.config)) == {f.name for f in fields}  # a docstring per field
+
+
+def test_evaluate_help_through_the_argparse_fallback(capsys):
+    assert _exit_code(main, ["evaluate", "--help"]) == 0
+    assert "--policy" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", CONFIG_COMMANDS)
+def test_cli_defaults_are_the_dataclass_defaults(name):
+    cls = COMMANDS[name].config
+    assert parse(cls, [], prog=f"vicsek {name}") == cls()
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--n", "x"],
+    ["simulate", "--system", "III"],
+    ["simulate", "--record-dtype", "float16"],
+    ["simulate", "--no-such-flag"],
+    ["reproduce", "--figures", "5"],
+    ["reproduce", "--fig4-noise", "sd"],
+    ["reproduce", "--eps", "big"],
+    ["envs", "--anything"],
+])
+def test_a_bad_value_exits_with_code_2(argv, capsys):
+    assert _exit_code(main, argv) == 2
+    assert capsys.readouterr().err  # the error goes to stderr
+
+
+def test_simulate_keeps_every_flag_spelling():
+    argv = ["--system", "II", "--boundary", "open", "--n", "12", "--L", "3", "--v", "0.05",
+            "--radius", "0.5", "--radius-max", "1.5", "--noise", "gaussian", "--eta", "0.4",
+            "--sigma", "0.2", "--steps", "7", "--batch", "2", "--seed", "3", "--out", "o.npz",
+            "--quiet", "--record-stride", "2", "--record-dtype", "float32",
+            "--components-every", "5", "--snapshot-every", "4", "--checkpoint-every", "3",
+            "--checkpoint", "ck", "--resume", "--chunk", "16"]
+    o = parse(SimulateOptions, argv)
+    assert o == SimulateOptions(
+        system="II", boundary="open", n=12, L=3.0, v=0.05, radius=0.5, radius_max=1.5,
+        noise="gaussian", eta=0.4, sigma=0.2, steps=7, batch=2, seed=3, out="o.npz",
+        quiet=True, record_stride=2, record_dtype="float32", components_every=5,
+        snapshot_every=4, checkpoint_every=3, checkpoint="ck", resume=True, chunk=16)
+    p = o.params()
+    assert p.n == 12 and p.system == "II" and p.boundary == "open"
+    assert parse(SimulateOptions, ["--noise", "gaussian", "--variance", "0.06"]
+                 ).params().noise.variance == pytest.approx(0.06)
+    with pytest.raises(ValueError, match="only one of --sigma and --variance"):
+        parse(SimulateOptions, ["--noise", "gaussian", "--sigma", "1", "--variance", "1"]
+              ).params()
+
+
+def test_reproduce_keeps_every_flag_spelling():
+    argv = ["--full", "--steps", "10", "--seed", "2", "--jobs", "3", "--out-dir", "d",
+            "--fig4-n", "20", "--fig4-noise", "std", "--figures", "1", "2", "--eps", "0.2",
+            "--ordered", "0.8", "--disordered", "0.4", "--min-moments", "2",
+            "--excursion-thresholds", "0.5", "0.3", "0.1", "--spread-threshold", "3",
+            "--tail-quantile", "0.6", "--spread-tail-quantile", "0.8", "--burn-in", "1",
+            "--no-plots", "--save-runs", "--quiet"]
+    assert parse(ReproduceOptions, argv) == ReproduceOptions(
+        full=True, steps=10, seed=2, jobs=3, out_dir="d", fig4_n=20, fig4_noise="std",
+        figures=(1, 2), eps=0.2, ordered=0.8, disordered=0.4, min_moments=2,
+        excursion_thresholds=(0.5, 0.3, 0.1), spread_threshold=3.0, tail_quantile=0.6,
+        spread_tail_quantile=0.8, burn_in=1, plots=False, save_runs=True, quiet=True)
+
+
+def test_bools_also_take_a_value_and_none_any_case():
+    assert parse(ReproduceOptions, ["--plots", "false"]).plots is False
+    assert parse(ReproduceOptions, ["--plots=no", "--quiet", "true"]).quiet is True
+    assert parse(ReproduceOptions, ["--steps", "none", "--jobs", "None"]).steps is None
+    assert _exit_code(parse, ReproduceOptions, ["--steps", "nothing"]) == 2
+
+
+def test_an_unavailable_command_is_listed_with_its_import_error(monkeypatch, capsys):
+    def broken():
+        raise ImportError("No module named 'an_optional_extra'")
+
+    eps = {"broken": SimpleNamespace(name="broken", load=broken), **cli._commands()}
+    monkeypatch.setattr(cli, "_commands", lambda: eps)
+    assert main(["--help"]) == 0
+    assert "broken" in capsys.readouterr().out.split("(unavailable: No module named")[0]
+    with pytest.raises(SystemExit, match="an_optional_extra"):
+        main(["broken"])
+
+
+def test_the_argparse_fallback_runs_a_register_cli(monkeypatch, capsys):
+    """TRANSITION ONLY: an entry point that is not a Command is an argparse register_cli."""
+    seen = {}
+
+    def register_cli(sub):
+        p = sub.add_parser("old", help="an old-style command")
+        p.add_argument("--k", type=int, default=1)
+        p.set_defaults(func=lambda args: seen.setdefault("k", args.k) and 0)
+
+    monkeypatch.setattr(cli, "_commands",
+                        lambda: {"old": SimpleNamespace(name="old", load=lambda: register_cli)})
+    assert main(["--help"]) == 0
+    assert "an old-style command" in capsys.readouterr().out
+    assert main(["old", "--k", "5"]) == 0 and seen["k"] == 5
+    assert _exit_code(main, ["old", "--k", "x"]) == 2
+
+
+def test_field_docs_reads_the_string_under_each_field():
+    @dataclasses.dataclass
+    class Base:
+        a: int = 1
+        """the a"""
+
+    @dataclasses.dataclass
+    class Child(Base):
+        b: str = "x"
+        """the b, over
+        two lines"""
+        c: float = 0.0
+
+    assert field_docs(Child) == {"a": "the a", "b": "the b, over two lines"}
+
+
+SCRIPTS = {  # script -> how it parses argv
+    "reproduce_paper": "parse_args",
+    "evaluate_baselines": "parse_args",
+    "train_sb3": "parse_args",
+    "train_rllib": "parse_args",
+    "bench_env": "main",
+    "bench_vecenv": "main",
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCRIPTS))
+def test_every_script_help_shows_its_field_docs(name, capsys):
+    mod = _script(name)
+    assert _exit_code(getattr(mod, SCRIPTS[name]), ["--help"]) == 0
+    out = capsys.readouterr().out
+    assert f"{name}.py" in out
+    assert set(field_docs(mod.Args)) == {f.name for f in dataclasses.fields(mod.Args)}
+    assert _shortest_doc(mod.Args) in out
+    for f in dataclasses.fields(mod.Args):
+        assert "--" + f.name.replace("_", "-") in out, f.name
+    assert parse(mod.Args, []) == mod.Args()  # the CLI defaults are the dataclass's
+    assert _exit_code(parse, mod.Args, ["--no-such-flag"]) == 2
+
+
+def test_reproduce_paper_is_the_options_of_vicsek_reproduce():
+    mod = _script("reproduce_paper")
+    assert mod.Args is ReproduceOptions
+    assert mod.parse_args(["--no-plots", "--figures", "2"]) == ReproduceOptions(
+        plots=False, figures=(2,))
+
+
+def test_no_script_edits_sys_path():
+    for path in (ROOT / "scripts").glob("*.py"):
+        if path.name == "benchmark.py":  # not part of this surface (yet)
+            continue
+        assert "sys.path" not in path.read_text(), path.name
+    assert not (ROOT / "scripts" / "dataclass_args.py").exists()
+
+
+def test_python_m_vicsek_env_cli_runs_the_commands():
+    # run as __main__, the module must still recognise the commands' Command class
+    out = subprocess.run([sys.executable, "-m", "vicsek_env.cli", "envs"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "vicsek/order-v0" in out.stdout
+
+
+def test_the_cli_module_loads_tyro_only_when_parsing():
+    code = ("import sys, json\nimport vicsek_env.cli, vicsek_env.science.simulate, "
+            "vicsek_env.science.reproduce, vicsek_env.registry\n"
+            "print(json.dumps('tyro' in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) is False
