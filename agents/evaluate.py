@@ -33,26 +33,27 @@ follows the controlled path that far; NaN if never).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import inspect
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
+from tyro.conf import FlagCreatePairsOff, UseAppendAction
 
 from agents import load_policy, make
 from agents.base import Policy
 from agents.rollout import UNCERTAINTIES, drive, policy_engine
 from vicsek_env import registry
+from vicsek_env.cli import Command
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.tasks import TASKS
 
 __all__ = ["EpisodeResult", "run_episodes", "run_episode", "evaluate", "summarise",
-           "write_csv", "plot_policy", "save_gif", "register_cli", "main", "DEFAULT_POLICIES",
+           "write_csv", "plot_policy", "save_gif", "EvaluateConfig", "COMMAND", "run", "main", "DEFAULT_POLICIES",
            "DEFAULT_ENVS", "TASK_OF", "UNCERTAINTY_CHOICES"]
 
 #: Each task's own controller, then the two task-free references.
@@ -413,41 +414,43 @@ def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
     return {"rows": rows, "skipped": skipped, "files": files, "episodes": episodes}
 
 
-def _run(args: argparse.Namespace) -> int:
-    main(args.policy, args.env, args.seeds, args.out, parse_overrides(args.override),
-         args.max_steps, args.uncertainty, args.pairing,
-         None if args.no_gif else args.gif, not args.no_plots)
+@dataclass
+class EvaluateConfig:
+    """Options of ``vicsek evaluate`` (and ``scripts/evaluate_baselines.py``)."""
+
+    policy: UseAppendAction[tuple[str, ...]] = ()
+    """a policy: an agents.make name, a chain 'a+b', or 'prefix:PATH' for a registered loader (sb3:PATH; loading a model file runs pickle: trusted files only); none given: every task's own controller, then zero and random"""
+    env: UseAppendAction[tuple[str, ...]] = ()
+    """a registered env id (`vicsek envs` lists them); none given: the ids the task files mark for evaluation"""
+    seeds: int = 3
+    """episodes per pair, seeds 0..N-1"""
+    out: str = "runs/evaluate"
+    """output directory"""
+    override: UseAppendAction[tuple[str, ...]] = ()
+    """an env override KEY=VALUE, e.g. n=20, eta=0.4, v=0.05"""
+    max_steps: int = 5000
+    """cap on the episode length of a lemma policy (its bound otherwise)"""
+    uncertainty: Literal[UNCERTAINTIES] = "uniform"
+    """the engine's b: uniform, zero, plus, minus, extreme (+-delta), noise, or adversary (each step the sign against the policy's goal)"""
+    pairing: Literal["task", "all"] = "task"
+    """task: each task policy on the ids of its task; all: every pair"""
+    gif: str = "lem3@vicsek/disorder-v0"
+    """the episode saved as episode.gif, POLICY@ENV"""
+    no_gif: FlagCreatePairsOff[bool] = False
+    """do not write the GIF"""
+    no_plots: FlagCreatePairsOff[bool] = False
+    """do not write the PNGs"""
+
+
+def run(cfg: EvaluateConfig) -> int:
+    """``vicsek evaluate`` with ``cfg``."""
+    main(list(cfg.policy) or None, list(cfg.env) or None, cfg.seeds, cfg.out,
+         parse_overrides(list(cfg.override)), cfg.max_steps, cfg.uncertainty, cfg.pairing,
+         None if cfg.no_gif else cfg.gif, not cfg.no_plots)
     return 0
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--policy", action="append", default=None,
-                   help="policy (repeatable): an agents.make name, a chain 'a+b', or "
-                        "'prefix:PATH' for a registered loader (sb3:PATH); default: "
-                        + ", ".join(DEFAULT_POLICIES))
-    p.add_argument("--env", action="append", default=None,
-                   help="registered env id (repeatable; `vicsek envs` lists them); default: "
-                        + ", ".join(DEFAULT_ENVS))
-    p.add_argument("--seeds", type=int, default=3, help="episodes per pair, seeds 0..N-1")
-    p.add_argument("--out", default="runs/evaluate", help="output directory")
-    p.add_argument("--override", action="append", default=None, metavar="KEY=VALUE",
-                   help="env override (repeatable), e.g. n=20, eta=0.4, v=0.05")
-    p.add_argument("--max-steps", type=int, default=5000,
-                   help="cap on the episode length of a lemma policy (its bound otherwise)")
-    p.add_argument("--uncertainty", choices=UNCERTAINTY_CHOICES, default="uniform",
-                   help="the env's b: uniform, zero, extreme (+-delta), noise, or adversary "
-                        "(each step the sign against the policy's goal)")
-    p.add_argument("--pairing", choices=("task", "all"), default="task",
-                   help="task: each task policy on the ids of its task; all: every pair")
-    p.add_argument("--gif", default="lem3@vicsek/disorder-v0", metavar="POLICY@ENV",
-                   help="the episode saved as episode.gif")
-    p.add_argument("--no-gif", action="store_true", help="do not write the GIF")
-    p.add_argument("--no-plots", action="store_true", help="do not write the PNGs")
-
-
-def register_cli(sub) -> None:
-    p = sub.add_parser("evaluate", help="run baseline / learned policies on env ids, table + "
-                                        "CSV + plots + GIF",
-                       description=__doc__.split("\n\n")[0])
-    add_arguments(p)
-    p.set_defaults(func=_run)
+#: ``vicsek evaluate`` (entry point of the ``vicsek`` command).
+COMMAND = Command("evaluate", EvaluateConfig, run,
+                  help="run baseline / learned policies on env ids: table, CSV, plots, GIF",
+                  description=__doc__.split("\n\n")[0])

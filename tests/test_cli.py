@@ -46,12 +46,10 @@ def _exit_code(fn, *args) -> int:
 
 
 def test_the_entry_points_are_commands():
-    assert {"simulate", "reproduce", "envs"} <= set(CONFIG_COMMANDS)
+    assert set(CONFIG_COMMANDS) == set(COMMANDS) >= {"simulate", "reproduce", "envs", "evaluate"}
     for name in CONFIG_COMMANDS:
         cmd = COMMANDS[name]
         assert cmd.name == name and dataclasses.is_dataclass(cmd.config) and cmd.help
-    # TRANSITION: evaluate is still an argparse register_cli, served by the fallback
-    assert "evaluate" in COMMANDS
 
 
 def test_vicsek_alone_prints_the_commands_and_returns_2(capsys):
@@ -67,7 +65,7 @@ def test_vicsek_help_lists_every_command_with_its_help(capsys):
     out = capsys.readouterr().out
     for name in CONFIG_COMMANDS:
         assert f"  {name}" in out and COMMANDS[name].help in out
-    assert "run baseline / learned policies" in out  # evaluate, through the fallback
+    assert "run baseline / learned policies" in out  # evaluate
 
 
 def test_unknown_command_returns_2(capsys):
@@ -89,11 +87,6 @@ def test_every_command_help_shows_its_field_docs(name, capsys):
         assert "--" + f.name.replace("_", "-") in out, f.name
     assert _shortest_doc(cmd.config) in out
     assert set(field_docs(cmd.config)) == {f.name for f in fields}  # a docstring per field
-
-
-def test_evaluate_help_through_the_argparse_fallback(capsys):
-    assert _exit_code(main, ["evaluate", "--help"]) == 0
-    assert "--policy" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("name", CONFIG_COMMANDS)
@@ -172,21 +165,13 @@ def test_an_unavailable_command_is_listed_with_its_import_error(monkeypatch, cap
         main(["broken"])
 
 
-def test_the_argparse_fallback_runs_a_register_cli(monkeypatch, capsys):
-    """TRANSITION ONLY: an entry point that is not a Command is an argparse register_cli."""
-    seen = {}
-
-    def register_cli(sub):
-        p = sub.add_parser("old", help="an old-style command")
-        p.add_argument("--k", type=int, default=1)
-        p.set_defaults(func=lambda args: seen.setdefault("k", args.k) and 0)
-
-    monkeypatch.setattr(cli, "_commands",
-                        lambda: {"old": SimpleNamespace(name="old", load=lambda: register_cli)})
+def test_an_entry_point_that_is_not_a_command_is_listed_unavailable(monkeypatch, capsys):
+    monkeypatch.setattr(cli, "_commands", lambda: {
+        "old": SimpleNamespace(name="old", value="x:register_cli", load=lambda: print)})
     assert main(["--help"]) == 0
-    assert "an old-style command" in capsys.readouterr().out
-    assert main(["old", "--k", "5"]) == 0 and seen["k"] == 5
-    assert _exit_code(main, ["old", "--k", "x"]) == 2
+    assert "not a vicsek_env.cli.Command" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="not a vicsek_env.cli.Command"):
+        main(["old"])
 
 
 def test_field_docs_reads_the_string_under_each_field():

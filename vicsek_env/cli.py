@@ -12,11 +12,6 @@ Subcommands come from the ``vicsek.commands`` entry points (so that ``vicsek_env
 imports ``agents``), each a ``Command``: its name, its config dataclass, ``run(config) -> int``
 and a one-line help. A command whose optional dependency is missing is still listed, with
 its import error.
-
-TRANSITION ONLY: an entry point that is not a ``Command`` is taken to be an argparse
-``register_cli(subparsers)`` function (the old protocol: it adds its parser and sets
-``func``). This fallback exists only until ``agents.evaluate`` is converted to a ``Command``;
-remove ``_ArgparseCommand`` and its branch in ``_load`` then.
 """
 
 from __future__ import annotations
@@ -143,43 +138,16 @@ class _Unavailable:
         return f"(unavailable: {self.error})"
 
 
-@dataclass(frozen=True)
-class _ArgparseCommand:
-    """TRANSITION ONLY (see the module docstring): an old ``register_cli(subparsers)``."""
-
-    name: str
-    register: Callable[[Any], None]
-
-    def _parser(self):
-        import argparse
-
-        parser = argparse.ArgumentParser(prog="vicsek")
-        sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-        self.register(sub)
-        return parser, sub
-
-    @property
-    def help(self) -> str:
-        _, sub = self._parser()
-        helps = [a.help for a in getattr(sub, "_choices_actions", []) if a.dest == self.name]
-        return (helps or [""])[0] or ""
-
-    def __call__(self, argv: list[str]) -> int:
-        parser, _ = self._parser()
-        args = parser.parse_args([self.name, *argv])
-        return int(args.func(args) or 0)
-
-
-def _load(ep) -> Command | _Unavailable | _ArgparseCommand:
+def _load(ep) -> Command | _Unavailable:
     try:
         obj = ep.load()
     except ImportError as exc:  # a command whose optional dependency is missing
         return _Unavailable(ep.name, str(exc))
     except AttributeError as exc:  # stale entry-point metadata: reinstall the package
         return _Unavailable(ep.name, f"{exc} (reinstall: pip install -e .)")
-    if isinstance(obj, Command):
-        return obj
-    return _ArgparseCommand(ep.name, obj)  # TRANSITION ONLY: an argparse register_cli
+    if not isinstance(obj, Command):
+        return _Unavailable(ep.name, f"entry point {ep.value} is not a vicsek_env.cli.Command")
+    return obj
 
 
 def _commands() -> dict[str, Any]:
@@ -215,8 +183,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     cmd = _load(eps[name])
     if isinstance(cmd, _Unavailable):
         sys.exit(f"vicsek: {cmd.error}")
-    if isinstance(cmd, _ArgparseCommand):  # TRANSITION ONLY
-        return cmd(rest)
     config = parse(cmd.config, rest, prog=f"vicsek {name}",
                    description=cmd.description or cmd.help)
     return int(cmd.run(config) or 0)
