@@ -53,7 +53,7 @@ from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.tasks import TASKS
 
 __all__ = ["EpisodeResult", "run_episodes", "run_episode", "evaluate", "summarise",
-           "write_csv", "plot_policy", "save_gif", "EvaluateConfig", "COMMAND", "run", "main", "DEFAULT_POLICIES",
+           "write_csv", "plot_policy", "save_gif", "EvaluateConfig", "COMMAND", "run", "evaluate_config", "main", "DEFAULT_POLICIES",
            "DEFAULT_ENVS", "TASK_OF", "UNCERTAINTY_CHOICES"]
 
 #: Each task's own controller, then the two task-free references.
@@ -442,11 +442,16 @@ class EvaluateConfig:
     """do not write the PNGs"""
 
 
+def evaluate_config(cfg: EvaluateConfig, log=print) -> dict[str, Any]:
+    """The whole evaluation of ``cfg`` (``main``'s result)."""
+    return main(list(cfg.policy) or None, list(cfg.env) or None, cfg.seeds, cfg.out,
+                parse_overrides(list(cfg.override)), cfg.max_steps, cfg.uncertainty,
+                cfg.pairing, None if cfg.no_gif else cfg.gif, not cfg.no_plots, log)
+
+
 def run(cfg: EvaluateConfig) -> int:
     """``vicsek evaluate`` with ``cfg``."""
-    main(list(cfg.policy) or None, list(cfg.env) or None, cfg.seeds, cfg.out,
-         parse_overrides(list(cfg.override)), cfg.max_steps, cfg.uncertainty, cfg.pairing,
-         None if cfg.no_gif else cfg.gif, not cfg.no_plots)
+    evaluate_config(cfg)
     return 0
 
 

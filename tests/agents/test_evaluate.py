@@ -8,10 +8,17 @@ import numpy as np
 import pytest
 
 import agents
-from agents.evaluate import UNCERTAINTY_CHOICES, main, run_episode, run_episodes
+from agents.evaluate import (
+    UNCERTAINTY_CHOICES,
+    EvaluateConfig,
+    main,
+    run_episode,
+    run_episodes,
+)
 from agents.rollout import DELTA_MIN
 from vicsek_env import registry
 from vicsek_env.cli import main as vicsek_main
+from vicsek_env.cli import parse
 
 
 def test_episode_is_the_pettingzoo_env_with_that_seed():
@@ -113,10 +120,15 @@ def test_script_is_the_same_run(tmp_path):
     sys.modules[spec.name] = mod  # dataclasses and inspect look the module up there
     try:
         spec.loader.exec_module(mod)
-        args = mod.parse_args(["--policies", "turn,zero", "--envs", "vicsek/turn-v0", "--seeds",
-                               "2", "--overrides", '{"n": 5, "egocentric": true}', "--out",
-                               str(tmp_path), "--gif", "", "--plots", "false"])
-        assert args.plots is False and args.seeds == 2
+        args = mod.parse_args(["--policy", "turn", "--policy", "zero", "--env", "vicsek/turn-v0",
+                               "--seeds", "2", "--override", "n=5", "--override",
+                               "egocentric=True", "--out", str(tmp_path), "--no-gif",
+                               "--no-plots"])
+        assert args.no_plots is True and args.seeds == 2
+        assert args == parse(EvaluateConfig, ["--policy", "turn", "--policy", "zero", "--env",
+                                              "vicsek/turn-v0", "--seeds", "2", "--override",
+                                              "n=5", "--override", "egocentric=True", "--out",
+                                              str(tmp_path), "--no-gif", "--no-plots"])
         out = mod.run(args)
     finally:
         sys.modules.pop(spec.name, None)
