@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from train_sb3 import env_overrides, evaluate  # the shared helpers (a sibling script)
+from train_sb3 import EnvArgs, env_overrides, evaluate  # shared with the sibling script
 
 import agents
 from vicsek_env.cli import parse
@@ -40,21 +40,9 @@ POLICY_ID = "shared"
 
 
 @dataclass
-class Args:
-    env_id: str = "vicsek/order-II-v0"
-    """registered PettingZoo id (``vicsek envs`` lists them)"""
+class Args(EnvArgs):
     exp_name: str = "rllib_ppo"
     """experiment name, part of the run directory"""
-    seed: int = 1
-    """seed of RLlib and of the evaluation episodes"""
-    n: int = 20
-    """number of agents"""
-    eta: float | None = None
-    """uniform noise half-width eta (None: the env id's default)"""
-    max_steps: int = 200
-    """episode length (truncation)"""
-    overrides: str = "{}"
-    """further env overrides as JSON, e.g. '{"K": 4}'"""
     iterations: int = 20
     """training iterations (algo.train() calls)"""
     train_batch_size: int = 4000

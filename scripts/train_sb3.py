@@ -48,7 +48,9 @@ Algo = Literal[tuple(ALGOS)]  # type: ignore[valid-type]
 
 
 @dataclass
-class Args:
+class EnvArgs:
+    """The env and run-name options every training script shares (train_rllib.py too)."""
+
     env_id: str = "vicsek/order-II-v0"
     """registered PettingZoo id (`vicsek envs` lists them); the central form: its task's Gym id"""
     exp_name: str = "ppo"
@@ -63,6 +65,10 @@ class Args:
     """episode length (truncation)"""
     overrides: str = "{}"
     """further env overrides as JSON, e.g. '{"K": 4, "egocentric": true}'"""
+
+
+@dataclass
+class Args(EnvArgs):
     algo: Algo = "ppo"
     """ppo, a2c (on-policy) or sac, td3, ddpg (off-policy)"""
     form: Literal["shared", "central"] = "shared"

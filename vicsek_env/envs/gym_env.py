@@ -44,7 +44,8 @@ from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.engine import ControlledVicsek
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
-from vicsek_env.envs.parallel_env import ResetNeeded, given_state
+from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded
+from vicsek_env.envs.parallel_env import given_state
 from vicsek_env.envs.render import EngineRenderer
 from vicsek_env.envs.spaces import state_space
 from vicsek_env.registry import resolve
@@ -54,7 +55,7 @@ __all__ = ["VicsekCentralEnv", "OBSERVATIONS"]
 OBSERVATIONS = ("local", "state")
 
 
-class VicsekCentralEnv(gymnasium.Env):
+class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
     """All n agents of one copy as one Gymnasium agent (see the module docstring).
 
     Arguments: ``env_id`` (a registered ``vicsek/<task>-v0`` id or None), ``params``,
@@ -139,23 +140,6 @@ class VicsekCentralEnv(gymnasium.Env):
         if self.render_mode == "human":
             self.render()
         return self._observation(), float(r.rewards[0].mean()), term, trunc, info
-
-    def state(self) -> np.ndarray:
-        """The global state (4 n,) float32, as ``VicsekParallelEnv.state()``."""
-        if self.core.state is None:
-            raise ResetNeeded("state() called before reset(): call reset() first")
-        return self.core.global_state()[0]
-
-    def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called with render_mode=None: nothing to render")
-            return None
-        if self.core.state is None:
-            raise ResetNeeded("render() called before reset(): call reset() first")
-        return self._renderer.draw(self.core)
-
-    def close(self) -> None:
-        self._renderer.close()
 
     def __repr__(self) -> str:
         return (f"VicsekCentralEnv(env_id={self.env_id!r}, n={self.n}, "

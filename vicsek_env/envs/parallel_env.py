@@ -20,14 +20,11 @@ from vicsek_env.control.observations import observation_layout
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
+from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded
 from vicsek_env.envs.render import EngineRenderer
 from vicsek_env.envs.spaces import agent_spaces, state_space
 
 __all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "aec_env", "env"]
-
-
-class ResetNeeded(RuntimeError):
-    """step() was called before reset() or after the episode ended."""
 
 
 def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> VicsekState:
@@ -57,7 +54,7 @@ def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> V
     return s
 
 
-class VicsekParallelEnv(ParallelEnv):
+class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     """The controlled Vicsek model (`model2_new`: System I, `model2`: System II) for n agents.
 
     Summary (defaults: ``VicsekParams()``, ``ControlConfig()``, so n = 40, K = 8)
@@ -280,25 +277,6 @@ class VicsekParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     # -- global state, rendering, lifecycle
-    def state(self) -> np.ndarray:
-        if self.core.state is None:
-            raise ResetNeeded("state() called before reset(): call reset() first")
-        return self.core.global_state()[0]
-
-    def render(self):
-        if self.render_mode is None:
-            import warnings
-
-            warnings.warn("render() called with render_mode=None: nothing to render",
-                          stacklevel=2)
-            return None
-        if self.core.state is None:
-            raise ResetNeeded("render() called before reset(): call reset() first")
-        return self._renderer.draw(self.core)
-
-    def close(self) -> None:
-        self._renderer.close()
-
     def __repr__(self) -> str:
         return (f"VicsekParallelEnv(task={self.config.task!r}, n={self.params.n}, "
                 f"system={self.params.system!r}, boundary={self.params.boundary!r})")
