@@ -12,22 +12,41 @@ Subcommands come from the ``vicsek.commands`` entry points (so that ``vicsek_env
 imports ``agents``), each a ``Command``: its name, its config dataclass, ``run(config) -> int``
 and a one-line help. A command whose optional dependency is missing is still listed, with
 its import error.
+
+Errors of the user (never a traceback). A value tyro cannot parse (``--n x``, ``--system
+III``, an unknown flag) is one line on stderr, ``PROG: --FLAG 'VALUE' is invalid: ...``, and
+exit 2, from ``parse`` itself. The *validation hook*: a config dataclass may define
+``validate(self)``, which raises ``ValueError`` (or ``UsageError``) for what one field alone
+cannot say: a flag that does not apply to the others (``--sigma`` with ``--noise uniform``),
+sizes against the memory the run would allocate (``check_memory``), output paths that cannot
+be written (``check_output_file``, ``check_output_dir``). ``main`` calls it after parsing and
+before ``run`` (scripts get the same with ``parse(..., validate=True)``); its message becomes
+the one line ``vicsek NAME: MESSAGE`` and the exit code 2, so that nothing runs, allocates or
+writes before every argument and output path is known good. Inside ``run``, a ``ValueError``
+still becomes one line and exit 2, an ``OSError`` one line and exit 1; ``VICSEK_TRACEBACK=1``
+shows the traceback instead.
 """
 
 from __future__ import annotations
 
 import ast
 import dataclasses
+import difflib
 import inspect
+import os
 import sys
+import tempfile
 import textwrap
 import typing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any, TypeVar
+from pathlib import Path
+from typing import Any, NoReturn, TypeVar
 
-__all__ = ["Command", "parse", "field_docs", "main", "GROUP"]
+__all__ = ["Command", "parse", "field_docs", "main", "GROUP", "UsageError", "fail",
+           "validate_config", "check_output_file", "check_output_dir", "check_memory",
+           "available_memory", "format_bytes", "flag"]
 
 GROUP = "vicsek.commands"
 DESCRIPTION = "The Vicsek model as a simulator, a control problem and an env."
@@ -112,16 +131,233 @@ def _registry():
     return registry
 
 
+class UsageError(ValueError):
+    """A user error of a command line: reported as one line on stderr, exit code 2."""
+
+
+def flag(name: str) -> str:
+    """The command-line spelling of a config field: ``record_stride`` -> ``--record-stride``."""
+    return "--" + name.replace("_", "-")
+
+
+def fail(prog: str | None, message: str, code: int = 2) -> NoReturn:
+    """Print ``PROG: MESSAGE`` as one line on stderr and exit with ``code``."""
+    line = " ".join(str(message).split())
+    print(f"{prog}: {line}" if prog else line, file=sys.stderr)
+    raise SystemExit(code)
+
+
+def _values_of(argv: Sequence[str], names: Sequence[str]) -> str | None:
+    """The tokens given after the last of the flags ``names`` in ``argv`` (for messages)."""
+    found = None
+    for i, a in enumerate(argv):
+        name, eq, value = a.partition("=")
+        if name in names:
+            if eq:
+                found = [value]
+            else:
+                vals = []
+                for b in argv[i + 1:]:
+                    if b.startswith("--"):
+                        break
+                    vals.append(b)
+                found = vals
+    return None if found is None else " ".join(found)
+
+
+def _one_line(event: Any, argv: Sequence[str], config_cls: type) -> str:
+    """One line for a tyro parse-error event: the flag, the value, what is allowed."""
+    kind = type(event).__name__
+    arg = getattr(event, "argument", None)
+    names = tuple(getattr(getattr(arg, "lowered", None), "name_or_flags", ()) or ())
+    shown = "/".join(names) or "an argument"
+    metavar = getattr(getattr(arg, "lowered", None), "metavar", None)
+    if kind == "InvalidChoice":
+        return (f"{shown} {event.value!r} is invalid: choose from "
+                f"{', '.join(map(str, event.choices))}")
+    if kind == "BadValue":
+        if getattr(event, "reason", "") == "fixed":
+            return f"{shown} takes no value, got {event.offending_value!r}"
+        return f"{shown} needs a value ({metavar or 'see --help'})"
+    if kind == "InstantiationFailure":
+        value = _values_of(argv, names)
+        why = " ".join(str(event.message).split("\n\n")[0].split())
+        allowed = f"expected {metavar}" if metavar else "see --help"
+        if value is None:
+            return f"{shown} is invalid: {why}"
+        return f"{shown} {value!r} is invalid: {allowed} ({why})"
+    if kind == "UnrecognizedArgs":
+        flags = [flag(f.name) for f in dataclasses.fields(config_cls)] \
+            if dataclasses.is_dataclass(config_cls) else []
+        tokens = list(event.tokens)
+        hint = ""
+        close = difflib.get_close_matches(tokens[0].partition("=")[0], flags, n=1)
+        if close:
+            hint = f"; did you mean {close[0]}?"
+        elif tokens[0].startswith("--") and flags:
+            hint = "; the options are listed by --help"
+        else:
+            hint = " (a value without a flag, or more values than the flag takes)"
+        word = "argument" if len(tokens) == 1 else "arguments"
+        return f"unrecognized {word} {' '.join(map(repr, tokens))}{hint}"
+    if kind in ("MissingArgs", "MissingMutexGroup"):
+        missing = [getattr(a, "arg", a) for a in getattr(event, "missing_arguments", [])]
+        shown = ", ".join("/".join(getattr(getattr(m, "lowered", None), "name_or_flags", ())
+                                   or ("?",)) for m in missing)
+        return f"missing required argument(s) {shown}"
+    return f"invalid arguments ({kind}): see --help"
+
+
+class _ParseFailure(Exception):
+    pass
+
+
+def validate_config(config: Any) -> Any:
+    """Call ``config.validate()`` when the config defines it (the validation hook, see the
+    module docstring); its ``ValueError`` propagates. Returns ``config``."""
+    check = getattr(config, "validate", None)
+    if callable(check):
+        check()
+    return config
+
+
 def parse(config_cls: type[T], argv: Sequence[str] | None = None, prog: str | None = None,
-          description: str | None = None) -> T:
+          description: str | None = None, validate: bool = False) -> T:
     """An instance of the dataclass ``config_cls`` from the command line ``argv`` (default
     ``sys.argv[1:]``). ``--help`` prints the fields' docstrings and defaults and exits 0; a
-    bad value prints the error and exits 2. A bool field also takes ``--flag true|false``."""
+    bad value prints one line on stderr (the flag, the value, what is allowed) and exits 2.
+    A bool field also takes ``--flag true|false``. With ``validate=True`` the config's
+    ``validate()`` runs too, and its ``ValueError`` is the same one line and exit 2."""
     import tyro  # lazily: `import vicsek_env` and the core stay light
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    return tyro.cli(config_cls, args=_legacy_bool_values(config_cls, argv), prog=prog,
-                    description=description or "", registry=_registry())
+    prog_name = prog or Path(sys.argv[0]).name
+    args = _legacy_bool_values(config_cls, argv)
+
+    try:
+        from tyro import _errors as tyro_errors  # private but pinned-API hook (tyro >= 1.0)
+        hooks = tyro_errors.on_parse_error
+    except (ImportError, AttributeError):  # pragma: no cover - another tyro: its own panel
+        hooks = None
+
+    def hook(event: Any) -> None:
+        raise _ParseFailure(_one_line(event, args, config_cls))
+
+    try:
+        if hooks is None:  # pragma: no cover
+            config = tyro.cli(config_cls, args=args, prog=prog, description=description or "",
+                              registry=_registry())
+        else:
+            with hooks(hook):
+                config = tyro.cli(config_cls, args=args, prog=prog,
+                                  description=description or "", registry=_registry())
+    except _ParseFailure as exc:
+        fail(prog_name, f"{exc} (see {prog_name} --help)")
+    if validate:
+        try:
+            validate_config(config)
+        except ValueError as exc:
+            fail(prog_name, str(exc))
+    return config
+
+
+# ---- checks shared by the commands' validate() --------------------------------------------
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _probe_dir(name: str, value: Any, directory: Path) -> None:
+    """Raise UsageError unless a file can be created in the existing ``directory``."""
+    try:
+        with tempfile.TemporaryFile(dir=directory, prefix=".vicsek-probe-"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{name} {str(value)!r} is invalid: cannot write in {str(directory)!r} "
+                         f"({exc.strerror or exc}); give a writable path") from None
+
+
+def check_output_file(name: str, path: str | os.PathLike) -> Path:
+    """Refuse (UsageError naming the flag ``name`` and the value) an output file path that
+    cannot be written: an empty path, a directory, a path under a regular file, or a
+    directory where no file can be created. Creates nothing."""
+    if str(path) == "":
+        raise UsageError(f"{name} '' is invalid: must be a file path")
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{name} {str(path)!r} is invalid: it is a directory; give a file path")
+    base = _nearest_existing(p.parent if p.parent != Path("") else Path("."))
+    if not base.is_dir():
+        raise UsageError(f"{name} {str(path)!r} is invalid: {str(base)!r} is a file, not a "
+                         "directory")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"{name} {str(path)!r} is invalid: the file exists and is not writable")
+    _probe_dir(name, path, base)
+    return p
+
+
+def check_output_dir(name: str, path: str | os.PathLike) -> Path:
+    """Refuse (UsageError) an output directory that is a file, lies under a file, or where no
+    file can be created. Creates nothing."""
+    if str(path) == "":
+        raise UsageError(f"{name} '' is invalid: must be a directory path")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{name} {str(path)!r} is invalid: it is a file, not a directory")
+    base = _nearest_existing(p)
+    if not base.is_dir():
+        raise UsageError(f"{name} {str(path)!r} is invalid: {str(base)!r} is a file, not a "
+                         "directory")
+    _probe_dir(name, path, base)
+    return p
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now (MemAvailable, else the physical memory); None unknown.
+    ``VICSEK_MEMORY_LIMIT`` (bytes) overrides it (tests, shared machines)."""
+    env = os.environ.get("VICSEK_MEMORY_LIMIT")
+    if env:
+        try:
+            return int(float(env))
+        except ValueError:
+            pass
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return None
+
+
+def format_bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if abs(n) < 1024 or unit == "PiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} PiB"  # pragma: no cover
+
+
+def check_memory(what: str, parts: dict[str, float], hint: str = "",
+                 fraction: float = 0.9) -> float:
+    """Refuse (UsageError) a run whose estimated allocation ``sum(parts)`` (bytes, by what
+    they hold) exceeds ``fraction`` of the available memory; the message has the estimate.
+    Returns the estimate."""
+    total = float(sum(parts.values()))
+    avail = available_memory()
+    if avail is not None and total > fraction * avail:
+        detail = ", ".join(f"{k} {format_bytes(v)}" for k, v in parts.items() if v)
+        raise UsageError(f"{what}: the run would allocate about {format_bytes(total)} "
+                         f"({detail}) but {format_bytes(avail)} of memory is available"
+                         + (f"; {hint}" if hint else ""))
+    return total
 
 
 # ---- the `vicsek` command ------------------------------------------------------------------
@@ -158,14 +394,42 @@ def _print_help(eps: dict[str, Any], file=None) -> None:
     file = file or sys.stdout
     cmds = [_load(ep) for ep in eps.values()]
     width = max([len(name) for name in eps] + [8])
-    print("usage: vicsek [-h] COMMAND ...\n\n" + DESCRIPTION + "\n\ncommands:", file=file)
+    print("usage: vicsek [-h] [-V] COMMAND ...\n\n" + DESCRIPTION + "\n\ncommands:", file=file)
     for name, cmd in zip(eps, cmds):
         print(f"  {name:<{width}}  {cmd.help}", file=file)
-    print("\n`vicsek COMMAND --help` lists the options of a command.", file=file)
+    print("\n`vicsek COMMAND --help` lists the options of a command; `vicsek --version` the "
+          "version.", file=file)
+
+
+def _version() -> str:
+    from vicsek_env import __version__
+
+    return __version__
+
+
+def _run(name: str, cmd: Command, config: Any) -> int:
+    """``cmd.run(config)``: a ValueError is one line and exit 2, an OSError one line and exit
+    1 (``VICSEK_TRACEBACK=1``: the traceback)."""
+    prog = f"vicsek {name}"
+    if os.environ.get("VICSEK_TRACEBACK"):
+        return int(cmd.run(config) or 0)
+    try:
+        return int(cmd.run(config) or 0)
+    except ValueError as exc:
+        fail(prog, str(exc), 2)
+    except OSError as exc:
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        fail(prog, f"{exc.strerror or exc}{where}", 1)
+    except MemoryError:
+        fail(prog, "out of memory: lower the sizes of the run", 1)
+    except KeyboardInterrupt:
+        fail(prog, "interrupted", 130)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``vicsek COMMAND [OPTIONS]``; ``vicsek`` alone prints the commands and returns 2."""
+    """``vicsek COMMAND [OPTIONS]``; ``vicsek`` alone prints the commands and returns 2;
+    ``vicsek --version`` prints the version. The config is parsed, validated (its
+    ``validate()``, see the module docstring) and only then run."""
     argv = list(sys.argv[1:] if argv is None else argv)
     eps = _commands()
     if not argv:
@@ -174,18 +438,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv[0] in ("-h", "--help"):
         _print_help(eps)
         return 0
+    if argv[0] in ("-V", "--version"):
+        print(f"vicsek {_version()}")
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in eps:
-        print(f"vicsek: unknown command {name!r}: choose from {', '.join(eps)}",
-              file=sys.stderr)
-        _print_help(eps, sys.stderr)
+        close = difflib.get_close_matches(name, list(eps), n=1)
+        print(f"vicsek: unknown command {name!r}: choose from {', '.join(eps)}"
+              + (f" (did you mean {close[0]}?)" if close else ""), file=sys.stderr)
         return 2
     cmd = _load(eps[name])
     if isinstance(cmd, _Unavailable):
         sys.exit(f"vicsek: {cmd.error}")
     config = parse(cmd.config, rest, prog=f"vicsek {name}",
-                   description=cmd.description or cmd.help)
-    return int(cmd.run(config) or 0)
+                   description=cmd.description or cmd.help, validate=True)
+    return _run(name, cmd, config)
 
 
 if __name__ == "__main__":

@@ -90,13 +90,19 @@ def test_resume_with_other_settings_is_refused(tmp_path, change, field):
         simulate(P, 200, **KW, checkpoint_dir=d, resume=True)
 
 
-def test_cli_refuses_a_mismatched_resume(tmp_path):
+def test_cli_refuses_a_mismatched_resume(tmp_path, capsys):
     out = str(tmp_path / "o.npz")
     base = ["simulate", "--n", "8", "--steps", "300", "--out", out, "--quiet",
             "--checkpoint-every", "100"]
     assert main(base) == 0
-    with pytest.raises(SystemExit, match="different settings.*eta|different settings.*noise"):
+    before = {p.name: sha(p) for p in (tmp_path / "o.npz.ckpt").glob("*.npz")}
+    with pytest.raises(SystemExit) as info:
         main(base + ["--resume", "--eta", "0.3"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert "different settings (params.noise.eta: checkpoint has 0.5, this run has 0.3)" in err
+    assert {p.name: sha(p) for p in (tmp_path / "o.npz.ckpt").glob("*.npz")} == before
 
 
 def _cli(out: Path, ckdir: Path, resume: bool) -> list[str]:

@@ -29,7 +29,14 @@ from typing import Literal
 
 import numpy as np
 
-from vicsek_env.cli import Command
+from vicsek_env.cli import (
+    Command,
+    UsageError,
+    check_memory,
+    check_output_dir,
+    check_output_file,
+    fail,
+)
 from vicsek_env.core.dynamics import VicsekModel, VicsekState, initial_state, run_steps
 from vicsek_env.core.graph import n_weak_components_batch
 from vicsek_env.core.metrics import covering_arc, order_parameter
@@ -38,11 +45,12 @@ from vicsek_env.core.params import UniformRadius, VicsekParams
 from vicsek_env.science import checkpoint as ck
 
 __all__ = ["SimulationResult", "simulate", "ModelOptions", "SimulateOptions", "COMMAND",
+           "OutputNotWritten", "save_result", "estimate_memory", "check_seed",
            "run_steps", "DEFAULT_CHUNK"]
 
 #: Steps per fused call: big enough to amortise the call, small enough for ~MBs of noise.
 DEFAULT_CHUNK = 8192
-_FORMAT = 1  # bump when the meaning of a checkpoint changes
+_FORMAT = 2  # bump when the meaning of a checkpoint changes (2: run digests, validation)
 _DTYPES = ("float64", "float32")
 
 
@@ -86,7 +94,7 @@ class SimulationResult:
             "phi": b(self.phi),
             "d_theta": b(self.d_theta),
             "params_json": np.array(self.params.to_json()),
-            "seed": np.array(-1 if self.seed is None else self.seed, dtype=np.int64),
+            "seed": _seed_array(self.seed),
             "steps": np.array(self.steps, dtype=np.int64),
             "record_stride": np.array(self.record_stride, dtype=np.int64),
             "final_positions": b(s.positions),
@@ -106,6 +114,84 @@ class SimulationResult:
     def save(self, path: str | os.PathLike) -> Path:
         """Write the .npz atomically (tmp + fsync + rename), byte-for-byte deterministic."""
         return ck.atomic_write_npz(path, self.to_arrays())
+
+
+class OutputNotWritten(OSError):
+    """A finished run whose output could not be written where asked: ``saved_to`` is where
+    it went instead (None: nowhere), ``result`` the SimulationResult."""
+
+    def __init__(self, message: str, result: SimulationResult, saved_to: Path | None) -> None:
+        super().__init__(message)
+        self.result = result
+        self.saved_to = saved_to
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+def _seed_array(seed: int | None) -> np.ndarray:
+    """The seed, losslessly: int64 when it fits (-1: none), else its decimal digits as a
+    string (``int(z["seed"])`` reads both)."""
+    if seed is None:
+        return np.array(-1, dtype=np.int64)
+    if 0 <= seed < 2**63:
+        return np.array(seed, dtype=np.int64)
+    return np.array(str(int(seed)))
+
+
+def check_seed(name: str, seed) -> int:
+    """Any seed ``numpy.random.SeedSequence`` takes as one integer: an int >= 0 of any size
+    (not a bool, not a float)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"{name} = {seed!r} is invalid: must be an integer >= 0 (any size)")
+    return int(seed)
+
+
+def save_result(res: SimulationResult, out: str | os.PathLike,
+                fallbacks: list[Path] | None = None) -> Path:
+    """``res.save(out)``; when that fails, save it at the first of ``fallbacks`` (then the
+    temporary directory) that works and raise ``OutputNotWritten`` saying where it is."""
+    import tempfile
+
+    try:
+        return res.save(out)
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        name = Path(out).name or "simulate.npz"
+        tag = f"{os.getpid()}-{name}"
+        tries = list(fallbacks or []) + [Path(tempfile.gettempdir()) / f"vicsek-result-{tag}",
+                                         Path.cwd() / f"vicsek-result-{tag}"]
+        for alt in tries:
+            try:
+                res.save(alt)
+            except OSError:
+                continue
+            raise OutputNotWritten(f"could not write {out} ({why}); the finished result is "
+                                   f"saved in {alt}: move it there", res, alt) from None
+        raise OutputNotWritten(f"could not write {out} ({why}), nor any fallback "
+                               f"({', '.join(map(str, tries))}); the result is only in memory",
+                               res, None) from None
+
+
+def estimate_memory(n: int, steps: int, batch: int = 1, *, record_stride: int = 1,
+                    record_dtype: str = "float64", components_every: int = 0,
+                    snapshot_every: int = 0, chunk: int = DEFAULT_CHUNK,
+                    checkpoint_every: int = 0) -> dict[str, float]:
+    """Bytes a run allocates at its peak, by what they hold: the state and the step's working
+    arrays, one chunk of noise, the records (read back and joined at the end: about 3 copies)."""
+    agents = float(n) * float(batch)
+    isz = np.dtype(record_dtype).itemsize
+    T = max(1, min(chunk, steps or 1, *(k for k in (checkpoint_every, components_every,
+                                                    snapshot_every) if k)))
+    R = steps // record_stride + 1
+    parts = {"state and working arrays": agents * 160.0,
+             "noise chunk": agents * T * 8.0 * 2,
+             "records": 3.0 * R * batch * 2 * isz}
+    if components_every:
+        parts["components"] = 3.0 * (steps // components_every + 1) * batch * 4
+    if snapshot_every:
+        parts["snapshots"] = 3.0 * (steps // snapshot_every + 1) * agents * 3 * isz
+    return parts
 
 
 class _Records:
@@ -227,30 +313,48 @@ def simulate(
         raise ValueError("checkpoint_every / resume need checkpoint_dir (a directory path)")
     if seed is None:
         seed = int(np.random.SeedSequence().entropy % (2**63))
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r} is invalid: must be an integer >= 0 or None")
-    seed = int(seed)
+    seed = check_seed("seed", seed)
+    check_memory(f"n = {n}, batch = {B}, steps = {steps}", estimate_memory(
+        n, steps, B, record_stride=stride, record_dtype=record_dtype,
+        components_every=comp_every, snapshot_every=snap_every, chunk=chunk,
+        checkpoint_every=ck_every), "lower n, batch or steps, or raise record_stride")
+    if out is not None:
+        check_output_file("out", out)
 
     key = {"format": _FORMAT, "params": params.to_dict(), "seed": seed, "batch": B,
            "record_stride": stride, "record_dtype": record_dtype,
            "components_every": comp_every, "snapshot_every": snap_every}
-    rec = _Records(record_dtype, comp_every > 0, snap_every > 0)
     cdir = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    if cdir is None:
+        return _run(params, steps, key, None, False, B, n, rng_seed=seed, progress=progress,
+                    chunk=chunk, ck_every=0, out=out)
+    with ck.CheckpointLock(cdir):  # one writer per directory
+        return _run(params, steps, key, cdir, resume, B, n, rng_seed=seed, progress=progress,
+                    chunk=chunk, ck_every=ck_every, out=out)
+
+
+def _run(params, steps, key, cdir, resume, B, n, *, rng_seed, progress, chunk, ck_every, out
+         ) -> SimulationResult:
+    seed = key["seed"]
+    stride, comp_every = key["record_stride"], key["components_every"]
+    snap_every = key["snapshot_every"]
+    digest = ck.run_digest(key)
+    rec = _Records(key["record_dtype"], comp_every > 0, snap_every > 0)
     seg_ends: list[int] = []
-    saved = ck.load_checkpoint(cdir) if (resume and cdir is not None) else None
+    saved = ck.load_checkpoint(cdir, key) if (resume and cdir is not None) else None
     if saved is not None:
-        ck.check_compatible(saved.key, key, str(cdir))
         if saved.t > steps:
             raise ck.CheckpointMismatch(
-                f"cannot resume from {cdir}: it is at t = {saved.t}, past steps = {steps}"
+                f"cannot resume from {saved.path}: it is at t = {saved.t}, past steps = {steps}"
             )
+        ck.prune(cdir, saved)  # only now that the resume is accepted
         rng = saved.rng()
         state = VicsekState(saved.positions, saved.headings, saved.radii, saved.t)
         seg_ends = list(saved.segments)
     else:
         if cdir is not None:
             ck.clear_checkpoint_dir(cdir)
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(rng_seed)
         state = initial_state(params, rng, B)
         h0 = state.headings
         rec.add_series(order_parameter(h0)[None], covering_arc(h0)[None])
@@ -261,10 +365,18 @@ def simulate(
 
     def commit(t: int) -> None:
         """Spool the interval's records to disk, then the state that lists them."""
-        ck.write_segment(cdir, t, rec.take(B, n))
-        seg_ends.append(t)
-        ck.save_checkpoint(cdir, ck.Checkpoint(key, t, state.positions, state.headings,
-                                               state.radii, rng.bit_generator.state, seg_ends))
+        last = seg_ends[-1] if seg_ends else None  # the last checkpoint written
+        try:
+            ck.write_segment(cdir, t, rec.take(B, n), digest)
+            ck.save_checkpoint(cdir, ck.Checkpoint(key, t, state.positions, state.headings,
+                                                   state.radii, rng.bit_generator.state,
+                                                   seg_ends + [t]))
+            seg_ends.append(t)
+        except OSError as exc:
+            where = f"; the checkpoint in {cdir} (t = {last}) resumes with --resume" \
+                if last is not None else ""
+            raise OSError(exc.errno, f"cannot write the checkpoint at t = {t} in {cdir}: "
+                          f"{exc.strerror or exc}{where}") from None
 
     t = state.t
     if ck_every and saved is None:
@@ -303,12 +415,12 @@ def simulate(
     if cdir is not None and (ck_every or seg_ends):
         if seg_ends and seg_ends[-1] != t:
             commit(t)
-        segments = ck.read_segments(cdir, seg_ends)
+        segments = ck.read_segments(cdir, seg_ends, key)
     else:
         segments = [rec.take(B, n)]
     res = _assemble(params, seed, steps, stride, comp_every, snap_every, segments, state, rng, B)
     if out is not None:
-        res.save(out)
+        save_result(res, out, [cdir / "result.npz"] if cdir is not None else None)
     return res
 
 
@@ -407,15 +519,86 @@ class SimulateOptions(ModelOptions):
     chunk: int = DEFAULT_CHUNK
     """steps per fused kernel call (does not change the result)"""
 
+    def checkpoint_dir(self) -> str:
+        """The checkpoint directory: ``--checkpoint``, else ``OUT.ckpt``."""
+        return self.checkpoint or (str(self.out) + ".ckpt")
+
+    def validate(self) -> None:
+        """Every check that needs more than one field, before any work (the ``vicsek``
+        validation hook): the model, the integer options, flags that do not apply, the
+        memory the run would allocate and the output paths. Raises UsageError."""
+        try:
+            self.params()
+        except ValueError as exc:
+            raise UsageError(_as_flags(str(exc), self)) from None
+        if self.noise == "uniform":
+            given = [f for f in ("sigma", "variance") if getattr(self, f) is not None]
+            if given:
+                raise UsageError(f"--{given[0]} {getattr(self, given[0])!r} does not apply to "
+                                 "--noise uniform (its width is --eta): drop it, or use "
+                                 "--noise gaussian")
+        for name, lo in (("steps", 0), ("batch", 1), ("record_stride", 1), ("chunk", 1),
+                         ("components_every", 0), ("snapshot_every", 0),
+                         ("checkpoint_every", 0)):
+            v = getattr(self, name)
+            if v < lo:
+                raise UsageError(f"--{name.replace('_', '-')} {v} is invalid: must be an "
+                                 f"integer >= {lo}" + (" (0: off)" if lo == 0 and
+                                                       name != "steps" else ""))
+        try:
+            check_seed("--seed", self.seed)
+        except ValueError as exc:
+            raise UsageError(str(exc).replace("--seed = ", "--seed ")) from None
+        if self.checkpoint is not None and not (self.checkpoint_every or self.resume):
+            raise UsageError(f"--checkpoint {self.checkpoint!r} does not apply without "
+                             "--checkpoint-every K (write checkpoints) or --resume")
+        check_memory(f"--n {self.n} --batch {self.batch} --steps {self.steps}",
+                     estimate_memory(self.n, self.steps, self.batch,
+                                     record_stride=self.record_stride,
+                                     record_dtype=self.record_dtype,
+                                     components_every=self.components_every,
+                                     snapshot_every=self.snapshot_every, chunk=self.chunk,
+                                     checkpoint_every=self.checkpoint_every),
+                     "lower --n, --batch or --steps, or raise --record-stride (and "
+                     "--components-every, --snapshot-every)")
+        check_output_file("--out", self.out)
+        if self.checkpoint_every or self.resume:
+            ck_dir = self.checkpoint_dir()
+            check_output_dir("--checkpoint" if self.checkpoint else "--checkpoint (OUT.ckpt)",
+                             ck_dir)
+            if Path(ck_dir).absolute() == Path(self.out).absolute():
+                raise UsageError(f"--checkpoint {ck_dir!r} is invalid: it is the --out file")
+
+
+def _as_flags(message: str, opts: ModelOptions) -> str:
+    """A parameter object's message in the flags' words (``VicsekParams.n = 0`` -> ``--n 0``)."""
+    import re
+
+    std = "--sigma" if opts.sigma is not None else "--eta"
+    names = {"UniformNoise.eta": "--eta", "GaussianNoise.std": std,
+             "GaussianNoise.variance": "--variance", "UniformRadius.low": "--radius",
+             "UniformRadius.high": "--radius-max", "VicsekParams.radius": "--radius"}
+    for f in ("n", "L", "v", "system", "boundary"):
+        names[f"VicsekParams.{f}"] = f"--{f}"
+    for old, new in names.items():
+        message = re.sub(re.escape(old) + r" = ", new + " ", message)
+        message = message.replace(old, new)
+    return message
+
 
 def run_cli(opts: SimulateOptions) -> int:
-    """``vicsek simulate``: run, write ``opts.out``, print a JSON summary."""
+    """``vicsek simulate``: run, write ``opts.out``, print a JSON summary. A refused resume,
+    a busy or damaged checkpoint are one line on stderr and exit 2; an output that cannot be
+    written is one line saying where the finished result went instead, exit 1."""
+    prog = "vicsek simulate"
+    opts.validate()  # again when called directly (main already did): cheap
+    params = opts.params()
+    ckdir = opts.checkpoint_dir()
+    use_ck = bool(opts.checkpoint_every or opts.resume)
+    if opts.resume and not any((Path(ckdir) / f).exists() for f in (ck.STATE_FILE,
+                                                                     ck.PREV_FILE)):
+        print(f"{prog}: no checkpoint in {ckdir}; starting afresh", file=sys.stderr)
     try:
-        params = opts.params()
-        ckdir = opts.checkpoint or (str(opts.out) + ".ckpt")
-        use_ck = bool(opts.checkpoint_every or opts.resume)
-        if opts.resume and not (Path(ckdir) / ck.STATE_FILE).exists():
-            print(f"vicsek simulate: no checkpoint in {ckdir}; starting afresh", file=sys.stderr)
         res = simulate(
             params, opts.steps, batch=opts.batch, seed=opts.seed,
             progress=not opts.quiet and opts.steps * opts.batch * params.n > 10**6,
@@ -425,7 +608,10 @@ def run_cli(opts: SimulateOptions) -> int:
             checkpoint_every=opts.checkpoint_every, resume=opts.resume, out=opts.out,
         )
     except ValueError as exc:
-        raise SystemExit(f"vicsek simulate: {exc}") from None
+        fail(prog, str(exc), 2)
+    except OSError as exc:
+        fail(prog, str(exc) if isinstance(exc, OutputNotWritten) else
+             f"{exc.strerror or exc}" + (f" ({exc.filename})" if exc.filename else ""), 1)
     phi = res.phi[:, -1]
     print(json.dumps({"out": str(opts.out), "steps": opts.steps, "batch": opts.batch,
                       "seed": res.seed, "record_stride": res.record_stride,
