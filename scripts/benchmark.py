@@ -9,9 +9,17 @@ kernel is timed on the same cases in the same run (its model uses vectorial nois
 neighbour work) and the ratio is printed. ``--load`` runs a busy process on one core during
 the measurements, to show what a shared 2-core machine does to the numbers.
 
+The controlled env at n = 40 (``vicsek/order-v0``): the PettingZoo dict API (reset, then
+steps with random actions drawn from the action spaces, env-steps/s) and the batched engine
+``ControlledVicsek(params, cfg, batch=64)`` (agent-steps/s). ``--baseline-rev REV`` times
+the same two rows for git revision REV in the same run: REV is checked out into a temporary
+``git worktree`` and both trees are timed in subprocesses (PYTHONPATH at each tree),
+interleaved A, B, A, B, ... for ``--rounds`` rounds; it prints the medians and the ratio.
+
     python scripts/benchmark.py            # the table
     python scripts/benchmark.py --json     # machine-readable
     python scripts/benchmark.py --load     # with another process loading a core
+    python scripts/benchmark.py --skip-core --baseline-rev 478f1c5   # env rows, A/B
 """
 
 from __future__ import annotations
@@ -20,8 +28,11 @@ import argparse
 import json
 import math
 import multiprocessing as mp
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -103,6 +114,106 @@ def pyvicsek_case(n: int, B: int, repeats: int) -> float | None:
     return _median_rate(run, n * B * T, repeats)
 
 
+# The controlled-env timing, run in this process and (``--baseline-rev``) in subprocesses for
+# another revision, so it uses only names that exist in every layout: vicsek_env.make,
+# vicsek_env.VicsekParams, vicsek_env.control.{ControlConfig, ControlledVicsek}.
+ENV_SNIPPET = r"""
+import json, sys, time
+import numpy as np
+import vicsek_env
+from vicsek_env import VicsekParams
+from vicsek_env.control import ControlConfig, ControlledVicsek
+
+
+def env_steps_per_s(steps):
+    env = vicsek_env.make("vicsek/order-v0", n=40, max_steps=10**9)
+    env.reset(seed=0)
+    for k, a in enumerate(env.possible_agents):
+        env.action_space(a).seed(k)
+    # Random actions from the action spaces, drawn before timing: the policy costs nothing.
+    acts = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(16)]
+
+    def run(m):
+        for k in range(m):
+            env.step(acts[k % 16])
+            if not env.agents:
+                env.reset()
+
+    run(50)
+    t0 = time.perf_counter()
+    run(steps)
+    return steps / (time.perf_counter() - t0)
+
+
+def engine_agent_steps_per_s(steps, B=64, n=40):
+    eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B)
+    rng = np.random.default_rng(0)
+    eng.reset(rng)
+    acts = [rng.uniform(eng.action_low, eng.action_high, size=(B, n, eng.action_dim))
+            for _ in range(8)]
+    for k in range(10):
+        eng.step(acts[k % 8], rng)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        eng.step(acts[k % 8], rng)
+    return steps * B * n / (time.perf_counter() - t0)
+
+
+if __name__ == "__main__":
+    env_steps, engine_steps = int(sys.argv[1]), int(sys.argv[2])
+    print(json.dumps({"env_steps_per_s": env_steps_per_s(env_steps),
+                      "engine_agent_steps_per_s": engine_agent_steps_per_s(engine_steps)}))
+"""
+ENV_KEYS = ("env_steps_per_s", "engine_agent_steps_per_s")
+
+
+def _env_rows_in(tree: Path, env_steps: int, engine_steps: int) -> dict:
+    """One measurement of the controlled-env rows with the package of ``tree``."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    # Run from a neutral folder so that neither tree shadows the other on sys.path.
+    out = subprocess.run([sys.executable, "-c", ENV_SNIPPET, str(env_steps), str(engine_steps)],
+                         env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True,
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def controlled_case(repeats: int, env_steps: int, engine_steps: int) -> dict:
+    """The controlled-env rows in this process: medians of ``repeats`` timings."""
+    ns: dict = {}
+    exec(compile(ENV_SNIPPET, "<env-snippet>", "exec"), ns)
+    env = [ns["env_steps_per_s"](env_steps) for _ in range(repeats)]
+    eng = [ns["engine_agent_steps_per_s"](engine_steps) for _ in range(repeats)]
+    return {"n": 40, "engine_B": 64, "env_steps_per_s": statistics.median(env),
+            "engine_agent_steps_per_s": statistics.median(eng)}
+
+
+def baseline_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -> dict:
+    """The controlled-env rows of this tree (A) and of git revision ``rev`` (B), interleaved
+    A, B, A, B, ... in fresh subprocesses; medians per side and A / B."""
+    here = Path(__file__).resolve().parent.parent
+    sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    tmp = Path(tempfile.mkdtemp(prefix="vicsek-baseline-"))
+    tree = tmp / "tree"
+    subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(tree), sha],
+                   capture_output=True, text=True, check=True)
+    runs: dict = {"A": [], "B": []}
+    try:
+        for r in range(rounds):
+            for side, root in (("A", here), ("B", tree)):
+                runs[side].append(_env_rows_in(root, env_steps, engine_steps))
+            print(f"  baseline round {r + 1}/{rounds}", file=sys.stderr)
+    finally:
+        subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(tree)],
+                       capture_output=True, text=True)
+        subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
+    med = {side: {k: statistics.median(x[k] for x in runs[side]) for k in ENV_KEYS}
+           for side in runs}
+    return {"rev": rev, "sha": sha, "rounds": rounds, "current": med["A"], "baseline": med["B"],
+            "ratio_current_over_baseline": {k: med["A"][k] / med["B"][k] for k in ENV_KEYS},
+            "runs": runs}
+
+
 def _busy(stop) -> None:
     x = 0
     while not stop.is_set():
@@ -118,6 +229,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="largest n timed with pyvicsek (its large cases are slow)")
     ap.add_argument("--load", action="store_true", help="load one core with a busy process")
     ap.add_argument("--skip-env", action="store_true", help="core only")
+    ap.add_argument("--skip-core", action="store_true",
+                    help="no core cases (the env rows only, e.g. with --baseline-rev)")
+    ap.add_argument("--env-steps", type=int, default=2000,
+                    help="PettingZoo env steps per controlled-env timing (n = 40)")
+    ap.add_argument("--engine-steps", type=int, default=100,
+                    help="batched engine steps (B = 64, n = 40) per timing")
+    ap.add_argument("--baseline-rev", default=None, metavar="REV",
+                    help="also time the controlled-env rows of git revision REV, interleaved")
+    ap.add_argument("--rounds", type=int, default=5, help="A/B rounds of --baseline-rev")
     args = ap.parse_args(argv)
 
     stop = None
@@ -129,6 +249,8 @@ def main(argv: list[str] | None = None) -> int:
 
     cases = [(n, 1) for n in (10**2, 10**3, 10**4, 10**5, 10**6) if n <= args.max_n]
     cases.append((40, 256))
+    if args.skip_core:
+        cases = []
     rows = []
     for n, B in cases:
         row = core_case(n, B, args.repeats if n < 10**6 else max(1, args.repeats // 2))
@@ -144,6 +266,13 @@ def main(argv: list[str] | None = None) -> int:
         result["time_per_agent_1e6_over_1e4"] = per_agent[10**6] / per_agent[10**4]
 
     if not args.skip_env:
+        result["controlled"] = controlled_case(args.repeats, args.env_steps, args.engine_steps)
+        if not args.json:
+            print("  measured the controlled env, n=40", file=sys.stderr)
+    if args.baseline_rev:
+        result["baseline"] = baseline_compare(args.baseline_rev, args.rounds, args.env_steps,
+                                              args.engine_steps)
+    if not args.skip_env and not args.skip_core:
         for name in ("bench_env", "bench_vecenv"):
             try:
                 mod = __import__(name)
@@ -157,10 +286,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"\nSimulator core, System I, periodic, density {DENSITY}, r={RADIUS}, v={SPEED}, "
-          f"eta={ETA}{' (one core loaded)' if args.load else ''}")
-    print(f"{'n':>9} {'B':>5} {'steps':>6} {'run_steps /s':>14} {'step /s':>12} "
-          f"{'pyvicsek /s':>12} {'ratio':>7}")
+    if rows:
+        print(f"\nSimulator core, System I, periodic, density {DENSITY}, r={RADIUS}, "
+              f"v={SPEED}, eta={ETA}{' (one core loaded)' if args.load else ''}")
+        print(f"{'n':>9} {'B':>5} {'steps':>6} {'run_steps /s':>14} {'step /s':>12} "
+              f"{'pyvicsek /s':>12} {'ratio':>7}")
     for r in rows:
         pv = f"{r['pyvicsek']:.3g}" if r["pyvicsek"] else "-"
         ratio = f"{r['ratio_vs_pyvicsek']:.1f}x" if r["ratio_vs_pyvicsek"] else "-"
@@ -168,6 +298,20 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['step']:>12.3g} {pv:>12} {ratio:>7}")
     if "time_per_agent_1e6_over_1e4" in result:
         print(f"time per agent, n=1e6 over n=1e4: {result['time_per_agent_1e6_over_1e4']:.2f}x")
+    if "controlled" in result:
+        c = result["controlled"]
+        print("\nControlled env, vicsek/order-v0, n = 40 (random actions)")
+        print(f"  PettingZoo dict API:        {c['env_steps_per_s']:>10.4g} env-steps/s")
+        print(f"  ControlledVicsek, B = 64:   {c['engine_agent_steps_per_s']:>10.4g} "
+              "agent-steps/s")
+    if "baseline" in result:
+        bl = result["baseline"]
+        print(f"\nA/B, this tree (A) vs {bl['rev']} ({bl['sha'][:10]}) (B), {bl['rounds']} "
+              "interleaved rounds, medians:")
+        for key, unit in zip(ENV_KEYS, ("env-steps/s", "agent-steps/s")):
+            a, b = bl["current"][key], bl["baseline"][key]
+            print(f"  {key:<26} A {a:>10.4g}   B {b:>10.4g}   A/B "
+                  f"{bl['ratio_current_over_baseline'][key]:.2f}x  ({unit})")
     for key in ("bench_env", "bench_vecenv"):
         if key in result:
             print(f"\n{key}: {json.dumps(result[key])}")

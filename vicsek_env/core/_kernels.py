@@ -4,9 +4,11 @@ Both visit, for every copy b and agent i, the agents j with |X_i - X_j| <= r_i (
 in the periodic box, i included) and do one thing with each pair, by ``mode``:
 MODE_SUM accumulates (sum cos, sum sin, sum theta, count); MODE_SUM_I / MODE_SUM_II only the
 half a step of System I / II needs; MODE_COUNT counts pairs; MODE_FILL writes j and the
-displacement X_j - X_i into CSR arrays. Sharing one loop per path keeps the fused step and the
-explicit neighbour lists on the same distance test, and the two paths compute the displacement
-with the same operations (difference, then one shift of L), so their neighbour sets agree.
+displacement X_j - X_i into CSR arrays. The summing modes can also record the accepted pairs as
+they go (``neighbourhood_all``: thetã and the lists from one traversal). Sharing one loop per
+path keeps the fused step and the explicit neighbour lists on the same distance test, and the
+two paths compute the displacement with the same operations (difference, then one shift of L),
+so their neighbour sets agree.
 Arrays are (B, n) float64. Serial on purpose: numba's threading layers stall on a loaded 2-core
 machine, and the batch dimension already gives the caller a natural unit of parallelism.
 """
@@ -67,8 +69,15 @@ def _wrap_pos(x, L):
 
 
 @njit(cache=True)
-def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, idx, off):
+def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, idx, off,
+                 rec, kr):
+    """One copy on the dense path. With ``rec`` (summing modes) the accepted pairs of the
+    sums are also written to idx/off from slot ``kr`` on, rows in order, so the records are
+    CSR already (counts[b*n + i] set); returns the slot after the last record (``kr`` when
+    not recording). Writes are clamped to the last slot: overflow iff the result >= len(idx).
+    """
     n = X.shape[1]
+    last = idx.shape[0] - 1
     half = 0.5 * L
     xs = X[b].copy()
     ys = Y[b].copy()
@@ -88,16 +97,27 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
             sn = 0.0
             st = 0.0
             cnt = 0.0
+            k0 = kr
             for j in range(n):
                 dx, dy = _displacement(xs[j] - xi, ys[j] - yi, periodic, L, half)
                 # Branch-free: a random accept/reject branch mispredicts a third of the time.
-                w = (dx * dx + dy * dy <= r2) * 1.0
+                hit = dx * dx + dy * dy <= r2
+                w = hit * 1.0
                 if mode != MODE_SUM_II:
                     sc += w * cs[j]
                     sn += w * ss[j]
                 if mode != MODE_SUM_I:
                     st += w * ts[j]
                     cnt += w
+                if rec:
+                    # Branch-free as the MODE_FILL loop: a rejected j is overwritten next.
+                    kw = min(kr, last)
+                    idx[kw] = j
+                    off[kw, 0] = dx
+                    off[kw, 1] = dy
+                    kr += hit
+            if rec:
+                counts[b * n + i] = kr - k0
             acc[b, i, 0] = sc
             acc[b, i, 1] = sn
             acc[b, i, 2] = st
@@ -120,6 +140,7 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
                 off[k, 0] = dx
                 off[k, 1] = dy
                 k += dx * dx + dy * dy <= r2
+    return kr
 
 
 # ---- cell list -------------------------------------------------------------------------------
@@ -220,8 +241,20 @@ def _add_column(start, base, cy, my, sx, periodic, L, seg_lo, seg_hi, seg_sx, se
     return nseg
 
 
+@njit(cache=True, inline="always")
+def _record(s_row, s_idx, s_off, kr, last, row, j, dx, dy, hit):
+    """Branch-free record of (row, j, dx, dy) at slot kr, kept when ``hit``: new kr."""
+    kw = min(kr, last)
+    s_row[kw] = row
+    s_idx[kw] = j
+    s_off[kw, 0] = dx
+    s_off[kw, 1] = dy
+    return kr + hit
+
+
 @njit(cache=True)
-def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
+def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
+                     rec, orig, s_row, s_idx, s_off):
     """Neighbour sums over agents in cell order, each unordered pair visited once.
 
     A pair's squared distance is computed once and tested against both radii (r_p and r_q
@@ -231,6 +264,11 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
     reverse displacement is the exact negative (IEEE subtraction is antisymmetric), so both
     agents see the distance the dense path computes. The cell's own agents sit in small
     contiguous buffers (``b*``, sums ``a*``), a candidate's sums in registers: no aliasing.
+
+    With ``rec`` each accepted directed pair is also recorded as it is tested: (row orig[p],
+    agent orig[q], X_q - X_p) in s_row/s_idx/s_off, in visit order (rows unsorted), the
+    reverse offset as 0.0 - d: the full stencil's value exactly (a zero as +0.0). Returns the
+    number of records; writes are clamped to the last slot (overflow iff >= len(s_idx)).
     """
     n = xs.shape[0]
     for p in range(n):
@@ -255,8 +293,11 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
     seg_hi = np.empty(4, np.int64)
     seg_sx = np.empty(4)
     seg_sy = np.empty(4)
+    bo = np.empty(occ, np.int64)
     sum_i = mode != MODE_SUM_II
     sum_ii = mode != MODE_SUM_I
+    kr = 0
+    last = s_idx.shape[0] - 1
     for cx in range(mx):
         for cy in range(my):
             c0 = cx * my + cy
@@ -277,14 +318,23 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
                 a1[k] = out[p, 1] + ss[p]
                 a2[k] = out[p, 2] + ts[p]
                 a3[k] = out[p, 3] + 1.0
+                if rec:
+                    bo[k] = orig[p]
+                    kr = _record(s_row, s_idx, s_off, kr, last, bo[k], bo[k], 0.0, 0.0, True)
             # Pairs within the cell (no shift).
             for k in range(m):
                 for j in range(k + 1, m):
                     dx = bx[j] - bx[k]
                     dy = by[j] - by[k]
                     d2 = dx * dx + dy * dy
-                    wk = (d2 <= br2[k]) * 1.0
-                    wj = (d2 <= br2[j]) * 1.0
+                    hk = d2 <= br2[k]
+                    hj = d2 <= br2[j]
+                    wk = hk * 1.0
+                    wj = hj * 1.0
+                    if rec:
+                        kr = _record(s_row, s_idx, s_off, kr, last, bo[k], bo[j], dx, dy, hk)
+                        kr = _record(s_row, s_idx, s_off, kr, last, bo[j], bo[k], 0.0 - dx,
+                                     0.0 - dy, hj)
                     if sum_i:
                         a0[k] += wk * bc[j]
                         a1[k] += wk * bs[j]
@@ -322,12 +372,19 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
                     qs = 0.0
                     qt = 0.0
                     qn = 0.0
+                    oq = orig[q] if rec else 0
                     for k in range(m):
                         dx = (xq - bx[k]) - sx
                         dy = (yq - by[k]) - sy
                         d2 = dx * dx + dy * dy
-                        wk = (d2 <= br2[k]) * 1.0  # the cell's agent hears q
-                        wq = (d2 <= r2q) * 1.0  # q hears the cell's agent
+                        hk = d2 <= br2[k]  # the cell's agent hears q
+                        hq = d2 <= r2q  # q hears the cell's agent
+                        wk = hk * 1.0
+                        wq = hq * 1.0
+                        if rec:
+                            kr = _record(s_row, s_idx, s_off, kr, last, bo[k], oq, dx, dy, hk)
+                            kr = _record(s_row, s_idx, s_off, kr, last, oq, bo[k], 0.0 - dx,
+                                         0.0 - dy, hq)
                         if sum_i:
                             a0[k] += wk * cq
                             a1[k] += wk * sq
@@ -347,6 +404,7 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
                 out[p0 + k, 1] = a1[k]
                 out[p0 + k, 2] = a2[k]
                 out[p0 + k, 3] = a3[k]
+    return kr
 
 
 @njit(cache=True)
@@ -358,7 +416,8 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
     from the full 3 x 3 stencil, to row0 + orig[p].
     """
     if mode == MODE_SUM_I or mode == MODE_SUM_II or mode == MODE_SUM:
-        _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out)
+        _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
+                         False, orig, counts, idx, off)
         return
     seg_lo = np.empty(9, np.int64)
     seg_hi = np.empty(9, np.int64)
@@ -404,7 +463,9 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
 
 @njit(cache=True)
 def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, acc, counts,
-                 indptr, idx, off):
+                 indptr, idx, off, rec, s_row, s_idx, s_off):
+    """One copy on the cell list. With ``rec`` (summing modes) the pairs are recorded in the
+    scratch s_* (see ``_sums_half_shell``); returns their number (0 when not recording)."""
     n = X.shape[1]
     x0, y0, h, mx, my = _grid(X[b], Y[b], R[b], L, periodic, max_cells_per_axis)
     order, start = _cell_order(X[b], Y[b], x0, y0, h, mx, my)
@@ -424,12 +485,18 @@ def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, ac
         ss[p] = S[b, o]
         ts[p] = TH[b, o]
     out = np.empty((n, 4))
-    _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, b * n, order,
-                 counts, indptr, idx, off)
+    kr = 0
+    if rec:
+        kr = _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
+                              True, order, s_row, s_idx, s_off)
+    else:
+        _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, b * n,
+                     order, counts, indptr, idx, off)
     if mode != MODE_COUNT and mode != MODE_FILL:
         for p in range(n):
             for k in range(4):
                 acc[b, order[p], k] = out[p, k]
+    return kr
 
 
 @njit(cache=True)
@@ -439,9 +506,10 @@ def visit_all(X, Y, TH, C, S, R, L, periodic, use_cells, max_cells_per_axis, mod
     for b in range(X.shape[0]):
         if use_cells[b]:
             _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, acc,
-                         counts, indptr, idx, off)
+                         counts, indptr, idx, off, False, counts, idx, off)
         else:
-            _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, idx, off)
+            _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, idx, off,
+                         False, 0)
 
 
 @njit(cache=True)
@@ -506,6 +574,75 @@ def align_all(X, Y, TH, R, L, periodic, system_one, use_cells, max_cells_per_axi
 
 
 @njit(cache=True)
+def _rows_to_csr(s_row, s_idx, s_off, nrec, row0, n, k0, counts, idx, off):
+    """Counting sort of one cell-list copy's records s_*[:nrec] by row (agent 0..n-1) into
+    idx/off from slot k0 on; sets counts[row0 + i]."""
+    pos = np.zeros(n + 1, np.int64)
+    for t in range(nrec):
+        pos[s_row[t] + 1] += 1
+    for i in range(n):
+        counts[row0 + i] = pos[i + 1]
+        pos[i + 1] += pos[i]
+    for t in range(nrec):
+        k = k0 + pos[s_row[t]]
+        pos[s_row[t]] += 1
+        idx[k] = s_idx[t]
+        off[k, 0] = s_off[t, 0]
+        off[k, 1] = s_off[t, 1]
+
+
+@njit(cache=True)
+def neighbourhood_all(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, cap,
+                      s_row, s_idx, s_off):
+    """thetã (B, n) of B copies, positions P (B, n, 2), and with cap > 0 their neighbour
+    lists, recorded in the same traversal as the sums (the sums are ``align_all``'s, bitwise).
+
+    Returns (thetã, indptr (B*n + 1,), idx (cap,), off (cap, 2), nnz, most records of one
+    cell-list copy). The lists are idx[:nnz], off[:nnz]; they are complete iff nnz < cap and
+    the most records < len(s_idx) (the scratch of the cell-list copies): else call again
+    with more room.
+    """
+    B, n = TH.shape
+    X = np.empty((B, n))
+    Y = np.empty((B, n))
+    for b in range(B):
+        for i in range(n):
+            X[b, i] = P[b, i, 0]
+            Y[b, i] = P[b, i, 1]
+    rec = cap > 0
+    room = max(cap, 1)
+    idx = np.empty(room, np.int64)
+    off = np.empty((room, 2))
+    counts = np.zeros(B * n, np.int64)
+    acc = np.empty((B, n, 4))
+    C = np.cos(TH)
+    S = np.sin(TH)
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    k = 0
+    most = 0
+    for b in range(B):
+        if use_cells[b]:
+            nrec = _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode,
+                                acc, counts, counts, idx, off, rec, s_row, s_idx, s_off)
+            most = max(most, nrec)
+            if rec and nrec < s_idx.shape[0] and k + nrec < room:
+                _rows_to_csr(s_row, s_idx, s_off, nrec, b * n, n, k, counts, idx, off)
+            k += nrec
+        else:
+            k = _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, counts, idx,
+                             off, rec, k)
+    tilde = np.empty((B, n))
+    for b in range(B):
+        for i in range(n):
+            tilde[b, i] = _aligned_from_sums(acc[b, i], system_one)
+    indptr = np.zeros(B * n + 1, np.int64)
+    if rec:
+        for r in range(B * n):
+            indptr[r + 1] = indptr[r] + counts[r]
+    return tilde, indptr, idx, off, k, most
+
+
+@njit(cache=True)
 def update_all(X, Y, TILDE, INC, v, L, periodic):
     """The second half of ``step_all``: headings wrap(thetã + increment) and the move,
     returns new (X, Y, TH), each (B, n)."""
@@ -520,6 +657,25 @@ def update_all(X, Y, TILDE, INC, v, L, periodic):
             X2[b, i] = x
             Y2[b, i] = y
     return X2, Y2, TH2
+
+
+@njit(cache=True)
+def update_state(P, TILDE, INC, v, L, periodic):
+    """``update_all`` on positions P (B, n, 2): returns (P2 (B, n, 2), TH2 (B, n), ok), ok
+    False when an increment is not finite (then the caller raises; nothing is changed)."""
+    B, n = TILDE.shape
+    P2 = np.empty((B, n, 2))
+    TH2 = np.empty((B, n))
+    for b in range(B):
+        for i in range(n):
+            if not np.isfinite(INC[b, i]):
+                return P2, TH2, False
+            th, _, _, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
+                                   periodic)
+            TH2[b, i] = th
+            P2[b, i, 0] = x
+            P2[b, i, 1] = y
+    return P2, TH2, True
 
 
 @njit(cache=True)
@@ -649,7 +805,8 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
     e2 = np.zeros((1, 2))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
     for t in range(T):
-        _visit_dense(0, Xb, Yb, THb, Cb, Sb, Rb, L, periodic, mode, acc, e1, e1, e1, e2)
+        _visit_dense(0, Xb, Yb, THb, Cb, Sb, Rb, L, periodic, mode, acc, e1, e1, e1, e2, False,
+                     0)
         sc = 0.0
         sn = 0.0
         for i in range(n):

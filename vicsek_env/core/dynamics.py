@@ -14,7 +14,7 @@ PettingZoo; ``VicsekModel`` is a small stateful convenience over these functions
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,10 +23,12 @@ from vicsek_env.core.metrics import covering_arc, order_parameter
 from vicsek_env.core.neighbors import (
     Method,
     Neighbors,
+    Workspace,
     _max_cells_per_axis,
     choose_cells,
     neighbor_lists,
     neighbor_sums,
+    sums_and_lists,
 )
 from vicsek_env.core.params import (
     CustomWeights,
@@ -233,10 +235,12 @@ def advance(
 class Plan:
     """The radius-dependent part of the neighbour search of B copies, fixed from one reset to
     the next: which copies use the cell list (``use_cells`` (B,) bool) and the cap on cells per
-    axis. Radii and the box do not change within an episode, so it is built once per reset."""
+    axis. Radii and the box do not change within an episode, so it is built once per reset.
+    ``workspace`` (mutable) sizes the next neighbour lists from the last."""
 
     use_cells: np.ndarray
     max_cells_per_axis: int
+    workspace: Workspace = field(default_factory=Workspace, compare=False, repr=False)
 
     @classmethod
     def of(cls, radii: np.ndarray, params: VicsekParams, method: Method = "auto") -> Plan:
@@ -259,23 +263,37 @@ def _xy(state: VicsekState) -> tuple[np.ndarray, np.ndarray]:
             np.ascontiguousarray(state.positions[..., 1], dtype=float))
 
 
+_E1 = np.zeros(1, np.int64)
+_EOFF = np.zeros((1, 2))
+
+
 def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = None,
                   lists: bool = False, method: Method = "auto") -> Neighbourhood:
     """thetã(t) of ``state`` (and its neighbour lists when ``lists``). ``plan``: the state's
-    ``Plan`` (built here from the radii when None)."""
+    ``Plan`` (built here from the radii when None).
+
+    Default weights: one traversal per state, the sums of ``_kernels.align_all`` (bitwise)
+    with the lists recorded from the same accepted pairs. Other weights: the numpy path.
+    """
     plan = Plan.of(state.radii, params, method) if plan is None else plan
     box = params.box
-    nb = neighbor_lists(state.positions, state.radii, box, method) if lists else None
     if isinstance(params.weights, DefaultWeights):
-        X, Y = _xy(state)
-        tilde = _kernels.align_all(X, Y, np.ascontiguousarray(state.headings, dtype=float),
-                                   np.ascontiguousarray(state.radii, dtype=float),
-                                   float(box or 0.0), box is not None, params.system == "I",
-                                   plan.use_cells, plan.max_cells_per_axis)
-    else:
-        tilde = aligned_headings(state.headings, state.positions, state.radii,
-                                 system=params.system, box=box, weights=params.weights,
-                                 method=method)
+        P = np.ascontiguousarray(state.positions, dtype=float)
+        TH = np.ascontiguousarray(state.headings, dtype=float)
+        R = np.ascontiguousarray(state.radii, dtype=float)
+        one = params.system == "I"
+        if lists:
+            tilde, nb = sums_and_lists(P, TH, R, box, one, plan.use_cells,
+                                       plan.max_cells_per_axis, plan.workspace)
+            return Neighbourhood(tilde, nb)
+        tilde = _kernels.neighbourhood_all(P, TH, R, float(box or 0.0), box is not None, one,
+                                           plan.use_cells, plan.max_cells_per_axis, 0, _E1,
+                                           _E1, _EOFF)[0]
+        return Neighbourhood(tilde, None)
+    nb = neighbor_lists(state.positions, state.radii, box, method) if lists else None
+    tilde = aligned_headings(state.headings, state.positions, state.radii,
+                             system=params.system, box=box, weights=params.weights,
+                             method=method)
     return Neighbourhood(tilde, nb)
 
 
@@ -283,18 +301,31 @@ def update(state: VicsekState, aligned: np.ndarray, increments: np.ndarray,
            params: VicsekParams) -> VicsekState:
     """theta(t+1) = wrap(thetã(t) + increment) and the move: the state after ``state``, given
     its thetã (B, n) and the increments (B, n) (checked)."""
+    if (type(increments) is np.ndarray and increments.dtype == np.float64
+            and increments.shape == state.headings.shape
+            and isinstance(params.weights, DefaultWeights)):
+        # Fast path: the kernel checks finiteness itself (check_array raises otherwise).
+        new = _update_kernel(state, aligned, increments, params)
+        if new is not None:
+            return new
     return _update(state, aligned, check_array("increments", increments, state.headings.shape),
                    params)
+
+
+def _update_kernel(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
+                   params: VicsekParams) -> VicsekState | None:
+    """The default-weights update in one kernel; None when an increment is not finite."""
+    box = params.box
+    P, TH, ok = _kernels.update_state(np.ascontiguousarray(state.positions, dtype=float),
+                                      np.ascontiguousarray(aligned, dtype=float), inc,
+                                      float(params.v), float(box or 0.0), box is not None)
+    return VicsekState(P, TH, state.radii, state.t + 1) if ok else None
 
 
 def _update(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
             params: VicsekParams) -> VicsekState:
     if isinstance(params.weights, DefaultWeights):
-        X, Y = _xy(state)
-        box = params.box
-        X, Y, TH = _kernels.update_all(X, Y, np.ascontiguousarray(aligned, dtype=float), inc,
-                                       float(params.v), float(box or 0.0), box is not None)
-        return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + 1)
+        return _update_kernel(state, aligned, inc, params)
     theta, pos = advance(aligned, inc, state.positions, params.v, params.box)
     return VicsekState(pos, theta, state.radii, state.t + 1)
 

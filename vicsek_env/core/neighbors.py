@@ -122,13 +122,78 @@ class Neighbors:
         return m
 
 
+class Workspace:
+    """Room for the one-pass lists, kept from one call to the next: the last number of pairs
+    (the next call's guess) and the scratch of the cell-list copies (their records before
+    the sort by row). The engine keeps one in its Plan. The kernels hold the GIL and the
+    scratch is only used within one call, so sharing one is safe (the guess just worsens)."""
+
+    __slots__ = ("nnz", "s_row", "s_idx", "s_off")
+
+    def __init__(self) -> None:
+        self.nnz = -1
+        self.s_row = self.s_idx = _EMPTY1
+        self.s_off = _EMPTYOFF
+
+    def _scratch(self, size: int) -> None:
+        if size > self.s_idx.shape[0]:
+            self.s_row = np.empty(size, np.int64)
+            self.s_idx = np.empty(size, np.int64)
+            self.s_off = np.empty((size, 2))
+
+
+def _guess_pairs(P: np.ndarray, R: np.ndarray, box: float | None) -> int:
+    """Expected number of directed pairs of B copies (uniform density), a first guess."""
+    B, n = R.shape
+    if box is not None:
+        area = float(box) ** 2
+    else:
+        area = float(np.ptp(P[..., 0])) * float(np.ptp(P[..., 1]))
+    frac = min(1.0, np.pi * float(np.mean(R * R)) / max(area, 1e-300))
+    return int(1.25 * B * n * (1.0 + (n - 1) * frac))
+
+
+def sums_and_lists(
+    P: np.ndarray, TH: np.ndarray, R: np.ndarray, box: float | None, system_one: bool,
+    use_cells: np.ndarray, max_cells_per_axis: int, ws: Workspace | None = None,
+) -> tuple[np.ndarray, Neighbors]:
+    """thetã (B, n) and the neighbour lists from one traversal (``K.neighbourhood_all``).
+
+    P: (B, n, 2), TH, R: (B, n), contiguous float64. ``ws`` sizes the buffers from the last
+    call; when they overflow they grow and the pass is redone (the sums are the same).
+    """
+    B, n = R.shape
+    ws = Workspace() if ws is None else ws
+    need = ws.nnz if ws.nnz >= 0 else _guess_pairs(P, R, box)
+    cap = need + need // 8 + n + 1
+    cells = bool(use_cells.any())
+    if cells:
+        ws._scratch(cap // B + n + 1)
+    L, periodic = float(box or 0.0), box is not None
+    while True:
+        tilde, indptr, idx, off, nnz, most = K.neighbourhood_all(
+            P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, cap, ws.s_row,
+            ws.s_idx, ws.s_off)
+        if nnz < cap and most < ws.s_idx.shape[0]:
+            break
+        cap = max(cap, nnz + nnz // 8 + n + 1)
+        ws._scratch(most + most // 8 + n + 1)
+    ws.nnz = nnz
+    return tilde, Neighbors(B, n, indptr, idx[:nnz], off[:nnz])
+
+
 def neighbor_lists(
     positions: np.ndarray,
     radii: np.ndarray,
     box: float | None,
     method: Method = "auto",
 ) -> Neighbors:
-    """All neighbour lists of B copies. positions: (B, n, 2); radii: (B, n)."""
+    """All neighbour lists of B copies. positions: (B, n, 2); radii: (B, n).
+
+    Two passes (count, then fill the exact-size CSR); ``dynamics.neighbourhood(...,
+    lists=True)`` records the same sets and offsets in its one pass with the sums. One pass
+    alone is not cheaper here at large n (its records go through a scratch and a sort).
+    """
     B, n = radii.shape
     X, Y = _split(positions)
     R = np.ascontiguousarray(radii, dtype=float)

@@ -1,0 +1,198 @@
+"""neighbourhood(..., lists=True): one traversal gives thetã (bitwise the step's) and the
+neighbour lists (the sets and offsets of the two-pass count/fill search)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vicsek_env import VicsekModel, VicsekParams, VicsekState
+from vicsek_env.core import _kernels as K
+from vicsek_env.core.dynamics import Plan, neighbourhood, run_steps, step, update
+from vicsek_env.core.neighbors import _max_cells_per_axis, choose_cells, neighbor_lists
+from vicsek_env.core.params import LeaderFollowerWeights
+
+SETTINGS = settings(max_examples=40, deadline=None)
+
+
+def two_pass_lists(state: VicsekState, box, use_cells):
+    """The neighbour search before the one-pass lists: a MODE_COUNT then a MODE_FILL pass."""
+    B, n = state.radii.shape
+    X = np.ascontiguousarray(state.positions[..., 0])
+    Y = np.ascontiguousarray(state.positions[..., 1])
+    R = np.ascontiguousarray(state.radii)
+    e1, eo, dummy = np.zeros(1, np.int64), np.zeros((1, 2)), np.zeros((1, 1, 4))
+    L, mc = float(box or 0.0), _max_cells_per_axis(n)
+    counts = np.zeros(B * n, np.int64)
+    K.visit_all(X, Y, X, X, X, R, L, box is not None, use_cells, mc, K.MODE_COUNT, dummy,
+                counts, e1, e1, eo)
+    indptr = np.zeros(B * n + 1, np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    idx = np.empty(indptr[-1] + 1, np.int64)
+    off = np.empty((indptr[-1] + 1, 2))
+    K.visit_all(X, Y, X, X, X, R, L, box is not None, use_cells, mc, K.MODE_FILL, dummy,
+                counts, indptr, idx, off)
+    return indptr, idx[:-1], off[:-1]
+
+
+def sorted_rows(indptr, idx, off):
+    """Each row sorted by neighbour index: (indices, offsets as raw bits)."""
+    rows = np.repeat(np.arange(indptr.shape[0] - 1), np.diff(indptr))
+    order = np.lexsort((idx, rows))
+    return idx[order], off[order].view(np.uint64)
+
+
+def assert_same_lists(nb, indptr, idx, off):
+    assert np.array_equal(nb.indptr, indptr)
+    a_idx, a_off = sorted_rows(nb.indptr, nb.indices, nb.offsets)
+    b_idx, b_off = sorted_rows(indptr, idx, off)
+    assert np.array_equal(a_idx, b_idx)
+    assert np.array_equal(a_off, b_off)  # bitwise
+
+
+@st.composite
+def states(draw):
+    """Periodic or open, heterogeneous radii (zeros included), clusters, L < 3 r_max."""
+    n = draw(st.integers(2, 160))
+    B = draw(st.integers(1, 3))
+    periodic = draw(st.booleans())
+    L = draw(st.floats(0.5, 12.0))
+    rmax = draw(st.sampled_from([0.05, 0.3, 1.0, L / 2.5, L]))  # the last two: L < 3 r_max
+    seed = draw(st.integers(0, 2**32 - 1))
+    clustered = draw(st.booleans())
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0.0, L, size=(B, n, 2))
+    if clustered:
+        # Many agents at one point (and the rest near it): one crowded cell.
+        k = max(1, n // 2)
+        pos[:, :k] = pos[:, :1]
+        pos[:, k:] = np.mod(pos[:, :1] + rng.normal(0, rmax, size=(B, n - k, 2)), L)
+    pos = np.where(pos >= L, 0.0, pos) + 0.0  # in [0, L), no -0.0
+    radii = rmax * rng.choice([0.0, 0.2, 0.7, 1.0], size=(B, n))
+    heads = rng.uniform(-math.pi, math.pi, size=(B, n))
+    system = draw(st.sampled_from(["I", "II"]))
+    method = draw(st.sampled_from(["auto", "dense", "cells"]))
+    params = VicsekParams(n=n, L=L, radius=max(rmax, 1e-3), system=system,
+                          boundary="periodic" if periodic else "open")
+    return VicsekState(pos, heads, radii), params, method
+
+
+@SETTINGS
+@given(states())
+def test_lists_are_the_two_pass_sets_and_offsets(case):
+    state, params, method = case
+    plan = Plan.of(state.radii, params, method)
+    nb = neighbourhood(state, params, plan, lists=True, method=method).lists
+    assert_same_lists(nb, *two_pass_lists(state, params.box, plan.use_cells))
+    ref = neighbor_lists(state.positions, state.radii, params.box, method)
+    assert_same_lists(nb, ref.indptr, ref.indices, ref.offsets)
+
+
+@SETTINGS
+@given(states())
+def test_aligned_is_bitwise_the_steps(case):
+    state, params, method = case
+    plan = Plan.of(state.radii, params, method)
+    with_lists = neighbourhood(state, params, plan, lists=True, method=method).aligned
+    without = neighbourhood(state, params, plan, method=method).aligned
+    _, from_step = step(state, np.zeros(state.headings.shape), params, method)
+    fused = K.align_all(np.ascontiguousarray(state.positions[..., 0]),
+                        np.ascontiguousarray(state.positions[..., 1]), state.headings,
+                        state.radii, float(params.box or 0.0), params.box is not None,
+                        params.system == "I", plan.use_cells, plan.max_cells_per_axis)
+    for a in (with_lists, without, from_step):
+        assert np.array_equal(a.view(np.uint64), fused.view(np.uint64))
+
+
+def test_default_method_and_plan_choice_agree():
+    params = VicsekParams(n=200, L=8.0)
+    state = VicsekModel(params, batch=2, seed=3).state
+    assert choose_cells(state.radii, params.box).all()  # the cell list, half stencil
+    nb = neighbourhood(state, params, lists=True).lists
+    assert_same_lists(nb, *two_pass_lists(state, params.box, np.ones(2, bool)))
+
+
+@pytest.mark.parametrize("system", ["I", "II"])
+@pytest.mark.parametrize("boundary", ["periodic", "open"])
+@pytest.mark.parametrize("n, method", [(40, "auto"), (150, "cells"), (150, "dense")])
+def test_neighbourhood_then_update_is_the_fused_step_for_many_steps(system, boundary, n,
+                                                                     method):
+    params = VicsekParams(n=n, L=6.0, system=system, boundary=boundary)
+    B, T = 3, 60
+    model = VicsekModel(params, batch=B, seed=11, method=method)
+    s0 = model.state
+    incs = params.noise.sample(np.random.default_rng(5), (T, B, n))
+    plan = Plan.of(s0.radii, params, method)
+    s, nbh = s0, neighbourhood(s0, params, plan, lists=True, method=method)
+    X, Y, TH = (np.ascontiguousarray(s0.positions[..., 0]),
+                np.ascontiguousarray(s0.positions[..., 1]), s0.headings.copy())
+    use_cells = choose_cells(s0.radii, params.box, method)
+    L, periodic = float(params.box or 0.0), params.box is not None
+    for t in range(T):
+        X, Y, TH, tilde = K.step_all(X, Y, TH, s0.radii, incs[t], float(params.v), L, periodic,
+                                     system == "I", use_cells, _max_cells_per_axis(n))
+        assert np.array_equal(nbh.aligned, tilde)
+        s = update(s, nbh.aligned, incs[t], params)
+        nbh = neighbourhood(s, params, plan, lists=True, method=method)
+        model.step(incs[t])
+        assert np.array_equal(s.headings, TH) and np.array_equal(s.headings, model.state.headings)
+        assert np.array_equal(s.positions[..., 0], X) and np.array_equal(s.positions[..., 1], Y)
+        assert np.array_equal(s.positions, model.state.positions)
+    fin = run_steps(s0, params, incs, method)[0]
+    assert np.array_equal(fin.headings, s.headings) and np.array_equal(fin.positions, s.positions)
+
+
+@pytest.mark.parametrize("hint", [0, 1, 10**6])
+@pytest.mark.parametrize("method", ["dense", "cells"])
+def test_workspace_too_small_or_large_still_gives_the_lists(hint, method):
+    params = VicsekParams(n=300, L=6.0)
+    state = VicsekModel(params, batch=2, seed=2).state
+    # A crowd at one point in copy 1: far more pairs than the last call's count.
+    pos = state.positions.copy()
+    pos[1, :200] = pos[1, 0]
+    state = VicsekState(pos, state.headings, state.radii)
+    plan = Plan.of(state.radii, params, method)
+    plan.workspace.nnz = hint
+    for _ in range(2):  # the second call reuses the grown room
+        nbh = neighbourhood(state, params, plan, lists=True, method=method)
+        assert_same_lists(nbh.lists, *two_pass_lists(state, params.box, plan.use_cells))
+    assert plan.workspace.nnz == nbh.lists.indices.shape[0]
+
+
+def test_lists_of_one_call_survive_the_next():
+    params = VicsekParams(n=40, L=5.0)
+    model = VicsekModel(params, seed=0)
+    plan = Plan.of(model.state.radii, params)
+    first = neighbourhood(model.state, params, plan, lists=True).lists
+    kept = (first.indptr.copy(), first.indices.copy(), first.offsets.copy())
+    model.step()
+    neighbourhood(model.state, params, plan, lists=True)
+    assert all(np.array_equal(a, b) for a, b in zip(kept, (first.indptr, first.indices,
+                                                            first.offsets)))
+
+
+def test_leader_follower_weights_keep_the_numpy_path():
+    params = VicsekParams(n=30, L=4.0, weights=LeaderFollowerWeights(leader_of=(1,) + (-1,) * 29))
+    state = VicsekModel(params, batch=2, seed=4).state
+    nbh = neighbourhood(state, params, lists=True)
+    ref = neighbor_lists(state.positions, state.radii, params.box)
+    assert np.array_equal(nbh.lists.indices, ref.indices)
+    assert np.array_equal(nbh.aligned, step(state, np.zeros((2, 30)), params)[1])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_update_rejects_a_non_finite_increment_and_keeps_the_state(bad):
+    params = VicsekParams(n=10, L=3.0)
+    state = VicsekModel(params, batch=2, seed=1).state
+    before = state.copy()
+    nbh = neighbourhood(state, params)
+    inc = np.zeros((2, 10))
+    inc[1, 3] = bad
+    with pytest.raises(ValueError, match=r"increments contains .* at index \(1, 3\)"):
+        update(state, nbh.aligned, inc, params)
+    assert np.array_equal(state.positions, before.positions)
+    assert np.array_equal(state.headings, before.headings)
