@@ -22,6 +22,12 @@ as the env clips (``control.clip_actions``), so the policy is admissible on any 
     policy = load("runs/.../model.zip")              # or agents.make("sb3:PATH") via the hook
     policy.reset(params, state); u, delta = policy.act(state, aligned, 0)
 
+Security: an SB3 ``.zip`` holds pickled Python objects, and loading it runs pickle, which can
+execute arbitrary code. Load only model files you trust (your own training runs). Before the
+zip is opened, the sidecar is validated (JSON, algo, form, observation, the parameters and the
+config) and the zip's structure and CRCs are checked, so a truncated or malformed file is a
+``ValueError`` naming it, never a traceback from deep inside SB3.
+
 Needs stable-baselines3 (extra ``train``).
 """
 
@@ -29,6 +35,8 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +51,8 @@ from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.neighbors import neighbor_lists
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["SB3Policy", "load", "sidecar_path", "write_sidecar", "ALGOS", "PREFIX"]
+__all__ = ["SB3Policy", "load", "sidecar_path", "write_sidecar", "read_sidecar", "check_model_zip",
+           "ALGOS", "PREFIX"]
 
 #: The prefix of ``--policy sb3:PATH``.
 PREFIX = "sb3"
@@ -81,6 +90,59 @@ def write_sidecar(model_path: str | Path, *, algo: str, form: str, env_id: str |
     path = sidecar_path(model_path)
     path.write_text(json.dumps(data, indent=2))
     return path
+
+
+def read_sidecar(path: str | Path) -> dict:
+    """The validated sidecar at ``path``: ValueError naming the file and the field otherwise.
+    Reads JSON only (no pickle)."""
+    path = Path(path)
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"sidecar {str(path)!r} is unreadable or not JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"sidecar {str(path)!r} is invalid: must be a JSON object")
+    algo = meta.get("algo", "ppo")
+    if algo not in ALGOS:
+        raise ValueError(f"sidecar {str(path)!r}: algo = {algo!r} is invalid: must be one of "
+                         f"{list(ALGOS)}")
+    if meta.get("form") not in ("shared", "central"):
+        raise ValueError(f"sidecar {str(path)!r}: form = {meta.get('form')!r} is invalid: must "
+                         "be 'shared' or 'central'")
+    if meta.get("observation", "local") not in ("local", "state"):
+        raise ValueError(f"sidecar {str(path)!r}: observation = {meta.get('observation')!r} is "
+                         "invalid: must be 'local' or 'state'")
+    for name in ("params", "config"):
+        if not isinstance(meta.get(name), dict):
+            raise ValueError(f"sidecar {str(path)!r}: {name} is missing or not a JSON object")
+    try:
+        VicsekParams.from_dict(meta["params"])
+        cfg = dict(meta["config"])
+        if not isinstance(cfg.get("uncertainty"), str) or cfg["uncertainty"] not in \
+                UNCERTAINTIES or cfg["uncertainty"] == "adversary":
+            cfg["uncertainty"] = "uniform"
+        ControlConfig(**cfg)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"sidecar {str(path)!r}: invalid params or config ({exc})") from None
+    return meta
+
+
+def check_model_zip(path: str | Path) -> None:
+    """Refuse (ValueError naming the file) a model file that is not a complete SB3 zip: not
+    a zip, truncated, a bad CRC, or no ``data`` member. Reads no pickle."""
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+            bad = zf.testzip()
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error, ValueError,
+            NotImplementedError) as exc:
+        raise ValueError(f"sb3 model {str(path)!r} is not a readable zip ({exc})") from None
+    if bad is not None:
+        raise ValueError(f"sb3 model {str(path)!r} is damaged: bad CRC in member {bad!r}")
+    if "data" not in names:
+        raise ValueError(f"sb3 model {str(path)!r} is not a stable-baselines3 model: no 'data' "
+                         "member")
 
 
 def _jsonable(v: Any) -> bool:
@@ -124,7 +186,8 @@ class SB3Policy(Policy):
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", deterministic: bool = True
              ) -> SB3Policy:
-        """Load ``path`` (the .zip) and its sidecar."""
+        """Load ``path`` (the .zip) and its sidecar: the sidecar and the zip's structure are
+        validated first; then SB3 loads the zip, which runs pickle: trusted files only."""
         p = Path(path)
         if not p.exists() and p.with_suffix(".zip").exists():
             p = p.with_suffix(".zip")
@@ -134,12 +197,17 @@ class SB3Policy(Policy):
         if not side.exists():
             raise ValueError(f"sb3 policy {str(p)!r} has no sidecar {str(side)!r}: save models "
                              "with scripts/train_sb3.py (or agents.sb3_policy.write_sidecar)")
-        meta = json.loads(side.read_text())
+        meta = read_sidecar(side)
         algo = meta.get("algo", "ppo")
-        if algo not in ALGOS:
-            raise ValueError(f"sidecar algo = {algo!r} is invalid: must be one of {list(ALGOS)}")
+        check_model_zip(p)
         sb3 = _sb3()
-        model = getattr(sb3, ALGOS[algo]).load(str(p), device=device)
+        try:
+            model = getattr(sb3, ALGOS[algo]).load(str(p), device=device)
+        except ImportError:
+            raise
+        except Exception as exc:  # SB3/torch/pickle errors of a malformed file
+            raise ValueError(f"sb3 model {str(p)!r} could not be loaded as {ALGOS[algo]} "
+                             f"({type(exc).__name__}: {str(exc)[:200]})") from None
         return cls(model, meta, deterministic=deterministic, name=f"sb3:{p.name}")
 
     # -- Policy interface

@@ -39,10 +39,13 @@ def test_simulate_same_seed_same_output(tmp_path):
         np.testing.assert_array_equal(a["phi"], b["phi"])
 
 
-def test_simulate_rejects_bad_parameters(tmp_path):
+def test_simulate_rejects_bad_parameters(tmp_path, capsys):
     import pytest
 
-    with pytest.raises(SystemExit, match=r"VicsekParams\.n = 1"):
-        main(["simulate", "--n", "1", "--steps", "5", "--out", str(tmp_path / "x.npz")])
-    with pytest.raises(SystemExit, match=r"UniformNoise\.eta = -1\.0"):
-        main(["simulate", "--eta", "-1", "--steps", "5", "--out", str(tmp_path / "x.npz")])
+    for argv, msg in ((["--n", "1"], "--n 1 is invalid"), (["--eta", "-1"], "--eta -1.0 is")):
+        with pytest.raises(SystemExit) as info:
+            main(["simulate", *argv, "--steps", "5", "--out", str(tmp_path / "x.npz")])
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.npz").exists()

@@ -15,6 +15,7 @@ __all__ = [
     "check_nonneg_finite",
     "check_int",
     "check_array",
+    "check_seed",
 ]
 
 
@@ -61,3 +62,12 @@ def check_array(
             "all entries must be finite"
         )
     return arr
+
+
+def check_seed(field: str, value: Any) -> int:
+    """A seed as ``numpy.random.SeedSequence`` takes it: an integer >= 0 of any size (a
+    Python or numpy int; not a bool, not a float). Returns it as a Python int."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{field} = {value!r} is invalid: must be an integer >= 0 (any size) "
+                         "or None")
+    return int(value)

@@ -4,10 +4,37 @@ engine: the global state, rendering, closing, and the error for a call that need
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
-__all__ = ["ResetNeeded", "OneCopyFrontEnd"]
+from vicsek_env.core.validation import check_seed
+
+__all__ = ["ResetNeeded", "OneCopyFrontEnd", "RESET_OPTIONS", "check_reset"]
+
+#: The keys ``reset(options=...)`` takes; any other key raises ValueError.
+RESET_OPTIONS = ("state",)
+#: Accepted and ignored: PettingZoo's own API test (``parallel_api_test``, ``api_test``)
+#: probes ``reset(options={"options": 1})``.
+IGNORED_OPTIONS = ("options",)
+
+
+def check_reset(seed: Any, options: Any) -> Any:
+    """Validate ``reset(seed, options)`` before anything is touched: the seed (None or an
+    integer >= 0 of any size), the options (None or a dict whose keys are in
+    ``RESET_OPTIONS``). Returns ``options["state"]`` (None when absent)."""
+    if seed is not None:
+        check_seed("seed", seed)
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ValueError(f"options = {options!r} is invalid: must be a dict or None")
+    unknown = [k for k in options if k not in RESET_OPTIONS + IGNORED_OPTIONS]
+    if unknown:
+        raise ValueError(f"options has unknown keys {sorted(map(repr, unknown))}: allowed are "
+                         + ", ".join(map(repr, RESET_OPTIONS)))
+    return options.get("state")
 
 
 class ResetNeeded(RuntimeError):

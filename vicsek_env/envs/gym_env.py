@@ -34,6 +34,7 @@ ControlConfig field or shorthand, and ``observation``). Needs no stable-baseline
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium
@@ -44,7 +45,7 @@ from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.engine import ControlledVicsek
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
-from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded
+from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded, check_reset
 from vicsek_env.envs.parallel_env import given_state
 from vicsek_env.envs.render import EngineRenderer
 from vicsek_env.envs.spaces import state_space
@@ -113,11 +114,19 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
                 "log_path_prob": float(self.core.log_prob[0])}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        given = (options or {}).get("state")
-        if given is not None:
-            self.core.set_state(given_state(given, self.params, self.np_random))
+        given = check_reset(seed, options)  # before the generator is touched
+        if given is not None:  # a rejected state leaves the generator as it was
+            saved = (copy.deepcopy(self._np_random), getattr(self, "_np_random_seed", None))
+            super().reset(seed=seed)
+            try:
+                self.core.set_state(given_state(given, self.params, self.np_random))
+            except BaseException:
+                self._np_random = saved[0]
+                if hasattr(self, "_np_random_seed"):
+                    self._np_random_seed = saved[1]
+                raise
         else:
+            super().reset(seed=seed)
             self.core.reset(self.np_random)
         self._done = False
         phi, d_theta = self.core.measures()

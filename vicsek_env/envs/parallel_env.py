@@ -6,6 +6,7 @@ docstring of ``VicsekParallelEnv``.
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,7 @@ from vicsek_env.control.observations import observation_layout
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
-from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded
+from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded, check_reset
 from vicsek_env.envs.render import EngineRenderer
 from vicsek_env.envs.spaces import agent_spaces, state_space
 
@@ -39,12 +40,24 @@ def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> V
     elif isinstance(given, dict):
         unknown = set(given) - {"positions", "headings", "radii"}
         if unknown:
-            raise ValueError(f"options['state'] has unknown keys {sorted(unknown)}: "
+            raise ValueError(f"options['state'] has unknown keys {sorted(map(str, unknown))}: "
                              "allowed are positions, headings, radii")
-        pos = np.asarray(given["positions"], float).reshape(1, n, 2)
-        hd = np.asarray(given["headings"], float).reshape(1, n)
+        missing = [k for k in ("positions", "headings") if k not in given]
+        if missing:
+            raise ValueError(f"options['state'] misses {missing}: needs positions and headings "
+                             "(radii optional)")
+
+        def arr(name: str, shape: tuple[int, ...]) -> np.ndarray:
+            try:
+                return np.asarray(given[name], float).reshape(shape)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"options['state'][{name!r}] is invalid: expected "
+                                 f"{shape[1:]} floats ({exc})") from None
+
+        pos = arr("positions", (1, n, 2))
+        hd = arr("headings", (1, n))
         if "radii" in given:
-            rad = np.asarray(given["radii"], float).reshape(1, n)
+            rad = arr("radii", (1, n))
         else:
             rad = params.sample_radii(rng, 1)
         s = VicsekState(pos, hd, rad)
@@ -210,13 +223,16 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
-        if seed is not None or self._rng is None:
-            self._rng = np.random.default_rng(seed)
-        given = (options or {}).get("state")
+        given = check_reset(seed, options)  # before anything is touched
+        rng = np.random.default_rng(seed) if seed is not None or self._rng is None \
+            else self._rng
         if given is not None:
-            self.core.set_state(given_state(given, self.params, self._rng))
+            if rng is self._rng:  # radii may be drawn: a rejected state leaves the stream
+                rng = copy.deepcopy(rng)
+            self.core.set_state(given_state(given, self.params, rng))
         else:
-            self.core.reset(self._rng)
+            self.core.reset(rng)
+        self._rng = rng
         self.agents = self.possible_agents[:]
         self._done = False
         obs = dict(zip(self.agents, self.core.obs[0]))

@@ -64,6 +64,7 @@ from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.engine import ControlledVicsek, StepResult
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.validation import check_seed
 from vicsek_env.envs.parallel_env import VicsekParallelEnv
 from vicsek_env.envs.render import EngineRenderer
 from vicsek_env.envs.spaces import agent_spaces
@@ -119,7 +120,8 @@ class VicsekVecEnv(VecEnv):
         self._done = np.zeros(N, bool)
         self._actions: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
-        self._next_seed: int | None = seed
+        self._next_seed: int | None = None if seed is None else check_seed("seed", seed)
+        self._closed = False
         self._empty = ((),) * N  # dict(()) -> {}: fresh info dicts built in C, see step_wait
         self.last_result: StepResult | None = None
 
@@ -129,11 +131,16 @@ class VicsekVecEnv(VecEnv):
         reports the same seed. ``None``: fresh OS entropy (never the global numpy state)."""
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % (2**32))
-        self._next_seed = int(seed)
+        self._next_seed = check_seed("seed", seed)  # before anything changes
         return [self._next_seed] * self.num_envs
+
+    def _open(self, what: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{what}() on a closed VicsekVecEnv: make a new one")
 
     def reset(self) -> np.ndarray:
         """Reset every copy. Returns obs (B n, obs_dim) float32 (the internal buffer's copy)."""
+        self._open("reset")
         if self._next_seed is not None or self._rng is None:
             self._rng = np.random.default_rng(self._next_seed)
             self._next_seed = None
@@ -144,6 +151,7 @@ class VicsekVecEnv(VecEnv):
         return self._obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
+        self._open("step")
         self._actions = actions
 
     def _as_batch(self, actions: Any) -> np.ndarray:
@@ -162,6 +170,7 @@ class VicsekVecEnv(VecEnv):
         return f"actions[{index[0] * self.n + index[1]}]"
 
     def step_wait(self):
+        self._open("step")
         if self._rng is None:
             raise ValueError("step() before reset(): call reset() first")
         if self._actions is None:
@@ -195,7 +204,17 @@ class VicsekVecEnv(VecEnv):
         return self._obs.copy(), self._rew.copy(), self._done.copy(), infos
 
     def close(self) -> None:
+        """Release the renderer; the env refuses reset and step afterwards."""
         self._renderer.close()
+        self._closed = True
+
+    def _all_slots(self, what: str, indices) -> None:
+        if indices is None:
+            return
+        got = sorted({int(i) for i in self._get_indices(indices)})
+        if got != list(range(self.num_envs)):
+            raise ValueError(f"{what}(indices={indices!r}) is invalid: the {self.num_envs} slots "
+                             "share one batch, so it applies to all of them (indices=None)")
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         """Attributes of the one underlying batch (the same value for every slot)."""
@@ -203,6 +222,9 @@ class VicsekVecEnv(VecEnv):
         return [value] * len(list(self._get_indices(indices)))
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        """Set an attribute of the one batch: ``indices`` must be None or every slot (a
+        subset is refused, not silently widened)."""
+        self._all_slots("set_attr", indices)
         setattr(self, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):

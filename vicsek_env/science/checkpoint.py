@@ -60,6 +60,7 @@ __all__ = [
     "LOCK_FILE",
     "Checkpoint",
     "atomic_write_npz",
+    "atomic_write_bytes",
     "write_npz_bytes_deterministic",
     "save_checkpoint",
     "load_checkpoint",
@@ -136,6 +137,24 @@ def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> 
     try:
         with open(tmp, "wb") as f:
             write_npz_bytes_deterministic(f, arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    _fsync_dir(path.parent)
+    return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (tmp file + fsync + os.replace + dir fsync)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

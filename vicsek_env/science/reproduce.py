@@ -32,6 +32,7 @@ The four claims of `sim`, each evaluated from the summary numbers:
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -45,9 +46,10 @@ from typing import Literal
 
 import numpy as np
 
-from vicsek_env.cli import Command
+from vicsek_env.cli import Command, UsageError, check_memory, check_output_dir, fail
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
 from vicsek_env.core.params import PAPER_SIM, UniformRadius, VicsekParams
+from vicsek_env.science.checkpoint import atomic_write_bytes
 from vicsek_env.science.switching import (
     count_excursions,
     geometric_tail_fit,
@@ -214,6 +216,14 @@ class ReproduceOptions:
             )
         if self.fig4_n < 2:
             raise ValueError(f"fig4_n = {self.fig4_n!r} is invalid: must be an integer >= 2")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise UsageError(f"seed = {self.seed!r} is invalid: must be an integer >= 0")
+        runs = 3 * len(set(self.figures))
+        check_memory(f"--steps {self.n_steps} ({runs} runs)",
+                     {"records": 3.0 * runs * (self.n_steps + 1) * 2 * 4,
+                      "plots and statistics": 4.0 * runs * (self.n_steps + 1) * 8},
+                     "lower --steps")
+        check_output_dir("--out-dir", self.out_dir)
         return self
 
 
@@ -390,6 +400,24 @@ def reproduce(opts: ReproduceOptions) -> ReproduceReport:
     out.mkdir(parents=True, exist_ok=True)
     series = run_settings(settings, opts.n_steps, opts.jobs,
                           out / "runs" if opts.save_runs else None)
+    try:
+        return _finish(opts, settings, series, out, t_start)
+    except OSError as exc:  # the runs are done: never lose them
+        import tempfile
+
+        alt = Path(tempfile.mkdtemp(prefix="vicsek-reproduce-"))
+        try:
+            _finish(opts, settings, series, alt, t_start)
+        except OSError:
+            raise OSError(exc.errno, f"could not write into {out} ({exc.strerror or exc}), "
+                          f"nor into {alt}") from None
+        raise OSError(exc.errno, f"could not write into {out} ({exc.strerror or exc}); the "
+                      f"finished results are in {alt}") from None
+
+
+def _finish(opts: ReproduceOptions, settings, series, out: Path, t_start: float
+            ) -> ReproduceReport:
+    """Summaries, claims and figures of the finished runs, written atomically into ``out``."""
     t_runs = time.perf_counter() - t_start
     rows = []
     for s in settings:
@@ -407,7 +435,8 @@ def reproduce(opts: ReproduceOptions) -> ReproduceReport:
     claims = evaluate_claims(rows, ordered=opts.ordered, disordered=opts.disordered,
                              min_moments=opts.min_moments)
     files = [str(_write_csv(out / "summary.csv", rows))]
-    (out / "claims.json").write_text(json.dumps([asdict(c) for c in claims], indent=2))
+    atomic_write_bytes(out / "claims.json",
+                       json.dumps([asdict(c) for c in claims], indent=2).encode())
     files.append(str(out / "claims.json"))
     if opts.plots:
         files += _plot_all(settings, series, opts, out)
@@ -417,7 +446,7 @@ def reproduce(opts: ReproduceOptions) -> ReproduceReport:
             "params": {s.key: s.params.to_dict() for s in settings},
             "wall_seconds": round(wall, 2), "runs_wall_seconds": round(t_runs, 2),
             "jobs": opts.jobs or os.cpu_count()}
-    (out / "run_info.json").write_text(json.dumps(info, indent=2))
+    atomic_write_bytes(out / "run_info.json", json.dumps(info, indent=2).encode())
     files.append(str(out / "run_info.json"))
     return ReproduceReport(settings, rows, claims, series, wall, files)
 
@@ -436,12 +465,23 @@ def _write_csv(path: Path, rows: list[dict]) -> Path:
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    return path
+    f = io.StringIO(newline="")
+    w = csv.DictWriter(f, fieldnames=keys)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return atomic_write_bytes(path, f.getvalue().encode())
+
+
+def _savefig(fig, path: Path) -> None:
+    """``fig.savefig`` atomically (a temporary name beside ``path``, then renamed)."""
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 TABLE_COLUMNS = [("setting", "{}"), ("phi_mean", "{:.3f}"), ("phi_std", "{:.3f}"),
@@ -499,7 +539,7 @@ def _plot_all(settings, series, opts: ReproduceOptions, out: Path) -> list[str]:
         fig.suptitle(title, fontsize=10)
         fig.tight_layout()
         p = out / f"fig{fig_no}.png"
-        fig.savefig(p, dpi=110)
+        _savefig(fig, p)
         plt.close(fig)
         files.append(str(p))
     # survival functions of the switching cycles and of the spread recurrences
@@ -539,7 +579,7 @@ def _plot_all(settings, series, opts: ReproduceOptions, out: Path) -> list[str]:
     fig.suptitle("Empirical survival functions, dashed: fitted geometric tails", fontsize=10)
     fig.tight_layout()
     p = out / "survival.png"
-    fig.savefig(p, dpi=110)
+    _savefig(fig, p)
     plt.close(fig)
     files.append(str(p))
     return files
@@ -566,7 +606,9 @@ def main_options(opts: ReproduceOptions) -> int:
     try:
         rep = reproduce(opts)
     except ValueError as exc:
-        raise SystemExit(f"vicsek reproduce: {exc}") from None
+        fail("vicsek reproduce", str(exc), 2)
+    except OSError as exc:
+        fail("vicsek reproduce", exc.strerror or str(exc), 1)
     if not opts.quiet:
         print_report(rep, opts)
     return 0
