@@ -9,6 +9,7 @@ task-to-policy table are all read from these files: adding a task is adding a fi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -22,7 +23,7 @@ from vicsek_env.core.neighbors import Neighbors, neighbor_lists
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.core.targets import max_abs_heading
 
-__all__ = ["Task", "EnvId", "Snapshot"]
+__all__ = ["Task", "EnvId", "Snapshot", "Plotted", "PHI"]
 
 
 class Snapshot:
@@ -95,6 +96,49 @@ class EnvId:
 
 
 @dataclass(frozen=True)
+class Plotted:
+    """The quantity a task's pictures plot (``vicsek evaluate``'s figures, the episode gauge).
+
+    ``value(snapshot) -> (B,)`` float; ``label`` names it with its unit; ``target(cfg)`` the
+    value of its target line (``cfg`` the resolved ``ControlConfig``) and ``target_label`` that
+    line's legend entry; ``lo``, ``hi`` the range of the axis and the gauge (``hi`` may be a
+    function of cfg, or None: n, for counts); ``integer``: a count. ``unwrap``: the series is an angle, unwrapped along time before plotting
+    (the turn task's mean heading). ``window``: when set, ``window(cfg) -> (W, label,
+    factory)`` with ``factory()`` a fresh per-episode accumulator ``push(snapshot) -> (B,)``
+    (a quantity over the last W + 1 steps, e.g. the disconnect task's joint connectivity)."""
+
+    label: str
+    value: Callable[[Snapshot], np.ndarray]
+    target: Callable[[Any], float]
+    target_label: str
+    lo: float = 0.0
+    hi: float | None | Callable[[Any], float] = 1.0
+    unwrap: bool = False
+    integer: bool = False
+    window: Callable[[Any], tuple[int, str, Callable[[], Callable[[Snapshot], np.ndarray]]]] \
+        | None = None
+
+    def top(self, cfg, n: int | None = None) -> float:
+        """The upper end of the axis for ``cfg`` (n: the number of agents, for counts)."""
+        hi = self.hi(cfg) if callable(self.hi) else self.hi
+        return float(n if (hi is None and n is not None) else hi)
+
+
+def _phi(s: Snapshot) -> np.ndarray:
+    return s.phi
+
+
+def _no_target(cfg) -> float:
+    return math.nan
+
+
+#: phi(t), which every figure plots next to the task's own quantity. (Module-level functions,
+#: not lambdas, throughout: a Task pickles with the envs that hold it.)
+PHI = Plotted(label="phi(t), order parameter (dimensionless)", value=_phi, target=_no_target,
+              target_label="")
+
+
+@dataclass(frozen=True)
 class Task:
     """A task of the control view (see the module docstring).
 
@@ -103,7 +147,7 @@ class Task:
     overrides every id of the task starts from (its start distribution among them).
     ``baseline``: the ``agents.make`` name of the paper's controller for this task;
     ``baselines``: every policy name that is a baseline for it. ``rank`` orders the tasks
-    in listings."""
+    in listings. ``plotted``: the quantity its figures plot (None: phi)."""
 
     name: str
     description: str
@@ -115,6 +159,12 @@ class Task:
     baseline: str | None = None
     baselines: tuple[str, ...] = ()
     rank: int = 100
+    plotted: Plotted | None = None
+
+    @property
+    def plot(self) -> Plotted:
+        """The plotted quantity (``plotted``, or phi)."""
+        return self.plotted or PHI
 
     def reward(self, scope: str, snap: Snapshot) -> np.ndarray:
         """Every agent's reward (B, n), float64: the shared value repeated, or the local one."""

@@ -5,9 +5,11 @@ Start: positions from the params, headings uniform on [-alpha/2, alpha/2] (``sta
 Rewards: shared 1 - phi(t+1); local 1 - the phi of N_i.
 """
 
+from dataclasses import replace
+
 from vicsek_env.control.rewards import local_order
 from vicsek_env.core.targets import disordered_within
-from vicsek_env.tasks.base import EnvId, Snapshot, Task
+from vicsek_env.tasks.base import PHI, EnvId, Snapshot, Task
 
 
 def target(s: Snapshot):
@@ -25,6 +27,11 @@ def local_reward(s: Snapshot):
     return 1.0 - local_order(s.headings, s.nb)
 
 
+def eps_of(cfg) -> float:
+    """The plotted target: eps."""
+    return cfg.eps
+
+
 TASK = Task(
     name="disorder",
     description="reach S2_eps (phi <= eps) from S1_eta",
@@ -35,6 +42,7 @@ TASK = Task(
     baseline="disorder",
     baselines=("disorder", "lem3", "lem4", "switch"),
     rank=1,
+    plotted=replace(PHI, target=eps_of, target_label="target eps (S2_eps)"),
     ids=(
         EnvId("disorder", "disorder: reach S2_eps (phi <= eps) from S1_eta, System I, open plane",
               {"boundary": "open"}, evaluate=True),

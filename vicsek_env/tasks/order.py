@@ -5,12 +5,15 @@ Rewards: shared phi(t+1); local the phi of agent i's neighbourhood N_i.
 Also registers the paper's Section `sim` settings (Figs 1-3) as order ids.
 """
 
+import math
+
 from vicsek_env.control.rewards import local_order
 from vicsek_env.core.params import PAPER_SIM, UniformRadius
 from vicsek_env.core.targets import ordered_within
-from vicsek_env.tasks.base import EnvId, Snapshot, Task
+from vicsek_env.tasks.base import EnvId, Plotted, Snapshot, Task
 
 _HETERO = UniformRadius(0.0, 2.0)
+
 
 def target(s: Snapshot):
     """The target set: (B,) bool."""
@@ -27,6 +30,16 @@ def local_reward(s: Snapshot):
     return local_order(s.headings, s.nb)
 
 
+def max_abs(s: Snapshot):
+    """The plotted quantity: max_i |theta_i|, (B,)."""
+    return s.max_abs
+
+
+def half_alpha(cfg) -> float:
+    """The plotted target: alpha / 2."""
+    return cfg.alpha / 2
+
+
 TASK = Task(
     name="order",
     description="reach S1_alpha (all |theta_i| <= alpha/2)",
@@ -37,6 +50,9 @@ TASK = Task(
     baseline="order",
     baselines=("order", "lem1", "lem1_2", "bifurcate_merge"),
     rank=0,
+    plotted=Plotted(label="max_i |theta_i(t)| (rad)", value=max_abs,
+                    target=half_alpha, target_label="target alpha/2 (S1_alpha)",
+                    hi=math.pi),
     ids=(
         EnvId("order", "order: reach S1_alpha (all |theta_i| <= alpha/2), System I, periodic "
               "L=5, n=40"),

@@ -11,7 +11,7 @@ import numpy as np
 
 from vicsek_env.control.rewards import local_covering_arc
 from vicsek_env.core.targets import spread_at_least
-from vicsek_env.tasks.base import EnvId, Snapshot, Task
+from vicsek_env.tasks.base import EnvId, Plotted, Snapshot, Task
 
 
 def target(s: Snapshot):
@@ -29,6 +29,16 @@ def local_reward(s: Snapshot):
     return np.minimum(local_covering_arc(s.headings, s.nb) / math.pi, 1.0)
 
 
+def d_theta(s: Snapshot):
+    """The plotted quantity: d_theta, (B,)."""
+    return s.d_theta
+
+
+def pi(cfg) -> float:
+    """The plotted target: pi."""
+    return math.pi
+
+
 TASK = Task(
     name="spread",
     description="reach d_theta >= pi from S1_eta",
@@ -39,6 +49,9 @@ TASK = Task(
     baseline="spread",
     baselines=("spread", "lem3_new", "lem4_new"),
     rank=2,
+    plotted=Plotted(label="d_theta(t), covering arc of the headings (rad)",
+                    value=d_theta, target=pi,
+                    target_label="target pi", hi=2 * math.pi),
     ids=(
         EnvId("spread", "spread: reach d_theta >= pi from S1_eta, System I, open plane",
               {"boundary": "open"}, evaluate=True),

@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from vicsek_env.core.targets import turned_within
-from vicsek_env.tasks.base import EnvId, Snapshot, Task
+from vicsek_env.tasks.base import EnvId, Plotted, Snapshot, Task
 
 
 def target(s: Snapshot):
@@ -28,6 +28,16 @@ def local_reward(s: Snapshot):
     return np.cos(s.headings - s.cfg.target_heading)
 
 
+def mean_heading(s: Snapshot):
+    """The flock's mean heading arg(sum_i e^{i theta_i}): (B,) in (-pi, pi]."""
+    return np.arctan2(np.sin(s.headings).mean(axis=-1), np.cos(s.headings).mean(axis=-1))
+
+
+def target_heading(cfg) -> float:
+    """The plotted target: psi."""
+    return cfg.target_heading
+
+
 TASK = Task(
     name="turn",
     description="steer the ordered flock to heading target_heading",
@@ -38,6 +48,9 @@ TASK = Task(
     baseline="turn",
     baselines=("turn", "vortex"),
     rank=3,
+    plotted=Plotted(label="mean heading (rad, unwrapped)", value=mean_heading,
+                    target=target_heading, target_label="target heading psi",
+                    lo=-math.pi, hi=math.pi, unwrap=True),
     ids=(
         EnvId("turn", "turn: steer the ordered flock to heading pi/2, System I, periodic",
               evaluate=True),
