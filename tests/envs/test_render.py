@@ -93,3 +93,34 @@ def test_human_mode_runs_headless():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["MPLBACKEND"] = "Agg"
     subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=120)
+
+
+def test_episode_frame_title_wheel_circle_and_gauge():
+    """evaluate's episode frames: the title names policy, env, t and phi; a colour-wheel key;
+    one agent's radius circle; the task's quantity as a gauge with its target line."""
+    from matplotlib.patches import Circle
+
+    from vicsek_env.envs.render import EngineRenderer
+    from vicsek_env.tasks import TASKS
+
+    env = registry.make("vicsek/spread-v0", n=6)
+    env.reset(seed=0)
+    cfg = env.core.config
+    r = EngineRenderer(env.params, label="zero on vicsek/spread-v0", circle_agent=2,
+                       gauge=(TASKS["spread"].plot, cfg), size=(200, 200))
+    frame = r.draw(env.core)
+    assert frame.shape == (200, 200, 3)
+    ren = r._renderer
+    title = ren.ax.get_title()
+    assert title.startswith("zero on vicsek/spread-v0\nt = 0, phi = ")
+    assert [t.get_text() for t in ren.wheel_ax.get_xticklabels()] == ["0", "pi/2", "pi",
+                                                                      "-pi/2"]
+    circles = [p for p in ren.ax.patches if isinstance(p, Circle)]
+    assert len(circles) == 1 and circles[0].get_radius() == env.params.radius
+    d_theta = float(env.core.measures()[1][0])
+    assert abs(ren._bar.get_width() - d_theta) < 1e-12
+    assert any(abs(ln.get_xdata()[0] - np.pi) < 1e-12 for ln in ren.gauge_ax.get_lines())
+    assert ren._gauge_text.get_text().startswith("d_theta(t) = ")
+    r.close()
+    with pytest.raises(ValueError, match="circle_agent"):
+        Renderer(env.params, circle_agent=6)

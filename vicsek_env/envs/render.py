@@ -1,4 +1,6 @@
-"""Pictures of the flock: arrows coloured by heading, optional radius circles and trails.
+"""Pictures of the flock: arrows coloured by heading (with a colour-wheel key), optional
+radius circles (every agent's, or one agent's), trails, a title naming what is filmed and a
+gauge of the task's plotted quantity (``vicsek_env.tasks.base.Plotted``) against its target.
 
 matplotlib is imported only when a ``Renderer`` is built, so importing the package needs
 neither matplotlib nor a display. "rgb_array" draws on an Agg canvas of its own (the global
@@ -43,11 +45,19 @@ class Renderer:
         circles: draw every agent's interaction radius r_i.
         trail: number of past positions drawn behind each agent (0: none).
         arrow_length: arrow length in box units (default L / 25).
+        wheel: draw the colour wheel that keys the arrows' colours to headings.
+        circle_agent: draw this agent's interaction radius (dashed) and mark it.
+        label: the title's first line (e.g. "lem3 on vicsek/disorder-v0"); None: the system
+            and n.
+        gauge: (plotted, cfg): a bar of the task's plotted quantity at each frame, with its
+            target line (``Plotted`` and the resolved ``ControlConfig``).
     """
 
     def __init__(self, params: VicsekParams, mode: str = "rgb_array", fps: int = 20,
                  size: tuple[int, int] = (480, 480), circles: bool = False, trail: int = 0,
-                 arrow_length: float | None = None) -> None:
+                 arrow_length: float | None = None, wheel: bool = True,
+                 circle_agent: int | None = None, label: str | None = None,
+                 gauge: tuple | None = None) -> None:
         if mode not in ("rgb_array", "human"):
             raise ValueError(f"mode = {mode!r} is invalid: must be 'rgb_array' or 'human'")
         w, h = size
@@ -63,6 +73,13 @@ class Renderer:
         self.trail: deque = deque(maxlen=trail) if trail else deque(maxlen=1)
         self.trail_len = trail
         self.arrow_length = arrow_length or params.L / 25.0
+        if circle_agent is not None and not (isinstance(circle_agent, (int, np.integer))
+                                             and 0 <= circle_agent < params.n):
+            raise ValueError(f"circle_agent = {circle_agent!r} is invalid: must be an agent "
+                             f"index in [0, {params.n})")
+        self.circle_agent = circle_agent
+        self.label = label
+        self.gauge = gauge
         mpl = _matplotlib()
         dpi = 80
         if mode == "rgb_array":
@@ -78,17 +95,66 @@ class Renderer:
             self.fig = plt.figure(figsize=(w / dpi, h / dpi), dpi=dpi)
             self.canvas = self.fig.canvas
         self._mpl = mpl
-        self.ax = self.fig.add_axes((0.02, 0.02, 0.96, 0.9))
+        bottom = 0.13 if gauge is not None else 0.02
+        right = 0.8 if wheel else 0.98
+        self.ax = self.fig.add_axes((0.02, bottom, right - 0.02, 0.88 - bottom))
         self.ax.set_aspect("equal")
         self.ax.set_xticks([])
         self.ax.set_yticks([])
+        self.wheel_ax = self._wheel((0.845, 0.64, 0.11, 0.11)) if wheel else None
+        self.gauge_ax = self._gauge_axes() if gauge is not None else None
         self._quiver = None
         self._circles = None
         self._trail = None
+        self._one = None
+
+    def _wheel(self, rect):
+        """The key: hue of an arrow heading theta, on a ring with 0, pi/2, pi, -pi/2 marked."""
+        ax = self.fig.add_axes(rect, projection="polar")
+        th = np.linspace(-math.pi, math.pi, 181)
+        r = np.array([0.55, 1.0])
+        T, _ = np.meshgrid(th, r)
+        ax.pcolormesh(th, r, (T[:-1, :-1] + math.pi) / (2 * math.pi), cmap="hsv", vmin=0,
+                      vmax=1, shading="flat")
+        ax.set_ylim(0, 1)
+        ax.set_yticks([])
+        ax.set_xticks([0, math.pi / 2, math.pi, 3 * math.pi / 2])
+        ax.set_xticklabels(["0", "pi/2", "pi", "-pi/2"], fontsize=7)
+        ax.tick_params(pad=0)
+        ax.grid(False)
+        ax.spines["polar"].set_visible(False)
+        ax.set_title("heading", fontsize=8, pad=12)
+        return ax
+
+    def _gauge_axes(self):
+        plotted, cfg = self.gauge
+        ax = self.fig.add_axes((0.08, 0.045, 0.84, 0.035))
+        lo, hi = plotted.lo, plotted.top(cfg, self.params.n)
+        ax.set_xlim(lo, hi)
+        ax.set_yticks([])
+        ax.tick_params(labelsize=7, pad=1)
+        target = plotted.target(cfg)
+        self._bar = ax.barh([0], [0.0], left=lo, height=1.0, color="0.35")[0]
+        if math.isfinite(target):
+            ax.axvline(target, color="C3", lw=2)
+        ax.set_ylim(-0.5, 0.5)
+        self._gauge_text = ax.set_title("", fontsize=8, pad=2)
+        return ax
+
+    def _draw_gauge(self, value: float) -> None:
+        plotted, cfg = self.gauge
+        lo = plotted.lo
+        self._bar.set_width(value - lo)
+        target = plotted.target(cfg)
+        short = plotted.label.split(",")[0]
+        val = f"{value:.0f}" if plotted.integer else f"{value:.3f}"
+        tgt = f" ({plotted.target_label} = {target:.3g}, red)" if math.isfinite(target) else ""
+        self._gauge_text.set_text(f"{short} = {val}{tgt}")
 
     def draw(self, positions: np.ndarray, headings: np.ndarray, radii: np.ndarray,
-             t: int = 0) -> np.ndarray | None:
-        """positions (n, 2), headings (n,), radii (n,). Returns the frame in rgb_array mode."""
+             t: int = 0, value: float | None = None) -> np.ndarray | None:
+        """positions (n, 2), headings (n,), radii (n,); ``value``: the gauge's quantity.
+        Returns the frame in rgb_array mode."""
         from matplotlib.collections import EllipseCollection
 
         p = self.params
@@ -131,8 +197,27 @@ class Renderer:
                 self._trail = ax.scatter(pts[:, 0], pts[:, 1], s=1, c="0.6")
             else:
                 self._trail.set_offsets(pts)
+        if self.circle_agent is not None:
+            from matplotlib.patches import Circle
+
+            i = self.circle_agent
+            r_i = float(np.asarray(radii, float)[i])
+            if self._one is None:
+                self._one = (ax.add_patch(Circle(pos[i], r_i, fill=False, ls="--", lw=0.8,
+                                                 ec="0.3")),
+                             ax.plot(*pos[i], "o", ms=9, mfc="none", mec="k", mew=0.8)[0],
+                             ax.text(0, 0, f"agent {i}, r = {r_i:.3g}", fontsize=7,
+                                     color="0.3"))
+            circle, mark, text = self._one
+            circle.center = tuple(pos[i])
+            mark.set_data([pos[i, 0]], [pos[i, 1]])
+            text.set_position((pos[i, 0] + 0.72 * r_i, pos[i, 1] + 0.72 * r_i))
+        if self.gauge is not None and value is not None:
+            self._draw_gauge(float(value))
         phi = float(np.hypot(np.cos(th).mean(), np.sin(th).mean()))
-        ax.set_title(f"System {p.system}, n = {p.n}, t = {t}, phi = {phi:.3f}", fontsize=10)
+        head = self.label or f"System {p.system}, n = {p.n}"
+        sep = "\n" if self.label else ", "
+        ax.set_title(f"{head}{sep}t = {t}, phi = {phi:.3f}", fontsize=10)
         if self.mode == "rgb_array":
             self.canvas.draw()
             buf = np.asarray(self.canvas.buffer_rgba())
@@ -166,8 +251,10 @@ class EngineRenderer:
         if self._renderer is None:
             self._renderer = Renderer(self.params, mode=self.mode, fps=self.fps, **self.options)
         s, b = engine.state, self.copy
+        gauge = self.options.get("gauge")
+        value = None if gauge is None else float(gauge[0].value(engine.snapshot)[b])
         return self._renderer.draw(s.positions[b], s.headings[b], s.radii[b],
-                                   t=int(engine.t[b]))
+                                   t=int(engine.t[b]), value=value)
 
     def close(self) -> None:
         if self._renderer is not None:
