@@ -18,9 +18,13 @@ skipped with the reason; the copies whose start lies outside the lemma's startin
 order prelude ("order+NAME") when one applies.
 
 Outputs in ``--out`` (default runs/evaluate): ``evaluation.csv`` (the table), ``episodes.csv``
-(one row per episode), ``<policy>.png`` (phi(t) and d_theta(t), one line per id and seed) and
-``episode.gif`` (one controlled episode, by default lem3 splitting a flock on
-vicsek/disorder-v0).
+(one row per episode), ``<env>.png`` per env id (e.g. ``disorder-v0.png``: every policy on
+the same axes, the task's own quantity from its task file and phi(t), mean over seeds with a
+band, the target line, the lemma's bound, a zoom where the action is; ``agents.figures``),
+``summary.png`` (success rate and steps to the target against the bound, every pair) and
+``episode.gif`` (one controlled episode, ``--gif POLICY@ENV``, by default lem3 splitting a
+flock on vicsek/disorder-v0; also ``episode.mp4`` when ffmpeg is on PATH). A progress bar
+over the (policy, env) pairs shows on a terminal.
 
 Table columns: success (fraction of seeds whose lemma target set, or for policies without a
 lemma the env's task target, is reached within the bound / episode), steps (mean first step
@@ -36,6 +40,7 @@ from __future__ import annotations
 import csv
 import inspect
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +51,7 @@ from tyro.conf import FlagCreatePairsOff, UseAppendAction
 
 from agents import load_policy, make
 from agents.base import Policy
+from agents.figures import file_stem, plot_env, plot_policy, plot_summary
 from agents.rollout import UNCERTAINTIES, drive, policy_engine
 from vicsek_env import registry
 from vicsek_env.cli import Command
@@ -53,7 +59,8 @@ from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.tasks import TASKS
 
 __all__ = ["EpisodeResult", "run_episodes", "run_episode", "evaluate", "summarise",
-           "write_csv", "plot_policy", "save_gif", "EvaluateConfig", "COMMAND", "run", "evaluate_config", "main", "DEFAULT_POLICIES",
+           "write_csv", "plot_policy", "plot_env", "plot_summary", "save_gif", "progress",
+           "EvaluateConfig", "COMMAND", "run", "evaluate_config", "main", "DEFAULT_POLICIES",
            "DEFAULT_ENVS", "TASK_OF", "UNCERTAINTY_CHOICES"]
 
 #: Each task's own controller, then the two task-free references.
@@ -68,7 +75,7 @@ UNCERTAINTY_CHOICES = UNCERTAINTIES
 
 @dataclass
 class EpisodeResult:
-    """One episode. phi, d_theta: (steps + 1,) from the engine's measures."""
+    """One episode. phi, d_theta, quantity: (steps + 1,) from the engine's measures."""
 
     policy: str
     env_id: str
@@ -83,6 +90,11 @@ class EpisodeResult:
     phi: np.ndarray = field(repr=False)
     d_theta: np.ndarray = field(repr=False)
     note: str = ""
+    #: the env task's plotted quantity (``Task.plot``) per step, (steps + 1,); unwrapped
+    #: along time when it is an angle.
+    quantity: np.ndarray | None = field(default=None, repr=False)
+    #: its window version (``Plotted.window``: e.g. joint connectivity), or None.
+    joint: np.ndarray | None = field(default=None, repr=False)
 
 
 def _policy_kwargs(name: str, config) -> dict[str, Any]:
@@ -122,7 +134,8 @@ def _take(state: VicsekState, idx: np.ndarray) -> VicsekState:
 def _run_batch(spec: str, pol: Policy, params, cfg, env_id: str, seeds: list[int],
                starts: VicsekState, rngs: list[np.random.Generator], steps: int,
                bound: int | None, uncertainty: str, note: str,
-               frames: list | None, frame_every: int) -> list[EpisodeResult]:
+               frames: list | None, frame_every: int,
+               render_options: dict | None = None) -> list[EpisodeResult]:
     B = len(seeds)
     engine = policy_engine(pol, params, B, uncertainty, config=cfg, observe=True,
                            max_steps=steps)
@@ -139,15 +152,27 @@ def _run_batch(spec: str, pol: Policy, params, cfg, env_id: str, seeds: list[int
     dth = np.empty((steps + 1, B))
     phi[0], dth[0] = engine.measures()
     ret = np.zeros(B)
+    plot = engine.task.plot
+    qty = np.empty((steps + 1, B))
+    qty[0] = plot.value(engine.snapshot)
+    joint_of = joint = None
+    if plot.window is not None:
+        joint_of = plot.window(cfg)[2]()
+        joint = np.empty((steps + 1, B))
+        joint[0] = joint_of(engine.snapshot)
     renderer = None
     if frames is not None:
         from vicsek_env.envs.render import EngineRenderer
 
-        renderer = EngineRenderer(params)
+        renderer = EngineRenderer(params, label=f"{spec} on {env_id}",
+                                  gauge=(plot, cfg), **(render_options or {}))
         frames.append(renderer.draw(engine))
 
     def on_step(t: int, u, delta, r) -> None:
         phi[t + 1], dth[t + 1] = r.phi, r.d_theta
+        qty[t + 1] = plot.value(engine.snapshot)
+        if joint_of is not None:
+            joint[t + 1] = joint_of(engine.snapshot)
         ret[:] += r.rewards.mean(axis=1)
         env_hit[(env_hit < 0) & r.in_target] = t + 1
         inside = pol.in_target(params, engine.state) if lemma_target else r.in_target
@@ -162,19 +187,24 @@ def _run_batch(spec: str, pol: Policy, params, cfg, env_id: str, seeds: list[int
     finally:
         if renderer is not None:
             renderer.close()
+    if plot.unwrap:
+        qty = np.unwrap(qty, axis=0)
     return [EpisodeResult(spec, env_id, seeds[b], steps, bound,
                           int(hit[b]) if hit[b] >= 0 else None,
                           int(env_hit[b]) if env_hit[b] >= 0 else None, float(ret[b]),
                           float(log_p_hit[b]), float(engine.log_prob[b]), phi[:, b].copy(),
-                          dth[:, b].copy(), note) for b in range(B)]
+                          dth[:, b].copy(), note, qty[:, b].copy(),
+                          None if joint is None else joint[:, b].copy()) for b in range(B)]
 
 
 def run_episodes(spec: str, env_id: str, seeds, overrides: dict[str, Any] | None = None,
                  max_steps: int = 5000, uncertainty: str = "uniform",
-                 frames: list | None = None, frame_every: int = 1) -> list[EpisodeResult]:
+                 frames: list | None = None, frame_every: int = 1,
+                 render_options: dict | None = None) -> list[EpisodeResult]:
     """The episodes of policy ``spec`` on ``env_id``, one per seed, as one batch through the
     engine (see the module doc). ``frames``: append rgb_array frames of the first seed's
-    episode (every ``frame_every`` steps) for a GIF."""
+    episode (every ``frame_every`` steps) for a GIF, titled with the policy and the env and
+    with the task's gauge; ``render_options``: more ``Renderer`` options (circle_agent, ...)."""
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds is empty: give at least one seed")
@@ -206,17 +236,18 @@ def run_episodes(spec: str, env_id: str, seeds, overrides: dict[str, Any] | None
             idx = np.concatenate(([0], idx[idx != 0]))
         eps = _run_batch(name, p, params, cfg, env_id, [seeds[b] for b in idx],
                          _take(starts, idx), [rngs[b] for b in idx], st, bd, uncertainty, nt,
-                         film, frame_every)
+                         film, frame_every, render_options)
         results.update(zip(idx.tolist(), eps))
     return [results[b] for b in range(len(seeds))]
 
 
 def run_episode(spec: str, env_id: str, seed: int, overrides: dict[str, Any] | None = None,
                 max_steps: int = 5000, uncertainty: str = "uniform",
-                frames: list | None = None, frame_every: int = 1) -> EpisodeResult:
+                frames: list | None = None, frame_every: int = 1,
+                render_options: dict | None = None) -> EpisodeResult:
     """One episode of policy ``spec`` on ``env_id`` with ``seed`` (``run_episodes``)."""
     return run_episodes(spec, env_id, [seed], overrides, max_steps, uncertainty, frames,
-                        frame_every)[0]
+                        frame_every, render_options)[0]
 
 
 def _env_task(env_id: str) -> str:
@@ -229,23 +260,36 @@ def evaluate(policies, env_ids, seeds, overrides=None, max_steps: int = 5000,
     list of (policy, env_id, reason)."""
     if pairing not in ("task", "all"):
         raise ValueError(f"pairing = {pairing!r} is invalid: must be 'task' or 'all'")
-    episodes, skipped = [], []
+    pairs = []
     for spec in policies:
         task = TASK_OF.get(spec.split("+")[-1]) if ":" not in spec else None
-        for env_id in env_ids:
-            if pairing == "task" and task is not None and _env_task(env_id) != task:
-                continue
+        pairs += [(spec, env_id) for env_id in env_ids
+                  if not (pairing == "task" and task is not None and _env_task(env_id) != task)]
+    episodes, skipped = [], []
+    with progress(pairs, desc="evaluate", unit="pair") as bar:
+        emit = bar.write if (log is print and not bar.disable) else log
+        for spec, env_id in bar:
+            bar.set_postfix_str(f"{spec} on {env_id}", refresh=False)
             t0 = time.time()
             try:
                 eps = run_episodes(spec, env_id, seeds, overrides, max_steps, uncertainty)
             except ValueError as e:
                 skipped.append((spec, env_id, str(e)))
-                log(f"  skip {spec} on {env_id}: {str(e)[:120]}")
+                emit(f"  skip {spec} on {env_id}: {str(e)[:120]}")
                 continue
             episodes.extend(eps)
-            log(f"  {spec:>12} on {env_id:<28} {len(seeds)} seeds, {eps[0].steps} steps "
-                f"({time.time() - t0:.1f} s)")
+            emit(f"  {spec:>12} on {env_id:<28} {len(seeds)} seeds, {eps[0].steps} steps "
+                 f"({time.time() - t0:.1f} s)")
     return episodes, skipped
+
+
+def progress(items, **kw):
+    """A tqdm bar over ``items`` on stderr, quiet when stderr is not a terminal."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(items, disable=not sys.stderr.isatty(), file=sys.stderr, leave=False, **kw)
 
 
 COLUMNS = ("policy", "env_id", "seeds", "success", "steps", "bound", "env_target", "return",
@@ -310,41 +354,16 @@ def _episode_rows(episodes):
             for e in episodes]
 
 
-def plot_policy(name: str, episodes: list[EpisodeResult], path: Path) -> Path:
-    """phi(t) and d_theta(t) of every episode of one policy, one line per env id and seed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    colors = {}
-    for e in episodes:
-        c = colors.setdefault(e.env_id, f"C{len(colors) % 10}")
-        lab = e.env_id if e.seed == min(x.seed for x in episodes if x.env_id == e.env_id) \
-            else None
-        a1.plot(e.phi, color=c, lw=0.8, label=lab)
-        a2.plot(e.d_theta, color=c, lw=0.8)
-        if e.bound is not None:
-            a1.axvline(e.bound, color=c, ls=":", lw=0.8)
-            a2.axvline(e.bound, color=c, ls=":", lw=0.8)
-    a1.set_ylabel("phi(t)")
-    a1.set_ylim(-0.02, 1.02)
-    a2.set_ylabel("d_theta(t)")
-    a2.axhline(math.pi, color="k", lw=0.5, ls="--")
-    a2.set_xlabel("t (dotted: the lemma's bound)")
-    a1.set_title(f"{name}")
-    a1.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
 def save_gif(spec: str, env_id: str, seed: int, path: Path, overrides=None,
-             max_steps: int = 5000, uncertainty: str = "uniform", max_frames: int = 120) -> Path:
-    """One controlled episode as a GIF (about ``max_frames`` frames)."""
+             max_steps: int = 5000, uncertainty: str = "uniform", max_frames: int = 120,
+             mp4: bool = False, hold: int = 15, circle_agent: int | None = 0,
+             size: tuple[int, int] = (480, 480), log=None) -> Path:
+    """One controlled episode as a GIF (about ``max_frames`` frames, the last one held for
+    ``hold`` more): titled with the policy, the env, t and phi, arrows coloured by heading
+    with a colour-wheel key, ``circle_agent``'s radius circle and a gauge of the task's
+    plotted quantity against its target. ``mp4``: the same episode as ``path`` with the
+    suffix .mp4 too, when an ffmpeg executable is on PATH (``log`` says so when it is not).
+    Returns the GIF's path."""
     from vicsek_env.envs.render import save_episode
 
     params, cfg = registry.resolve(env_id, **dict(overrides or {}))
@@ -352,8 +371,18 @@ def save_gif(spec: str, env_id: str, seed: int, path: Path, overrides=None,
     steps = _prepare(spec, params, cfg, max_steps)[2]
     frames: list = []
     run_episode(spec, env_id, seed, overrides, max_steps, uncertainty, frames=frames,
-                frame_every=max(1, math.ceil(steps / max_frames)))
-    return save_episode([np.asarray(f)[..., :3] for f in frames], path, fps=10)
+                frame_every=max(1, math.ceil(steps / max_frames)),
+                render_options={"circle_agent": circle_agent, "size": size})
+    frames = [np.asarray(f)[..., :3] for f in frames]
+    frames += [frames[-1]] * hold
+    path = Path(path)
+    save_episode(frames, path, fps=10)
+    if mp4:
+        if shutil.which("ffmpeg"):
+            save_episode(frames, path.with_suffix(".mp4"), fps=10)
+        elif log is not None:
+            log("  no MP4: no ffmpeg executable on PATH (the GIF is written)")
+    return path
 
 
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:
@@ -391,16 +420,20 @@ def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
              write_csv(_episode_rows(episodes), outdir / "episodes.csv",
                        ("policy", "env_id", "seed", "steps", "bound", "hit", "env_hit",
                         "return", "log_p_hit", "log_p_end", "note"))]
-    if plots:
-        for name in dict.fromkeys(e.policy for e in episodes):
-            safe = name.replace(":", "_").replace("/", "_").replace("+", "_then_")
-            files.append(plot_policy(name, [e for e in episodes if e.policy == name],
-                                     outdir / f"{safe}.png"))
+    if plots and episodes:
+        env_ids = list(dict.fromkeys(e.env_id for e in episodes))
+        for env_id in progress(env_ids, desc="figures", unit="env"):
+            files.append(plot_env(env_id, episodes, outdir / f"{file_stem(env_id)}.png",
+                                  overrides))
+        files.append(plot_summary(rows, outdir / "summary.png", episodes))
     if gif:
         spec, _, env_id = gif.partition("@")
         try:
-            files.append(save_gif(spec, env_id or envs[0], 0, outdir / "episode.gif",
-                                  overrides, max_steps, uncertainty))
+            path = save_gif(spec, env_id or envs[0], 0, outdir / "episode.gif", overrides,
+                            max_steps, uncertainty, mp4=True, log=log)
+            files.append(path)
+            if shutil.which("ffmpeg"):
+                files.append(path.with_suffix(".mp4"))
         except ValueError as e:
             log(f"  no GIF: {e}")
     log("")
@@ -435,11 +468,11 @@ class EvaluateConfig:
     pairing: Literal["task", "all"] = "task"
     """task: each task policy on the ids of its task; all: every pair"""
     gif: str = "lem3@vicsek/disorder-v0"
-    """the episode saved as episode.gif, POLICY@ENV"""
+    """the episode saved as episode.gif (and episode.mp4 with ffmpeg), POLICY@ENV, seed 0"""
     no_gif: FlagCreatePairsOff[bool] = False
     """do not write the GIF"""
     no_plots: FlagCreatePairsOff[bool] = False
-    """do not write the PNGs"""
+    """do not write the PNGs (one per env id, summary.png)"""
 
 
 def evaluate_config(cfg: EvaluateConfig, log=print) -> dict[str, Any]:
@@ -457,5 +490,5 @@ def run(cfg: EvaluateConfig) -> int:
 
 #: ``vicsek evaluate`` (entry point of the ``vicsek`` command).
 COMMAND = Command("evaluate", EvaluateConfig, run,
-                  help="run baseline / learned policies on env ids: table, CSV, plots, GIF",
+                  help="run baseline / learned policies on env ids: table, CSV, figures, GIF",
                   description=__doc__.split("\n\n")[0])

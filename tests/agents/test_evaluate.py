@@ -76,7 +76,8 @@ def test_main_writes_table_plots_gif_and_skips_with_reason(tmp_path):
                out=str(tmp_path), overrides={"n": 5}, pairing="all",
                gif="lem1@vicsek/order-II-v0", log=lambda *a: None)
     names = {p.name for p in out["files"]}
-    assert {"evaluation.csv", "episodes.csv", "lem1.png", "zero.png", "episode.gif"} <= names
+    assert {"evaluation.csv", "episodes.csv", "order-II-v0.png", "disorder-v0.png",
+            "summary.png", "episode.gif"} <= names
     with open(tmp_path / "evaluation.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["policy"] for r in rows] == ["lem1", "zero", "zero"]
@@ -106,7 +107,7 @@ def test_cli(tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "evaluation.csv" in text and "order" in text
-    assert (tmp_path / "order.png").exists()
+    assert (tmp_path / "order-II-v0.png").exists() and (tmp_path / "summary.png").exists()
 
 
 def test_script_is_the_same_run(tmp_path):
@@ -134,7 +135,7 @@ def test_script_is_the_same_run(tmp_path):
         sys.modules.pop(spec.name, None)
     assert [r["policy"] for r in out["rows"]] == ["turn", "zero"]
     assert out["rows"][0]["success"] == 1.0
-    assert (tmp_path / "evaluation.csv").exists() and not (tmp_path / "turn.png").exists()
+    assert (tmp_path / "evaluation.csv").exists() and not (tmp_path / "turn-v0.png").exists()
 
 
 def test_task_policies_take_the_env_targets():
@@ -143,3 +144,24 @@ def test_task_policies_take_the_env_targets():
     assert r.bound == agents.make("lem3", eps=0.9).bound(env.params)
     assert r.bound != agents.make("lem3", eps=0.1).bound(env.params)
     assert r.hit is not None and r.phi[r.hit] <= 0.9 + 1e-9
+
+
+def test_episodes_record_the_tasks_plotted_quantity():
+    """Each episode keeps its task's quantity per step (task file's ``Plotted``): the turn
+    task's unwrapped mean heading ends at the target heading, disconnect's component count
+    and its window version are counts."""
+    r = run_episode("turn", "vicsek/turn-v0", 0, {"n": 6})
+    assert r.quantity.shape == r.phi.shape
+    assert abs(r.quantity[r.hit] - np.pi / 2) <= 0.5 * registry.make("vicsek/turn-v0").params.eta
+    d = run_episode("zero", "vicsek/disconnect-v0", 0, {"n": 6, "max_steps": 30})
+    assert d.quantity.shape == d.joint.shape == (31,)
+    assert np.all(d.quantity >= 1) and np.all(d.joint >= 1) and np.all(d.joint <= d.quantity)
+    assert run_episode("lem3", "vicsek/disorder-v0", 0, {"n": 6}).joint is None
+
+
+def test_progress_bar_is_quiet_off_a_terminal(capsys):
+    from agents.evaluate import progress
+
+    with progress(range(3)) as bar:
+        assert bar.disable and list(bar) == [0, 1, 2]
+    assert capsys.readouterr().err == ""
