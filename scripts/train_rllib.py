@@ -177,6 +177,10 @@ def train(args: Args) -> dict:
     algo = build_config(args, overrides).build_algo()
     history = []
     t0 = time.time()
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.iterations, unit="iter", desc="train_rllib", file=sys.stderr,
+               disable=not sys.stderr.isatty())  # quiet when stderr is not a terminal
     try:
         for it in range(1, args.iterations + 1):
             res = algo.train()
@@ -195,6 +199,9 @@ def train(args: Args) -> dict:
             for k in ("total_loss", "policy_loss", "vf_loss", "entropy"):
                 if isinstance(learner.get(k), (int, float)):
                     writer.add_scalar(f"rllib/learner/{k}", learner[k], it)
+            bar.update(1)
+            if isinstance(row["episode_return_mean"], (int, float)):
+                bar.set_postfix(ret=f"{row['episode_return_mean']:.3g}")
             print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v)
                               for k, v in row.items()}), flush=True)
             if args.checkpoint_every and it % args.checkpoint_every == 0:
@@ -213,6 +220,7 @@ def train(args: Args) -> dict:
         (run_dir / "summary.json").write_text(json.dumps(result, indent=2, default=str))
         return result
     finally:
+        bar.close()
         writer.close()
         algo.stop()
         if started:

@@ -116,7 +116,7 @@ class Args(EnvArgs):
     vicsek_evaluate: bool = True
     """at the end, also write the `vicsek evaluate` table of the model and baselines (CSV)"""
     progress: bool = True
-    """show a progress bar"""
+    """show a progress bar (on stderr, and only when it is a terminal)"""
     device: str = "cpu"
     """torch device"""
 
@@ -343,7 +343,8 @@ def train(args: Args) -> dict:
                 from tqdm import tqdm
 
                 self.bar = tqdm(total=args.total_timesteps, unit="step", unit_scale=True,
-                                desc=run_name[:40], mininterval=2.0)
+                                desc=run_name[:40], mininterval=2.0, file=sys.stderr,
+                                disable=not sys.stderr.isatty())
 
         def _on_step(self) -> bool:
             t = self.model.num_timesteps
