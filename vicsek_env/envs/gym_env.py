@@ -115,6 +115,7 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         given = check_reset(seed, options)  # before the generator is touched
+        seed = None if seed is None else int(seed)  # gymnasium takes Python ints only
         if given is not None:  # a rejected state leaves the generator as it was
             saved = (copy.deepcopy(self._np_random), getattr(self, "_np_random_seed", None))
             super().reset(seed=seed)
