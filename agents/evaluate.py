@@ -4,6 +4,17 @@
     vicsek evaluate --policy lem3 --policy zero --env vicsek/disorder-v0 --seeds 5
     vicsek evaluate --policy sb3:runs/<run>/model.zip --env vicsek/order-II-v0
 
+Loading a model file (``sb3:PATH``) runs pickle, which can execute arbitrary code: load only
+files you trust. (Its JSON sidecar and the zip's structure are checked first, without
+unpickling anything.)
+
+Every option is checked before any episode runs (``EvaluateConfig.validate``): a bad one is
+refused with one line naming the flag, the value and what is allowed, exit 2. A pair that
+cannot run (its lemma's preconditions fail on the env's parameters) is reported on its own
+line and the command exits 1; the pairs that ran are written. Files are staged and then
+moved over the old ones, so an earlier evaluation is never replaced by an empty or partial
+one, and a result that cannot be moved into ``--out`` stays where the message says.
+
 Every (policy, env id) pair runs its seeds as one batch through the control engine the env
 itself steps (``agents.rollout.policy_engine``: adaptive actions, every agent sends its own
 (u_i, delta_i)); copy b starts from the state ``env.reset(seed=seeds[b])`` draws and draws its
@@ -40,7 +51,10 @@ from __future__ import annotations
 import csv
 import inspect
 import math
+import os
 import shutil
+import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,7 +68,7 @@ from agents.base import Policy
 from agents.figures import file_stem, plot_env, plot_policy, plot_summary
 from agents.rollout import UNCERTAINTIES, drive, policy_engine
 from vicsek_env import registry
-from vicsek_env.cli import Command
+from vicsek_env.cli import Command, UsageError, check_output_dir, flag
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.tasks import TASKS
 
@@ -391,8 +405,8 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
     for it in items or []:
-        if "=" not in it:
-            raise ValueError(f"--override {it!r} is invalid: expected KEY=VALUE")
+        if "=" not in it or not it.split("=", 1)[0]:
+            raise UsageError(f"--override {it!r} is invalid: expected KEY=VALUE")
         k, v = it.split("=", 1)
         try:
             out[k] = ast.literal_eval(v)
@@ -401,11 +415,45 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
+def _staging(outdir: Path) -> Path:
+    """A fresh folder for this run's files: beside their final place (so publishing them is
+    a rename on one filesystem), else in the temp directory."""
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=".evaluate-", dir=outdir))
+    except OSError:
+        return Path(tempfile.mkdtemp(prefix="vicsek-evaluate-"))
+
+
+def _publish(staged: list[Path], stage: Path, outdir: Path, log) -> list[Path]:
+    """Move the ``staged`` files (in this order) into ``outdir``, each an atomic rename over
+    the old one. If that fails, the rest stay in ``stage`` and the message says where:
+    nothing finished is lost."""
+    moved: list[Path] = []
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+        for f in staged:
+            dest = outdir / f.name
+            os.replace(f, dest)
+            moved.append(dest)
+        shutil.rmtree(stage, ignore_errors=True)
+    except OSError as exc:
+        log(f"vicsek evaluate: could not write into {str(outdir)!r} ({exc}): the results are "
+            f"in {str(stage)!r}")
+        moved += [f for f in staged if f.exists()]
+    return moved
+
+
 def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
          overrides: dict | None = None, max_steps: int = 5000, uncertainty: str = "uniform",
          pairing: str = "task", gif: str | None = "lem3@vicsek/disorder-v0",
          plots: bool = True, log=print) -> dict[str, Any]:
-    """The whole evaluation; returns {"rows", "skipped", "files"}."""
+    """The whole evaluation; returns {"rows", "skipped", "files", "episodes"}.
+
+    Files are written into a staging folder and then moved over the old ones, so an earlier
+    ``evaluation.csv`` is replaced only by a complete new one, and never by an empty table:
+    when no pair ran, nothing is written. Loading a model file (``sb3:PATH``) runs pickle:
+    load only files you trust."""
     t0 = time.time()
     policies = list(policies or DEFAULT_POLICIES)
     envs = list(envs or DEFAULT_ENVS)
@@ -416,28 +464,30 @@ def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
     episodes, skipped = evaluate(policies, envs, seed_list, overrides, max_steps, uncertainty,
                                  pairing, log)
     rows = summarise(episodes)
-    files = [write_csv(rows, outdir / "evaluation.csv"),
-             write_csv(_episode_rows(episodes), outdir / "episodes.csv",
-                       ("policy", "env_id", "seed", "steps", "bound", "hit", "env_hit",
-                        "return", "log_p_hit", "log_p_end", "note"))]
-    if plots and episodes:
-        env_ids = list(dict.fromkeys(e.env_id for e in episodes))
-        for env_id in progress(env_ids, desc="figures", unit="env"):
-            files.append(plot_env(env_id, episodes, outdir / f"{file_stem(env_id)}.png",
-                                  overrides))
-        files.append(plot_summary(rows, outdir / "summary.png", episodes))
-    if gif:
-        spec, _, env_id = gif.partition("@")
-        try:
-            path = save_gif(spec, env_id or envs[0], 0, outdir / "episode.gif", overrides,
-                            max_steps, uncertainty, mp4=True, log=log)
-            files.append(path)
-            if shutil.which("ffmpeg"):
-                files.append(path.with_suffix(".mp4"))
-        except ValueError as e:
-            log(f"  no GIF: {e}")
+    files: list[Path] = []
+    if episodes:
+        stage = _staging(outdir)
+        staged = [write_csv(rows, stage / "evaluation.csv"),
+                  write_csv(_episode_rows(episodes), stage / "episodes.csv",
+                            ("policy", "env_id", "seed", "steps", "bound", "hit", "env_hit",
+                             "return", "log_p_hit", "log_p_end", "note"))]
+        if plots:
+            env_ids = list(dict.fromkeys(e.env_id for e in episodes))
+            for env_id in progress(env_ids, desc="figures", unit="env"):
+                staged.append(plot_env(env_id, episodes, stage / f"{file_stem(env_id)}.png",
+                                       overrides))
+            staged.append(plot_summary(rows, stage / "summary.png", episodes))
+        if gif:
+            spec, _, env_id = gif.partition("@")
+            try:
+                path = save_gif(spec, env_id or envs[0], 0, stage / "episode.gif", overrides,
+                                max_steps, uncertainty, mp4=True, log=log)
+                staged += [p for p in (path, path.with_suffix(".mp4")) if p.exists()]
+            except ValueError as e:
+                log(f"  no GIF: {e}")
+        files = _publish(staged, stage, outdir, log)
     log("")
-    log(format_table(rows))
+    log(format_table(rows) if rows else "nothing ran: no file was written")
     for spec, env_id, why in skipped:
         log(f"skipped {spec} on {env_id}: {why[:160]}")
     log("")
@@ -445,6 +495,30 @@ def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
     for f in files:
         log(f"  {f}")
     return {"rows": rows, "skipped": skipped, "files": files, "episodes": episodes}
+
+
+def _check_policy(spec: str, option: str) -> None:
+    """Refuse (UsageError) a policy spec that cannot be built; a saved model is checked
+    without unpickling it (sidecar, then zip)."""
+    prefix, sep, rest = spec.partition(":")
+    try:
+        if sep and prefix == PREFIX_SB3:
+            from agents.sb3_policy import check_model_zip, read_sidecar, sidecar_path
+
+            path = Path(rest)
+            if not path.exists() and path.with_suffix(".zip").exists():
+                path = path.with_suffix(".zip")
+            if not path.exists():
+                raise ValueError(f"the model file {rest!r} does not exist")
+            read_sidecar(sidecar_path(path))
+            check_model_zip(path)
+        else:
+            load_policy(spec)
+    except ValueError as exc:
+        raise UsageError(f"{option} {spec!r} is invalid: {exc}") from None
+
+
+PREFIX_SB3 = "sb3"
 
 
 @dataclass
@@ -474,6 +548,37 @@ class EvaluateConfig:
     no_plots: FlagCreatePairsOff[bool] = False
     """do not write the PNGs (one per env id, summary.png)"""
 
+    def validate(self) -> None:
+        """Every option checked before any episode runs (``vicsek_env.cli``'s hook)."""
+        for name in ("seeds", "max_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise UsageError(f"{flag(name)} {value!r} is invalid: must be an integer >= 1")
+        overrides = parse_overrides(list(self.override))
+        envs = list(self.env) or list(DEFAULT_ENVS)
+        gif_spec, gif_env = None, None
+        if not self.no_gif:
+            gif_spec, sep, gif_env = self.gif.partition("@")
+            if not sep or not gif_spec or not gif_env:
+                raise UsageError(f"--gif {self.gif!r} is invalid: expected POLICY@ENV, e.g. "
+                                 "lem3@vicsek/disorder-v0 (or --no-gif)")
+        for option, env_id in [("--env", e) for e in envs] + (
+                [("--gif", gif_env)] if gif_env else []):
+            if env_id not in registry.ENVS:
+                raise UsageError(f"{option} {env_id!r} is invalid: not a registered env id "
+                                 "(`vicsek envs` lists them)")
+            try:
+                params, cfg = registry.resolve(env_id, **overrides)
+                cfg.resolved(params)
+            except ValueError as exc:
+                given = " ".join(self.override)
+                raise UsageError(f"--override {given!r} is invalid for {env_id}: {exc}") from None
+        for spec in self.policy:
+            _check_policy(spec, "--policy")
+        if gif_spec:
+            _check_policy(gif_spec, "--gif")
+        check_output_dir("--out", self.out)
+
 
 def evaluate_config(cfg: EvaluateConfig, log=print) -> dict[str, Any]:
     """The whole evaluation of ``cfg`` (``main``'s result)."""
@@ -483,9 +588,17 @@ def evaluate_config(cfg: EvaluateConfig, log=print) -> dict[str, Any]:
 
 
 def run(cfg: EvaluateConfig) -> int:
-    """``vicsek evaluate`` with ``cfg``."""
-    evaluate_config(cfg)
-    return 0
+    """``vicsek evaluate`` with ``cfg``: 0 when every requested pair ran; 1, with one line per
+    cause on stderr, when some pair could not run (its lemma's preconditions, a policy that
+    fails to load) or nothing ran at all."""
+    result = evaluate_config(cfg)
+    for spec, env_id, why in result["skipped"]:
+        print(f"vicsek evaluate: {spec} on {env_id} did not run: {' '.join(why.split())}",
+              file=sys.stderr)
+    if not result["episodes"]:
+        print("vicsek evaluate: nothing ran, no file was written", file=sys.stderr)
+        return 1
+    return 1 if result["skipped"] else 0
 
 
 #: ``vicsek evaluate`` (entry point of the ``vicsek`` command).
