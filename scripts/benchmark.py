@@ -20,6 +20,14 @@ interleaved A, B, A, B, ... for ``--rounds`` rounds; it prints the medians and t
     python scripts/benchmark.py --json     # machine-readable
     python scripts/benchmark.py --load     # with another process loading a core
     python scripts/benchmark.py --skip-core --baseline-rev 478f1c5   # env rows, A/B
+    python scripts/benchmark.py --skip-core --torchrl-device cuda  # TorchRL rows on a GPU
+
+The TorchRL env (extra ``torchrl``; skipped when absent or with ``--skip-torchrl``):
+``make_torchrl("vicsek/order-v0", num_envs=B, backend=...)`` at n = 40, B = 64 and B = 4096,
+both backends (torch in ``--torchrl-dtype``, on ``--torchrl-device``), timed over
+``step_and_maybe_reset`` (what the collectors call: step, observations, rewards, partial
+resets) with fixed zero actions, in agent-steps/s; next to them ``VicsekVecEnv`` at B = 64 (extra
+``train``) in the same run, and the ratio of the TorchRL numba row to it.
 """
 
 from __future__ import annotations
@@ -214,6 +222,67 @@ def baseline_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -
             "runs": runs}
 
 
+def _timed_rate(fn, steps: int, work: float, warm: int = 3) -> float:
+    for _ in range(warm):
+        fn()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    return steps * work / (time.perf_counter() - t0)
+
+
+def torchrl_rows(device: str = "cpu", dtype: str = "float64", n: int = 40,
+                 batches: tuple[int, ...] = (64, 4096), seconds: float = 2.0) -> dict | None:
+    """Agent-steps/s of the TorchRL env (both backends) and of VicsekVecEnv (B = 64)."""
+    try:
+        import torch
+
+        from vicsek_env.envs.torchrl_env import make_torchrl
+    except ImportError:
+        return None
+    out: dict = {"n": n, "device": device, "dtype": dtype, "rows": []}
+    for B in batches:
+        for backend in ("numba", "torch"):
+            dev = device if backend == "torch" else "cpu"
+            env = make_torchrl("vicsek/order-v0", num_envs=B, backend=backend, device=dev,
+                               dtype=dtype, n=n, seed=0)
+            td = env.reset()
+            td.set(("agents", "action"), torch.zeros((B, n, env.action_dim), device=dev))
+            box = [td]
+
+            def one(env=env, box=box):
+                _, box[0] = env.step_and_maybe_reset(box[0])
+
+            t0 = time.perf_counter()
+            one()
+            if dev.startswith("cuda"):
+                torch.cuda.synchronize()
+            per = max(time.perf_counter() - t0, 1e-6)
+            steps = int(min(max(seconds / per, 3), 2000))
+            rate = _timed_rate(one, steps, B * n)
+            if dev.startswith("cuda"):
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    one()
+                torch.cuda.synchronize()
+                rate = steps * B * n / (time.perf_counter() - t0)
+            out["rows"].append({"env": "TorchRL", "backend": backend, "device": dev, "B": B,
+                                "steps": steps, "agent_steps_per_s": rate})
+    try:
+        from vicsek_env.envs.vec_env import VicsekVecEnv
+    except ImportError:
+        return out
+    venv = VicsekVecEnv("vicsek/order-v0", 64, n=n, seed=0)
+    venv.reset()
+    zeros = np.zeros((64 * n, 1))
+    rate = _timed_rate(lambda: venv.step(zeros), 200, 64 * n)
+    out["rows"].append({"env": "VicsekVecEnv", "backend": "numba", "device": "cpu", "B": 64,
+                        "steps": 200, "agent_steps_per_s": rate})
+    tl = next(r for r in out["rows"] if r["backend"] == "numba" and r["B"] == 64)
+    out["torchrl_numba_over_vecenv_B64"] = tl["agent_steps_per_s"] / rate
+    return out
+
+
 def _busy(stop) -> None:
     x = 0
     while not stop.is_set():
@@ -238,6 +307,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline-rev", default=None, metavar="REV",
                     help="also time the controlled-env rows of git revision REV, interleaved")
     ap.add_argument("--rounds", type=int, default=5, help="A/B rounds of --baseline-rev")
+    ap.add_argument("--skip-torchrl", action="store_true", help="no TorchRL env rows")
+    ap.add_argument("--torchrl-device", default="cpu",
+                    help="device of the TorchRL torch-backend rows (cpu, cuda)")
+    ap.add_argument("--torchrl-dtype", default="float64", choices=("float64", "float32"),
+                    help="dtype of the TorchRL torch-backend rows")
     args = ap.parse_args(argv)
 
     stop = None
@@ -272,6 +346,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.baseline_rev:
         result["baseline"] = baseline_compare(args.baseline_rev, args.rounds, args.env_steps,
                                               args.engine_steps)
+    if not args.skip_env and not args.skip_torchrl:
+        tr = torchrl_rows(args.torchrl_device, args.torchrl_dtype)
+        if tr is not None:
+            result["torchrl"] = tr
     if not args.skip_env and not args.skip_core:
         for name in ("bench_env", "bench_vecenv"):
             try:
@@ -312,6 +390,17 @@ def main(argv: list[str] | None = None) -> int:
             a, b = bl["current"][key], bl["baseline"][key]
             print(f"  {key:<26} A {a:>10.4g}   B {b:>10.4g}   A/B "
                   f"{bl['ratio_current_over_baseline'][key]:.2f}x  ({unit})")
+    if "torchrl" in result:
+        tr = result["torchrl"]
+        print(f"\nTorchRL env, vicsek/order-v0, n = {tr['n']}, step_and_maybe_reset, zero actions "
+              f"(torch backend: {tr['dtype']})")
+        print(f"  {'env':<13} {'backend':<7} {'device':<7} {'B':>5} {'agent-steps/s':>14}")
+        for r in tr["rows"]:
+            print(f"  {r['env']:<13} {r['backend']:<7} {r['device']:<7} {r['B']:>5} "
+                  f"{r['agent_steps_per_s']:>14.4g}")
+        if "torchrl_numba_over_vecenv_B64" in tr:
+            print(f"  TorchRL (numba) / VicsekVecEnv at B = 64: "
+                  f"{tr['torchrl_numba_over_vecenv_B64']:.2f}")
     for key in ("bench_env", "bench_vecenv"):
         if key in result:
             print(f"\n{key}: {json.dumps(result[key])}")
