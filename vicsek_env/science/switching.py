@@ -11,8 +11,18 @@ the gaps tau_i - tau_{i-1} have a geometric tail too.
 
 Here: the stopping times of a recorded series (``switching_times``, ``recurrence_times``),
 the durations, the empirical survival function S(t) = P(D > t) (``survival``) and a fitted
-geometric tail P(D > t) ~ C q^t (``geometric_tail_fit``). Series may be recorded with a
-stride: pass ``times`` (the time of each sample) and every result is in steps.
+geometric tail P(D > t) ~ C q^t (``geometric_tail_fit``, beyond a given quantile). Series
+may be recorded with a stride: pass ``times`` (the time of each sample) and every result is in
+steps.
+
+Tails done properly (``tail_fit``): a spread gap or a switching cycle is a mixture (most gaps
+one step long, a slow far tail), so a fit beyond a fixed quantile measures the mixture. The
+threshold rule (Clauset, Shalizi and Newman 2009, for a geometric law): among the candidate
+thresholds t0 = floor of the quantiles ``TAIL_QUANTILES`` of the durations that leave at least
+``min_tail`` excesses, take the one whose maximum-likelihood geometric fit of the excesses
+D - t0 has the smallest Kolmogorov-Smirnov distance to their empirical law. The rate comes
+with its 95% profile-likelihood interval and the KS distance (the goodness of fit);
+``plot_tail_fit`` draws the empirical survival function on log axes with the fit and its band.
 """
 
 from __future__ import annotations
@@ -34,6 +44,10 @@ __all__ = [
     "SwitchingStats",
     "switching_stats",
     "recurrence_stats",
+    "TailFit",
+    "tail_fit",
+    "plot_tail_fit",
+    "TAIL_QUANTILES",
 ]
 
 
@@ -165,34 +179,186 @@ def count_excursions(x: np.ndarray, threshold: float) -> int:
 
 @dataclass(frozen=True)
 class SwitchingStats:
-    """Summary of the stopping times of one series."""
+    """Summary of the stopping times of one series. ``tail``: the geometric fit beyond the
+    given ``tail_quantile`` when one was given, else the fit of the threshold rule (``mle``);
+    ``mle``: the ``tail_fit`` result (threshold rule, interval, KS distance)."""
 
     n_times: int  # number of stopping times found
     n_durations: int  # number of complete durations
     mean_duration: float
     median_duration: float
     tail: GeometricTail
+    mle: TailFit | None = None
 
     def to_dict(self, prefix: str) -> dict:
-        return {f"{prefix}_count": self.n_times, f"{prefix}_n_durations": self.n_durations,
-                f"{prefix}_mean_duration": self.mean_duration,
-                f"{prefix}_median_duration": self.median_duration,
-                f"{prefix}_tail_rate": self.tail.rate, f"{prefix}_tail_q": self.tail.q}
+        out = {f"{prefix}_count": self.n_times, f"{prefix}_n_durations": self.n_durations,
+               f"{prefix}_mean_duration": self.mean_duration,
+               f"{prefix}_median_duration": self.median_duration,
+               f"{prefix}_tail_rate": self.tail.rate, f"{prefix}_tail_q": self.tail.q}
+        if self.mle is not None:
+            m = self.mle
+            out |= {f"{prefix}_tail_t0": m.t0, f"{prefix}_tail_n": m.n_tail,
+                    f"{prefix}_tail_rate_lo": m.rate_lo, f"{prefix}_tail_rate_hi": m.rate_hi,
+                    f"{prefix}_tail_ks": m.ks}
+        return out
 
 
-def _stats(taus: np.ndarray, durations: np.ndarray, **fit) -> SwitchingStats:
+def _stats(taus: np.ndarray, durations: np.ndarray, tail_quantile: float | None = None,
+           min_count: int = 5, min_tail: int = 50) -> SwitchingStats:
     nan = math.nan
+    mle = tail_fit(durations, min_tail=min_tail)
+    if tail_quantile is None:  # the threshold rule
+        tail = GeometricTail(mle.q, mle.rate, mle.t0, mle.n_tail, mle.mean_excess)
+    else:
+        tail = geometric_tail_fit(durations, tail_quantile, min_count)
     return SwitchingStats(
         int(taus.size), int(durations.size),
         float(durations.mean()) if durations.size else nan,
         float(np.median(durations)) if durations.size else nan,
-        geometric_tail_fit(durations, **fit),
+        tail, mle,
     )
+
+
+#: Candidate thresholds of ``tail_fit``: the floor of these quantiles of the durations.
+TAIL_QUANTILES = (0.0, 0.5, 0.75, 0.8, 0.9, 0.95, 0.98, 0.99, 0.995, 0.999)
+
+
+@dataclass(frozen=True)
+class TailFit:
+    """A geometric tail P(D > t) = P(D > t0) q^(t - t0), t >= t0, fitted by maximum likelihood
+    to the excesses D - t0 of the n_tail durations D > t0; t0 by the rule of ``tail_fit``.
+
+    rate = -log q per step, [rate_lo, rate_hi] its 95% profile-likelihood interval; ks the
+    Kolmogorov-Smirnov distance between the excesses' empirical law and the fit; p0 =
+    P(D > t0) (empirical); rule: how t0 was chosen."""
+
+    q: float
+    rate: float
+    rate_lo: float
+    rate_hi: float
+    t0: float
+    n_tail: int
+    mean_excess: float
+    ks: float
+    p0: float
+    rule: str
+
+    def sf(self, t: np.ndarray, p0: float | None = None) -> np.ndarray:
+        """The fitted P(D > t) at t >= t0 (scaled to P(D > t0) = p0, default the empirical)."""
+        return (self.p0 if p0 is None else p0) * self.q ** (np.asarray(t, float) - self.t0)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _geom_loglik(p: float, n: int, s: float) -> float:
+    """Log-likelihood of n excesses with sum s under P(E = k) = p (1 - p)^(k - 1)."""
+    return n * math.log(p) + (s - n) * (math.log1p(-p) if p < 1 else (0.0 if s == n else -math.inf))
+
+
+def _profile_interval(n: int, s: float, level_chi2: float = 3.841458820694124
+                      ) -> tuple[float, float]:
+    """95% profile-likelihood interval of p (the geometric parameter) from n excesses, sum s."""
+    from scipy.optimize import brentq
+
+    p_hat = n / s
+    lmax = _geom_loglik(p_hat, n, s)
+
+    def g(p):
+        return 2.0 * (lmax - _geom_loglik(p, n, s)) - level_chi2
+
+    tiny = 1e-300
+    lo = brentq(g, tiny, p_hat) if g(tiny) > 0 else tiny
+    if p_hat >= 1.0:
+        return lo, 1.0
+    hi = brentq(g, p_hat, 1.0 - 1e-15) if g(1.0 - 1e-15) > 0 else 1.0
+    return lo, hi
+
+
+def _fit_at(d: np.ndarray, t0: float) -> tuple[float, float, float, float, float, int, float]:
+    e = d[d > t0] - t0
+    n, s = int(e.size), float(e.sum())
+    p = n / s
+    q = 1.0 - p
+    p_lo, p_hi = _profile_interval(n, s)
+    rate = -math.log(q) if q > 0 else math.inf
+    rate_lo = -math.log1p(-p_lo)
+    rate_hi = -math.log1p(-p_hi) if p_hi < 1 else math.inf
+    # KS distance between the empirical excess law and the geometric P(E > k) = q^k
+    k = np.sort(e)
+    emp_hi = np.arange(1, n + 1) / n           # F_n at k (right limit)
+    emp_lo = np.arange(0, n) / n               # F_n just below k
+    fit_at = 1.0 - q ** k                      # F(k)
+    fit_below = 1.0 - q ** (k - 1)             # F(k - 1) = F just below k (integer support)
+    ks = float(max(np.max(np.abs(emp_hi - fit_at)), np.max(np.abs(emp_lo - fit_below))))
+    return q, rate, rate_lo, rate_hi, ks, n, s / n
+
+
+def tail_fit(durations: np.ndarray, *, min_tail: int = 50,
+             quantiles: tuple[float, ...] = TAIL_QUANTILES,
+             t0: float | None = None) -> TailFit:
+    """The geometric tail of ``durations`` by maximum likelihood above a threshold t0 chosen by
+    the stated rule: among t0 = floor(quantile) for ``quantiles`` leaving >= ``min_tail``
+    excesses, the one whose fit has the smallest KS distance (ties: the larger t0). ``t0``
+    given: that threshold. Too few durations (fewer than ``min_tail``, or than 5 for a given t0)
+    give nan."""
+    d = np.asarray(durations, dtype=float)
+    nan = math.nan
+    if isinstance(min_tail, bool) or not isinstance(min_tail, int) or min_tail < 2:
+        raise ValueError(f"min_tail = {min_tail!r} is invalid: must be an integer >= 2")
+    if t0 is not None:
+        cands, rule, need = [float(t0)], f"given t0 = {t0:g}", 5
+    else:
+        cands = sorted({float(np.floor(np.quantile(d, qq))) if qq > 0 else 0.0
+                        for qq in quantiles}) if d.size else []
+        rule, need = f"min KS over quantile thresholds, >= {min_tail} excesses", min_tail
+    best = None
+    for c in cands:
+        if np.count_nonzero(d > c) < need:
+            continue
+        fit = _fit_at(d, c)
+        if best is None or fit[4] <= best[1][4] + 1e-12:
+            best = (c, fit)
+    if best is None:
+        return TailFit(nan, nan, nan, nan, nan if t0 is None else float(t0),
+                       int(np.count_nonzero(d > (t0 or 0))) if d.size else 0, nan, nan, nan, rule)
+    c, (q, rate, lo, hi, ks, n, m) = best
+    return TailFit(q if q > 0 else nan, rate, lo, hi, c, n, m, ks, float(np.mean(d > c)), rule)
+
+
+def plot_tail_fit(ax, durations: np.ndarray, fit: TailFit | None = None, *, label: str = "",
+                  color=None, band: bool = True):
+    """Goodness-of-fit figure: the empirical survival P(D > t) on log axes (steps), the
+    fitted geometric tail from t0 (dashed) and its 95% band (shaded). Returns the line."""
+    d = np.asarray(durations, dtype=float)
+    if d.size < 2:
+        return None
+    fit = fit if fit is not None else tail_fit(d)
+    t, sf = survival(d)
+    line, = ax.step(t[:-1], sf[:-1], where="post", lw=0.9, color=color,
+                    label=label + (f" (rate {fit.rate:.2g} [{fit.rate_lo:.2g}, {fit.rate_hi:.2g}]"
+                                   f", KS {fit.ks:.2f})" if math.isfinite(fit.rate) else ""))
+    if math.isfinite(fit.rate):
+        tt = np.linspace(fit.t0, t[-1], 200)
+        floor = 0.5 * float(sf[-2])
+        ft = fit.sf(tt)
+        keep = ft >= floor
+        ax.plot(tt[keep], ft[keep], ls="--", lw=0.9, color=line.get_color())
+        if band and math.isfinite(fit.rate_hi):
+            lo = fit.p0 * np.exp(-fit.rate_hi * (tt - fit.t0))
+            hi = fit.p0 * np.exp(-fit.rate_lo * (tt - fit.t0))
+            ax.fill_between(tt[keep], np.maximum(lo[keep], floor), hi[keep],
+                            color=line.get_color(), alpha=0.15, lw=0)
+        ax.axvline(fit.t0, color=line.get_color(), ls=":", lw=0.6)
+    ax.set_yscale("log")
+    return line
 
 
 def switching_stats(phi: np.ndarray, eps: float, times: np.ndarray | None = None,
                     **fit) -> tuple[SwitchingStats, np.ndarray]:
-    """Stats of the cycles tau_{2k+2} - tau_{2k} of `result_1`, and those durations."""
+    """Stats of the cycles tau_{2k+2} - tau_{2k} of `result_1`, and those durations.
+    ``fit``: ``tail_quantile`` (None: the threshold rule of ``tail_fit``), ``min_count``,
+    ``min_tail``."""
     taus = switching_times(phi, eps, times)
     t0 = int(_times(times, np.shape(phi)[0])[0]) if np.shape(phi)[0] else 0
     dur = cycle_durations(taus, t0)

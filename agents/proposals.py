@@ -1,0 +1,220 @@
+"""Importance-sampling proposals from the paper's controllers, and ``vicsek rare-event``.
+
+``proposal(target, params, eps=..., widen=...)`` is the controller that drives the
+noise towards the target: disorder -> ``disorder`` (``lem3`` on the plane, ``lem4`` in the box),
+spread -> ``spread`` (``lem3_new`` / ``lem4_new``), disconnect -> ``disconnect`` (``result_2`` /
+``result_4``); any ``agents.make`` name is accepted too. ``Widened(policy, frac)`` keeps the
+controller's u but widens its interval to delta >= frac * eta (|u| clipped to eta - delta): a
+softer proposal, whose per-agent likelihood ratios stay nearer 1.
+
+The estimator is ``vicsek_env.science.rare_event.importance_sample`` (it takes the policy as
+an argument: ``vicsek_env`` never imports ``agents``); this module builds the proposal and is
+the home of the ``vicsek rare-event`` command (entry point ``agents.proposals:COMMAND``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from agents.base import Policy
+from vicsek_env.cli import Command, UsageError, fail
+from vicsek_env.core.noise import GaussianNoise, UniformNoise
+from vicsek_env.core.params import UniformRadius, VicsekParams
+
+__all__ = ["proposal", "Widened", "RareEventConfig", "COMMAND", "DEFAULT_PROPOSAL"]
+
+DEFAULT_PROPOSAL = {"disorder": "disorder", "spread": "spread", "disconnect": "disconnect"}
+
+
+class Widened(Policy):
+    """``policy`` with its interval widened to delta >= frac * eta (u kept, clipped)."""
+
+    def __init__(self, policy: Policy, frac: float) -> None:
+        super().__init__()
+        if not (0.0 < frac < 1.0):
+            raise ValueError(f"frac = {frac!r} is invalid: must lie in (0, 1)")
+        self.inner, self.frac = policy, float(frac)
+        self.name = f"{policy.name}~{frac:g}"
+        self.lemma = policy.lemma
+
+    def reset(self, params: VicsekParams, state, strict: bool = True) -> None:
+        self.inner.reset(params, state, strict=strict)
+        self.params, self.B, self.n = params, state.B, state.n
+
+    def act(self, state, aligned, t):
+        u, delta = self.inner.act(state, aligned, t)
+        eta = float(self.params.eta)
+        delta = np.maximum(delta, self.frac * eta)
+        return np.clip(u, -(eta - delta), eta - delta), delta
+
+    def bound(self, params=None):
+        return self.inner.bound(params)
+
+
+def proposal(target: str, params: VicsekParams, *, name: str | None = None, eps: float = 0.1,
+             widen: float | None = None, T: int | None = None) -> Policy:
+    """The controller for ``target`` (or ``name``), optionally ``Widened``."""
+    import agents
+
+    name = name or DEFAULT_PROPOSAL[target]
+    kwargs = {}
+    if name in ("disorder", "lem3", "lem4"):
+        kwargs["eps"] = eps
+    if name in ("disconnect", "result_2", "result_4") and T is not None:
+        kwargs["T"] = T
+    try:
+        pol = agents.make(name, **kwargs)
+    except ValueError:
+        pol = agents.make(name)
+    return Widened(pol, widen) if widen else pol
+
+
+@dataclass
+class RareEventConfig:
+    """Options of ``vicsek rare-event``: the model, the start, the target, the estimator."""
+
+    system: Literal["I", "II"] = "I"
+    """I: the atan2 rule; II: the linear mean of the headings"""
+    boundary: Literal["periodic", "open"] = "open"
+    """periodic box of side L, or the open plane"""
+    n: int = 4
+    """number of agents"""
+    L: float = 1.0
+    """box side (open: the side of the initial region)"""
+    v: float = 0.03
+    """speed per step"""
+    radius: float = 1.0
+    """interaction radius r"""
+    radius_max: float | None = None
+    """if given, the radii are drawn uniformly on [radius, radius_max] per agent"""
+    noise: Literal["uniform", "gaussian"] = "uniform"
+    """the noise law"""
+    eta: float = 0.5
+    """uniform: the half-width of [-eta, eta] (radians)"""
+    sigma: float | None = None
+    """gaussian: the standard deviation (required with --noise gaussian)"""
+    target: Literal["disorder", "spread", "disconnect"] = "spread"
+    """the target set: disorder phi <= eps, spread d_theta >= pi, disconnection of G(t)"""
+    eps: float = 0.1
+    """disorder: the threshold of phi"""
+    T: int = 30
+    """the horizon: P(the target is reached at some t in 1..T)"""
+    samples: int = 10_000
+    """importance samples"""
+    w: float = 0.5
+    """weight of the controller's conditioned noise in the mixture, in (0, 1)"""
+    mixture: Literal["agent", "path"] = "agent"
+    """mix per agent and step (the default) or per whole path (defensive)"""
+    proposal: str | None = None
+    """the controller (an agents.make name; None: disorder / spread / disconnect by target)"""
+    widen: float | None = None
+    """widen the controller's interval to delta >= widen * eta (a softer proposal)"""
+    plain: int = 0
+    """also run this many plain Monte Carlo samples (0: none)"""
+    start_seed: int = 0
+    """seed of the start: positions (and radii) drawn as initial_state does, headings 0"""
+    seed: int = 0
+    """seed of the sampling"""
+    batch: int = 2000
+    """samples per batch"""
+    json: bool = False
+    """print one JSON object {estimate, ci_low, ci_high, ess, bound, samples, ...}"""
+
+    def params(self) -> VicsekParams:
+        noise = UniformNoise(self.eta) if self.noise == "uniform" else GaussianNoise(
+            std=self.sigma)
+        radius = (self.radius if self.radius_max is None
+                  else UniformRadius(self.radius, self.radius_max))
+        return VicsekParams(n=self.n, system=self.system, boundary=self.boundary, L=self.L,
+                            v=self.v, radius=radius, noise=noise)
+
+    def validate(self) -> RareEventConfig:
+        if self.noise == "gaussian" and self.sigma is None:
+            raise UsageError("--noise gaussian needs --sigma (the standard deviation)")
+        if self.noise == "uniform" and self.sigma is not None:
+            raise UsageError("--sigma does not apply to --noise uniform (its width is --eta)")
+        try:
+            self.params()
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        for name, lo in (("T", 1), ("samples", 1), ("batch", 1), ("plain", 0),
+                         ("start_seed", 0), ("seed", 0)):
+            v = getattr(self, name)
+            if v < lo:
+                raise UsageError(f"--{name.replace('_', '-')} {v} is invalid: must be an "
+                                 f"integer >= {lo}")
+        if not (0.0 < self.w < 1.0):
+            raise UsageError(f"--w {self.w!r} is invalid: must lie in (0, 1)")
+        if self.widen is not None and not (0.0 < self.widen < 1.0):
+            raise UsageError(f"--widen {self.widen!r} is invalid: must lie in (0, 1)")
+        if not (0.0 < self.eps < 1.0):
+            raise UsageError(f"--eps {self.eps!r} is invalid: must lie in (0, 1)")
+        if self.proposal is not None:
+            import agents
+
+            if self.proposal.split("+")[-1] not in agents.available():
+                raise UsageError(f"--proposal {self.proposal!r} is invalid: must be one of "
+                                 f"{agents.available()}")
+        return self
+
+
+def _fmt(r) -> str:
+    return (f"{r.estimate:.3e} [{r.ci_low:.3e}, {r.ci_high:.3e}], ESS {r.ess:.0f}, "
+            f"hits {r.hits}/{r.samples}, {r.seconds:.1f} s")
+
+
+def run_cli(cfg: RareEventConfig) -> int:
+    from vicsek_env.science.rare_event import (
+        importance_sample,
+        ordered_start,
+        plain_monte_carlo,
+    )
+
+    prog = "vicsek rare-event"
+    cfg.validate()
+    params = cfg.params()
+    start = ordered_start(params, cfg.start_seed)
+    try:
+        pol = proposal(cfg.target, params, name=cfg.proposal, eps=cfg.eps, widen=cfg.widen,
+                       T=cfg.T)
+        res = importance_sample(params, start, cfg.target, cfg.T, pol, samples=cfg.samples,
+                                w=cfg.w, mixture=cfg.mixture, eps=cfg.eps, batch=cfg.batch,
+                                seed=cfg.seed)
+        mc = (plain_monte_carlo(params, start, cfg.target, cfg.T, samples=cfg.plain,
+                                eps=cfg.eps, batch=cfg.batch, seed=cfg.seed + 1)
+              if cfg.plain else None)
+    except ValueError as exc:
+        fail(prog, str(exc), 2)
+    if cfg.json:
+        d = res.to_json_dict()
+        d["proposal"] = pol.name
+        if mc is not None:
+            d["plain"] = {k: mc.to_dict()[k] for k in ("estimate", "ci_low", "ci_high",
+                                                       "samples", "hits")}
+        print(json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                          for k, v in d.items()}))
+        return 0
+    print(f"P(tau <= {cfg.T}) for target {cfg.target!r}, n = {cfg.n}, System {cfg.system}, "
+          f"{cfg.boundary}, {params.noise.to_dict()}", file=sys.stdout)
+    print(f"  importance sampling ({pol.name}, w = {cfg.w:g}, {cfg.mixture}): {_fmt(res)}")
+    if math.isfinite(res.speedup):
+        print(f"  speed-up over plain Monte Carlo at the same relative error: {res.speedup:.3g}x"
+              f" (relative variance per sample {res.rel_var:.3g} vs (1-p)/p = "
+              f"{(1 - res.estimate) / res.estimate:.3g})")
+    if mc is not None:
+        print(f"  plain Monte Carlo: {_fmt(mc)}")
+    print(f"  Lemma robust lower bound: {res.bound:.3e} (log10 {res.log10_bound:.2f})")
+    return 0
+
+
+COMMAND = Command("rare-event", RareEventConfig, run_cli,
+                  "P(the noisy model reaches a target within T) by importance sampling",
+                  "Estimate the probability that the uncontrolled noisy model reaches a target "
+                  "set (disorder, spread, disconnection) within T steps, by importance sampling "
+                  "with the paper's controllers as proposals.")
