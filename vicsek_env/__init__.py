@@ -15,7 +15,7 @@ from vicsek_env.registry import list_envs
 
 __version__ = "0.1.0"
 
-__all__ = [*_core_all, "make", "list_envs"]
+__all__ = [*_core_all, "make", "make_torchrl", "list_envs"]
 
 
 def make(env_id: str, **overrides):
@@ -23,6 +23,15 @@ def make(env_id: str, **overrides):
     from vicsek_env.registry import make as _make
 
     return _make(env_id, **overrides)
+
+
+def make_torchrl(env_id: str | None = None, num_envs: int = 1, backend: str = "numba",
+                 device="cpu", **overrides):
+    """The batched TorchRL env of ``env_id`` (``vicsek_env.envs.torchrl_env``; extra
+    ``torchrl``): B = ``num_envs`` copies on the numba engine or the dense torch backend."""
+    from vicsek_env.envs.torchrl_env import make_torchrl as _make_torchrl
+
+    return _make_torchrl(env_id, num_envs, backend=backend, device=device, **overrides)
 
 
 if any(_sys.modules.get(m) is not None for m in ("pettingzoo", "gymnasium")):

@@ -92,3 +92,10 @@ def test_bad_arguments():
         make_torchrl("vicsek/order-v0", backend="jax")
     with pytest.raises(ValueError, match="num_envs"):
         make_torchrl("vicsek/order-v0", num_envs=0)
+
+
+def test_vicsek_env_make_torchrl_is_the_lazy_entry():
+    import vicsek_env
+
+    env = vicsek_env.make_torchrl("vicsek/order-v0", num_envs=3, n=5)
+    assert isinstance(env, VicsekTorchRLEnv) and tuple(env.batch_size) == (3,)
