@@ -129,14 +129,15 @@ def write_npz_bytes_deterministic(fileobj, arrays: dict[str, np.ndarray],
                 np.lib.format.write_array(f, arr, allow_pickle=False)
 
 
-def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
-    """Write ``arrays`` to ``path`` atomically (tmp file + fsync + os.replace + dir fsync)."""
+def _atomic_write(path: str | os.PathLike, write) -> Path:
+    """Write ``path`` atomically: ``write(f)`` into a tmp file beside it, fsync, os.replace,
+    then fsync the directory, so a reader sees the old file or the whole new one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb") as f:
-            write_npz_bytes_deterministic(f, arrays)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -145,24 +146,16 @@ def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> 
             tmp.unlink()
     _fsync_dir(path.parent)
     return path
+
+
+def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` to ``path`` atomically, as a deterministic ``.npz``."""
+    return _atomic_write(path, lambda f: write_npz_bytes_deterministic(f, arrays))
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (tmp file + fsync + os.replace + dir fsync)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    _fsync_dir(path.parent)
-    return path
+    """Write ``data`` to ``path`` atomically."""
+    return _atomic_write(path, lambda f: f.write(data))
 
 
 def rng_from_state(state: dict) -> np.random.Generator:
