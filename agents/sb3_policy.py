@@ -50,6 +50,7 @@ from vicsek_env.control.uncertainty import UNCERTAINTIES
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.neighbors import neighbor_lists
 from vicsek_env.core.params import VicsekParams
+from vicsek_env.extras import missing_extra
 
 __all__ = ["SB3Policy", "load", "sidecar_path", "write_sidecar", "read_sidecar", "check_model_zip",
            "ALGOS", "PREFIX"]
@@ -64,8 +65,7 @@ def _sb3():
     try:
         import stable_baselines3
     except ImportError as exc:  # pragma: no cover - only without the extra
-        raise ImportError('loading an sb3: policy needs stable-baselines3: install the `train` '
-                          'extra, pip install "vicsek-env[train]"') from exc
+        raise missing_extra("loading an sb3: policy", "train", exc) from exc
     return stable_baselines3
 
 

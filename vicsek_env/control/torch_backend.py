@@ -50,13 +50,12 @@ from typing import Any
 
 import numpy as np
 
+from vicsek_env.extras import missing_extra
+
 try:
     import torch
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
-    raise ImportError(
-        "vicsek_env.control.torch_backend needs torch: install the `torchrl` extra, "
-        'pip install torch==2.13.0 && pip install "vicsek-env[torchrl]"'
-    ) from exc
+    raise missing_extra("vicsek_env.control.torch_backend", "torchrl", exc) from exc
 from numpy.lib.mixins import NDArrayOperatorsMixin
 
 from vicsek_env.control.config import ControlConfig

@@ -30,6 +30,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from vicsek_env.extras import missing_extra
+
 try:
     from benchmarl.environments.common import Task, TaskClass
     from benchmarl.utils import _read_yaml_config
@@ -37,10 +39,7 @@ try:
     from torchrl.data import Composite
     from torchrl.envs import EnvBase
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
-    raise ImportError(
-        "vicsek_env.envs.benchmarl_tasks needs benchmarl: install the `torchrl` extra, "
-        'pip install torch==2.13.0 && pip install "vicsek-env[torchrl]"'
-    ) from exc
+    raise missing_extra("vicsek_env.envs.benchmarl_tasks", "torchrl", exc) from exc
 
 from vicsek_env.envs.torchrl_env import GROUP, VicsekTorchRLEnv
 from vicsek_env.tasks import ENV_IDS

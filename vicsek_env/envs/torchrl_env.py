@@ -39,16 +39,15 @@ from typing import Any
 
 import numpy as np
 
+from vicsek_env.extras import missing_extra
+
 try:
     import torch
     from tensordict import TensorDict, TensorDictBase
     from torchrl.data import Bounded, Categorical, Composite, Unbounded
     from torchrl.envs import EnvBase
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
-    raise ImportError(
-        "vicsek_env.envs.torchrl_env needs torchrl and tensordict: install the `torchrl` "
-        'extra, pip install torch==2.13.0 && pip install "vicsek-env[torchrl]"'
-    ) from exc
+    raise missing_extra("vicsek_env.envs.torchrl_env", "torchrl", exc) from exc
 
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.core.neighbors import Method
