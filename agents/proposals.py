@@ -24,8 +24,8 @@ import numpy as np
 
 from agents.base import Policy
 from vicsek_env.cli import Command, UsageError, fail
-from vicsek_env.core.noise import GaussianNoise, UniformNoise
-from vicsek_env.core.params import UniformRadius, VicsekParams
+from vicsek_env.core.params import VicsekParams
+from vicsek_env.science.simulate import ModelOptions
 
 __all__ = ["proposal", "Widened", "RareEventConfig", "COMMAND", "DEFAULT_PROPOSAL"]
 
@@ -76,29 +76,16 @@ def proposal(target: str, params: VicsekParams, *, name: str | None = None, eps:
 
 
 @dataclass
-class RareEventConfig:
-    """Options of ``vicsek rare-event``: the model, the start, the target, the estimator."""
+class RareEventConfig(ModelOptions):
+    """Options of ``vicsek rare-event``: the model (``vicsek simulate``'s model options, with
+    a small flock on the open plane by default), the start, the target, the estimator."""
 
-    system: Literal["I", "II"] = "I"
-    """I: the atan2 rule; II: the linear mean of the headings"""
     boundary: Literal["periodic", "open"] = "open"
     """periodic box of side L, or the open plane"""
     n: int = 4
     """number of agents"""
     L: float = 1.0
     """box side (open: the side of the initial region)"""
-    v: float = 0.03
-    """speed per step"""
-    radius: float = 1.0
-    """interaction radius r"""
-    radius_max: float | None = None
-    """if given, the radii are drawn uniformly on [radius, radius_max] per agent"""
-    noise: Literal["uniform", "gaussian"] = "uniform"
-    """the noise law"""
-    eta: float = 0.5
-    """uniform: the half-width of [-eta, eta] (radians)"""
-    sigma: float | None = None
-    """gaussian: the standard deviation (required with --noise gaussian)"""
     target: Literal["disorder", "spread", "disconnect"] = "spread"
     """the target set: disorder phi <= eps, spread d_theta >= pi, disconnection of G(t)"""
     eps: float = 0.1
@@ -126,19 +113,14 @@ class RareEventConfig:
     json: bool = False
     """print one JSON object {estimate, ci_low, ci_high, ess, bound, samples, ...}"""
 
-    def params(self) -> VicsekParams:
-        noise = UniformNoise(self.eta) if self.noise == "uniform" else GaussianNoise(
-            std=self.sigma)
-        radius = (self.radius if self.radius_max is None
-                  else UniformRadius(self.radius, self.radius_max))
-        return VicsekParams(n=self.n, system=self.system, boundary=self.boundary, L=self.L,
-                            v=self.v, radius=radius, noise=noise)
-
     def validate(self) -> RareEventConfig:
-        if self.noise == "gaussian" and self.sigma is None:
-            raise UsageError("--noise gaussian needs --sigma (the standard deviation)")
-        if self.noise == "uniform" and self.sigma is not None:
-            raise UsageError("--sigma does not apply to --noise uniform (its width is --eta)")
+        if self.noise == "gaussian" and self.sigma is None and self.variance is None:
+            raise UsageError("--noise gaussian needs --sigma (the standard deviation) or "
+                             "--variance")
+        for name in ("sigma", "variance"):
+            if self.noise == "uniform" and getattr(self, name) is not None:
+                raise UsageError(f"--{name} does not apply to --noise uniform (its width is "
+                                 "--eta)")
         try:
             self.params()
         except ValueError as exc:
