@@ -149,3 +149,23 @@ def test_cli_simulate_end_to_end(tmp_path, capsys):
     assert info["seed"] == 5 and info["record_stride"] == 10
     with np.load(out) as z:
         assert z["phi"].shape == (2, 21) and z["n_components"].shape == (2, 3)
+
+
+def test_noise_chunks_are_sized_in_bytes():
+    from vicsek_env.science.simulate import CHUNK_BYTES, DEFAULT_CHUNK, chunk_steps, estimate_memory
+
+    assert chunk_steps(40, 1) == DEFAULT_CHUNK  # small runs: the step cap
+    assert chunk_steps(10**6, 1) * 8 * 10**6 <= CHUNK_BYTES
+    assert chunk_steps(10**8, 4) == 1
+    assert chunk_steps(10, 1, chunk=7) == 7
+    est = estimate_memory(10**6, 1000)
+    assert est["noise chunk"] <= 1.01 * CHUNK_BYTES
+    assert sum(est.values()) < 2 * 2**30  # `vicsek simulate` at n = 1e6 fits in 2 GB
+
+
+def test_records_are_written_in_place():
+    res = simulate(P, 300, batch=3, seed=2, record_stride=7, components_every=50,
+                   snapshot_every=100)
+    for a in (res.phi, res.d_theta, res.n_components, res.snapshot_positions):
+        assert a.base is None and a.flags.c_contiguous  # the result's own arrays, no copy
+    assert res.phi.shape == (3, 300 // 7 + 1)

@@ -46,10 +46,13 @@ from vicsek_env.science import checkpoint as ck
 
 __all__ = ["SimulationResult", "simulate", "ModelOptions", "SimulateOptions", "COMMAND",
            "OutputNotWritten", "save_result", "estimate_memory", "check_seed",
-           "run_steps", "DEFAULT_CHUNK"]
+           "run_steps", "DEFAULT_CHUNK", "CHUNK_BYTES", "chunk_steps"]
 
-#: Steps per fused call: big enough to amortise the call, small enough for ~MBs of noise.
+#: Most steps per fused call (the CLI's ``--chunk`` default): big enough to amortise the call.
 DEFAULT_CHUNK = 8192
+#: Most bytes of noise drawn at once: a chunk is min(chunk, CHUNK_BYTES / (8 B n)) steps, so
+#: working memory stays bounded whatever n is (64 MiB: 8 steps at n = 10^6).
+CHUNK_BYTES = 64 * 2**20
 _FORMAT = 2  # bump when the meaning of a checkpoint changes (2: run digests, validation)
 _DTYPES = ("float64", "float32")
 
@@ -87,7 +90,8 @@ class SimulationResult:
         sq = self.phi.shape[0] == 1
 
         def b(a: np.ndarray, axis: int = 0) -> np.ndarray:
-            return np.take(a, 0, axis=axis) if sq else a
+            # A view, not np.take's copy: the file is written from the records themselves.
+            return (a[0] if axis == 0 else a[:, 0]) if sq else a
 
         s = self.model.state
         out = {
@@ -173,35 +177,65 @@ def save_result(res: SimulationResult, out: str | os.PathLike,
                                res, None) from None
 
 
+def chunk_steps(n: int, batch: int, chunk: int = DEFAULT_CHUNK) -> int:
+    """Steps per fused call: at most ``chunk``, and at most ``CHUNK_BYTES`` of noise."""
+    return max(1, min(int(chunk), CHUNK_BYTES // (8 * max(1, int(n) * int(batch)))))
+
+
 def estimate_memory(n: int, steps: int, batch: int = 1, *, record_stride: int = 1,
                     record_dtype: str = "float64", components_every: int = 0,
                     snapshot_every: int = 0, chunk: int = DEFAULT_CHUNK,
                     checkpoint_every: int = 0) -> dict[str, float]:
     """Bytes a run allocates at its peak, by what they hold: the state and the step's working
-    arrays, one chunk of noise, the records (read back and joined at the end: about 3 copies)."""
+    arrays (about 200 bytes per agent), one chunk of noise (at most ``CHUNK_BYTES``) with its
+    per-step measures, the records. Without checkpoints the records are written in place
+    into the result (one copy); with them the segments are read back into it (two)."""
     agents = float(n) * float(batch)
     isz = np.dtype(record_dtype).itemsize
-    T = max(1, min(chunk, steps or 1, *(k for k in (checkpoint_every, components_every,
-                                                    snapshot_every) if k)))
+    T = max(1, min(chunk_steps(n, batch, chunk), steps or 1,
+                   *(k for k in (checkpoint_every, components_every, snapshot_every) if k)))
     R = steps // record_stride + 1
-    parts = {"state and working arrays": agents * 160.0,
-             "noise chunk": agents * T * 8.0 * 2,
-             "records": 3.0 * R * batch * 2 * isz}
+    # Records in place: one copy, plus slack for the transients (a chunk's measures, the
+    # output write); through checkpoint segments: read back, then joined.
+    copies = 2.0 if checkpoint_every else 1.5
+    parts = {"state and working arrays": agents * 200.0,
+             "noise chunk": agents * T * 8.0 + T * batch * 16.0,
+             "records": copies * R * batch * 2 * isz}
     if components_every:
-        parts["components"] = 3.0 * (steps // components_every + 1) * batch * 4
+        parts["components"] = copies * (steps // components_every + 1) * batch * 4
     if snapshot_every:
-        parts["snapshots"] = 3.0 * (steps // snapshot_every + 1) * agents * 3 * isz
+        parts["snapshots"] = copies * (steps // snapshot_every + 1) * agents * 3 * isz
     return parts
 
 
 class _Records:
-    """Records of the current checkpoint interval (time-major), spooled to disk segments."""
+    """Records of the current checkpoint interval (time-major), spooled to disk segments.
 
-    def __init__(self, dtype: str, components: bool, snapshots: bool) -> None:
+    With ``direct`` = (B, n, steps, stride, components_every, snapshot_every) (a run without
+    checkpoints, from t = 0) the records are written in place into the arrays of the result,
+    allocated once at their final size: the peak memory is the records themselves, not a
+    list of pieces plus their concatenation plus its transpose."""
+
+    def __init__(self, dtype: str, components: bool, snapshots: bool,
+                 direct: tuple[int, int, int, int, int, int] | None = None) -> None:
         self.dtype = np.dtype(dtype)
         self.components = components
         self.snapshots = snapshots
         self.segments: list[dict[str, np.ndarray]] = []  # kept in memory when not spooled
+        self.out: dict[str, np.ndarray] | None = None
+        if direct is not None:
+            B, n, steps, stride, comp_every, snap_every = direct
+            R = steps // stride + 1
+            self.out = {"phi": np.empty((B, R), self.dtype),
+                        "d_theta": np.empty((B, R), self.dtype)}
+            if components:
+                self.out["n_components"] = np.empty((B, steps // comp_every + 1), np.int32)
+            if snapshots:
+                S = steps // snap_every + 1
+                self.out["snapshot_t"] = np.empty(S, np.int64)
+                self.out["snapshot_positions"] = np.empty((S, B, n, 2), self.dtype)
+                self.out["snapshot_headings"] = np.empty((S, B, n), self.dtype)
+            self._at = {"phi": 0, "n_components": 0, "snapshot_t": 0}
         self._reset()
 
     def _reset(self) -> None:
@@ -213,13 +247,31 @@ class _Records:
         self.snap_head: list[np.ndarray] = []
 
     def add_series(self, phi: np.ndarray, dth: np.ndarray) -> None:  # (T', B) each
-        self.phi.append(np.asarray(phi, self.dtype))
-        self.dth.append(np.asarray(dth, self.dtype))
+        if self.out is not None:
+            r, k = self._at["phi"], phi.shape[0]
+            self.out["phi"][:, r: r + k] = phi.T
+            self.out["d_theta"][:, r: r + k] = dth.T
+            self._at["phi"] = r + k
+            return
+        # A copy, not a view: a strided view would keep the whole chunk's array alive.
+        self.phi.append(np.array(phi, self.dtype))
+        self.dth.append(np.array(dth, self.dtype))
 
     def add_components(self, c: np.ndarray) -> None:  # (B,)
+        if self.out is not None:
+            self.out["n_components"][:, self._at["n_components"]] = c
+            self._at["n_components"] += 1
+            return
         self.comp.append(np.asarray(c, np.int32)[None])
 
     def add_snapshot(self, t: int, s: VicsekState) -> None:
+        if self.out is not None:
+            k = self._at["snapshot_t"]
+            self.out["snapshot_t"][k] = t
+            self.out["snapshot_positions"][k] = s.positions
+            self.out["snapshot_headings"][k] = s.headings
+            self._at["snapshot_t"] = k + 1
+            return
         self.snap_t.append(t)
         self.snap_pos.append(np.asarray(s.positions, self.dtype)[None])
         self.snap_head.append(np.asarray(s.headings, self.dtype)[None])
@@ -280,7 +332,8 @@ def simulate(
         components_every: record the number of weakly connected components of G(t) every
             that many steps (0: off).
         snapshot_every: record positions and headings every that many steps (0: off).
-        chunk: steps per fused call; does not change the result.
+        chunk: at most that many steps per fused call (and at most ``CHUNK_BYTES`` of noise,
+            ``chunk_steps``); does not change the result.
         checkpoint_dir: directory of the checkpoint (needed for ``checkpoint_every``/``resume``).
         checkpoint_every: write a checkpoint every that many steps (0: off). Does not change
             the result either.
@@ -339,9 +392,12 @@ def _run(params, steps, key, cdir, resume, B, n, *, rng_seed, progress, chunk, c
     stride, comp_every = key["record_stride"], key["components_every"]
     snap_every = key["snapshot_every"]
     digest = ck.run_digest(key)
-    rec = _Records(key["record_dtype"], comp_every > 0, snap_every > 0)
     seg_ends: list[int] = []
     saved = ck.load_checkpoint(cdir, key) if (resume and cdir is not None) else None
+    # Records written in place unless they go through checkpoint segments.
+    direct = ((B, n, steps, stride, comp_every, snap_every)
+              if not ck_every and saved is None else None)
+    rec = _Records(key["record_dtype"], comp_every > 0, snap_every > 0, direct)
     if saved is not None:
         if saved.t > steps:
             raise ck.CheckpointMismatch(
@@ -388,13 +444,14 @@ def _run(params, steps, key, cdir, resume, B, n, *, rng_seed, progress, chunk, c
         bar = tqdm(total=steps, initial=t, desc="simulate", unit="step", mininterval=0.5)
     try:
         while t < steps:
-            t_next = min(t + chunk, steps)
+            t_next = min(t + chunk_steps(n, B, chunk), steps)
             for k in (ck_every, comp_every, snap_every):
                 if k:
                     t_next = min(t_next, _next_multiple(t, k))
             T = t_next - t
             inc = params.noise.sample(rng, (T, B, n))
             state, phi, dth = run_steps(state, params, inc)  # phi, dth: (T, B)
+            del inc
             first = _next_multiple(t, stride) - (t + 1)  # index of the first recorded time
             if first < T:
                 rec.add_series(phi[first::stride], dth[first::stride])
@@ -416,31 +473,56 @@ def _run(params, steps, key, cdir, resume, B, n, *, rng_seed, progress, chunk, c
         if seg_ends and seg_ends[-1] != t:
             commit(t)
         segments = ck.read_segments(cdir, seg_ends, key)
+        arrays = _join(segments, B)
     else:
-        segments = [rec.take(B, n)]
-    res = _assemble(params, seed, steps, stride, comp_every, snap_every, segments, state, rng, B)
+        arrays = rec.out
+    res = _assemble(params, seed, steps, stride, comp_every, snap_every, arrays, state, rng, B)
     if out is not None:
         save_result(res, out, [cdir / "result.npz"] if cdir is not None else None)
     return res
 
 
-def _assemble(params, seed, steps, stride, comp_every, snap_every, segments, state, rng, B
-              ) -> SimulationResult:
-    def cat(name):
-        return np.concatenate([s[name] for s in segments])
+def _join(segments: list[dict[str, np.ndarray]], B: int) -> dict[str, np.ndarray]:
+    """The segments' records joined into the result's arrays (copy axis first for the
+    series), each filled in place; a segment is dropped once copied."""
+    out: dict[str, np.ndarray] = {}
+    names = ("phi", "d_theta", "n_components", "snapshot_t", "snapshot_positions",
+             "snapshot_headings")
+    for name in (k for k in names if k in segments[0]):
+        parts = [s[name] for s in segments]
+        total = sum(p.shape[0] for p in parts)
+        if name in ("phi", "d_theta", "n_components"):
+            a = np.empty((B, total), parts[0].dtype)
+            r = 0
+            for p in parts:
+                a[:, r: r + p.shape[0]] = p.T
+                r += p.shape[0]
+        else:
+            a = np.empty((total,) + parts[0].shape[1:], parts[0].dtype)
+            r = 0
+            for p in parts:
+                a[r: r + p.shape[0]] = p
+                r += p.shape[0]
+        out[name] = a
+        for s in segments:
+            s[name] = None
+    return out
 
+
+def _assemble(params, seed, steps, stride, comp_every, snap_every, arrays, state, rng, B
+              ) -> SimulationResult:
     m = VicsekModel.__new__(VicsekModel)  # wrap the final state without a reset
     m.params, m.batch, m.method, m.rng, m.state = params, B, "auto", rng, state
-    res = SimulationResult(params, seed, cat("phi").T.copy(), cat("d_theta").T.copy(), m,
+    res = SimulationResult(params, seed, arrays["phi"], arrays["d_theta"], m,
                            steps=steps, record_stride=stride)
     if comp_every:
         res.components_every = comp_every
-        res.n_components = cat("n_components").T.copy()
+        res.n_components = arrays["n_components"]
     if snap_every:
         res.snapshot_every = snap_every
-        res.snapshot_t = cat("snapshot_t")
-        res.snapshot_positions = cat("snapshot_positions")
-        res.snapshot_headings = cat("snapshot_headings")
+        res.snapshot_t = arrays["snapshot_t"]
+        res.snapshot_positions = arrays["snapshot_positions"]
+        res.snapshot_headings = arrays["snapshot_headings"]
     return res
 
 
