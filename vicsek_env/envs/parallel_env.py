@@ -7,6 +7,7 @@ docstring of ``VicsekParallelEnv``.
 from __future__ import annotations
 
 import copy
+import operator
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,9 @@ from vicsek_env.envs.render import EngineRenderer
 from vicsek_env.envs.spaces import agent_spaces, state_space
 
 __all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "aec_env", "env"]
+
+_NDARRAY = {np.ndarray}
+_DTYPE = operator.attrgetter("dtype")
 
 
 def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> VicsekState:
@@ -244,13 +248,17 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         return obs, infos
 
     def _infos(self, phi: float, d_theta: float, hit: bool) -> dict[str, dict]:
-        lp = float(self.core.log_prob[0])
-        return {
-            a: {"phi": phi, "d_theta": d_theta, "in_target": hit, "clipped": c,
-                "log_path_prob": lp, "log_path_prob_agent": la}
-            for a, c, la in zip(self.agents, self.core.clip_counts[0].tolist(),
-                                self.core.log_prob_agents[0].tolist())
-        }
+        # One template dict copied per agent (a C-level copy), then its two own entries.
+        base = {"phi": phi, "d_theta": d_theta, "in_target": hit, "clipped": 0,
+                "log_path_prob": float(self.core.log_prob[0]), "log_path_prob_agent": 0.0}
+        out = {}
+        copy_ = base.copy
+        for a, c, la in zip(self.agents, self.core.clip_counts[0].tolist(),
+                            self.core.log_prob_agents[0].tolist()):
+            d = out[a] = copy_()
+            d["clipped"] = c
+            d["log_path_prob_agent"] = la
+        return out
 
     def _actions_array(self, actions: dict) -> np.ndarray:
         """The dict as (1, n, a): the front-end's one conversion (the engine validates)."""
@@ -265,8 +273,18 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
                 f"{' ...' if len(missing) > 5 else ''}, unknown {extra[:5]}"
             )
         agents = self.agents
-        return stack_agent_actions([actions[a] for a in agents], agents,
-                                   self.core.action_dim)[None]
+        values = list(map(actions.__getitem__, agents))
+        # Fast path, C-level passes only: numpy arrays of one numeric dtype kind stacking to
+        # (n, a); anything else goes through the checks that name the bad agent.
+        if set(map(type, values)) == _NDARRAY and all(
+                d.kind in "fiu" for d in set(map(_DTYPE, values))):
+            try:
+                arr = np.array(values)
+            except ValueError:
+                arr = None
+            if arr is not None and arr.shape == (len(values), self.core.action_dim):
+                return arr[None]
+        return stack_agent_actions(values, agents, self.core.action_dim)[None]
 
     def _label(self, index: tuple[int, ...]) -> str:
         return f"actions[{self.agents[index[1]]!r}]"
