@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from vicsek_env.control.actions import CLIP_TOL, action_bounds, check_actions, clip_actions
 from vicsek_env.control.config import ControlConfig
@@ -39,6 +39,7 @@ from vicsek_env.control.uncertainty import (
     sample_uncertainty,
     uses_adversary,
 )
+from vicsek_env.core._kernels import _arc
 from vicsek_env.core.dynamics import (
     Plan,
     VicsekState,
@@ -46,6 +47,7 @@ from vicsek_env.core.dynamics import (
     neighbourhood,
     step,
     update,
+    use_threads,
     wrap_angle,
 )
 from vicsek_env.core.neighbors import Method
@@ -97,8 +99,10 @@ class StepResult:
 
 @njit(cache=True)
 def _measures_kernel(theta, cos_t, sin_t, phi, d_theta, max_abs):
-    """Per copy of (B, n) headings: phi, d_theta (as ``metrics.covering_arc``), max |theta|."""
+    """Per copy of (B, n) headings: phi, d_theta (as ``metrics.covering_arc``, bitwise, by
+    buckets: no sort), max |theta|."""
     B, n = theta.shape
+    buf = np.empty(2 * n)
     for b in range(B):
         sc = 0.0
         ss = 0.0
@@ -109,11 +113,24 @@ def _measures_kernel(theta, cos_t, sin_t, phi, d_theta, max_abs):
             m = max(m, abs(theta[b, i]))
         phi[b] = math.sqrt(sc * sc + ss * ss) / n
         max_abs[b] = m
-        h = np.sort(theta[b])
-        gap = h[0] + TWO_PI - h[n - 1]
-        for i in range(n - 1):
-            gap = max(gap, h[i + 1] - h[i])
-        d_theta[b] = max(TWO_PI - gap, 0.0)
+        d_theta[b] = _arc(theta[b], buf)
+
+
+@njit(cache=True, parallel=True)
+def _measures_kernel_par(theta, cos_t, sin_t, phi, d_theta, max_abs):
+    """``_measures_kernel`` with the copies spread over the threads (bitwise the same)."""
+    B, n = theta.shape
+    for b in prange(B):
+        sc = 0.0
+        ss = 0.0
+        m = 0.0
+        for i in range(n):
+            sc += cos_t[b, i]
+            ss += sin_t[b, i]
+            m = max(m, abs(theta[b, i]))
+        phi[b] = math.sqrt(sc * sc + ss * ss) / n
+        max_abs[b] = m
+        d_theta[b] = _arc(theta[b], np.empty(2 * n))
 
 
 class ControlledVicsek:
@@ -191,7 +208,8 @@ class ControlledVicsek:
         self._phi = np.empty(self.B)
         self._d_theta = np.empty(self.B)
         self._max_abs = np.empty(self.B)
-        _measures_kernel(headings, cos_t, sin_t, self._phi, self._d_theta, self._max_abs)
+        fn = _measures_kernel_par if use_threads(self.B, self.B * self.n) else _measures_kernel
+        fn(headings, cos_t, sin_t, self._phi, self._d_theta, self._max_abs)
         self.snapshot = Snapshot(s.headings, cfg, self.neighbors, phi=self._phi,
                                  d_theta=self._d_theta, max_abs=self._max_abs,
                                  positions=s.positions, radii=s.radii, box=p.box)

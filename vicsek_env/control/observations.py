@@ -12,10 +12,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from vicsek_env.control.config import ControlConfig
-from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.core.dynamics import VicsekState, use_threads
 from vicsek_env.core.neighbors import Neighbors
 from vicsek_env.core.params import VicsekParams
 
@@ -129,11 +129,24 @@ def _obs_kernel(indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, tilde,
     ``Neighbourhood`` (any weights), the one the next step applies. The K nearest others come
     from an insertion into a sorted buffer (nearest first, ties by list order).
     """
-    R = cos_t.shape[0]
+    _obs_rows(0, cos_t.shape[0], indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego,
+              tilde, out)
+
+
+@njit(cache=True, parallel=True)
+def _obs_kernel_par(indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, tilde, out):
+    """``_obs_kernel`` with the copies spread over the threads (rows are independent)."""
+    for b in prange(cos_t.shape[0] // n):
+        _obs_rows(b * n, (b + 1) * n, indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego,
+                  tilde, out)
+
+
+@njit(cache=True, nogil=True)
+def _obs_rows(r0, r1, indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, tilde, out):
     bd = np.empty(max(K, 1))
     be = np.empty(max(K, 1), np.int64)
     inv_n = 1.0 / max(n - 1, 1)
-    for r in range(R):
+    for r in range(r0, r1):
         base = (r // n) * n
         i = r - base
         m = 0
@@ -211,7 +224,8 @@ def observe(
         theta = np.ascontiguousarray(state.headings, float)
         cos_t, sin_t = np.cos(theta), np.sin(theta)
     out = np.empty((R, obs_dim(cfg)), np.float32)
-    _obs_kernel(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), n,
+    fn = _obs_kernel_par if use_threads(B, R) else _obs_kernel
+    fn(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), n,
                 np.ascontiguousarray(cos_t, float).reshape(R),
                 np.ascontiguousarray(sin_t, float).reshape(R),
                 np.ascontiguousarray(state.radii, float).reshape(R), cfg.K,

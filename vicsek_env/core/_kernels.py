@@ -9,14 +9,16 @@ they go (``neighbourhood_all``: thetã and the lists from one traversal). Sharin
 path keeps the fused step and the explicit neighbour lists on the same distance test, and the
 two paths compute the displacement with the same operations (difference, then one shift of L),
 so their neighbour sets agree.
-Arrays are (B, n) float64. Serial on purpose: numba's threading layers stall on a loaded 2-core
-machine, and the batch dimension already gives the caller a natural unit of parallelism.
+Arrays are (B, n) float64. Copies are independent, so the batched entry points run them on
+every core (``prange`` over copies, in the ``*_par`` twins of the serial loops; the caller
+picks by the amount of work): each copy's arithmetic is the serial one, written to its own
+rows, so the results are bitwise the same for any number of threads.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 MODE_SUM, MODE_COUNT, MODE_FILL = 0, 1, 2
 # The step needs only half the sums: (sum cos, sum sin) for System I, (sum theta, count) for II.
@@ -530,7 +532,8 @@ def _aligned_from_sums(sums, system_one):
     (pi mapped to -pi), System II the mean kept below pi."""
     if system_one:
         return _wrap_angle(np.arctan2(sums[1], sums[0]))
-    return min(sums[2] / sums[3], _BELOW_PI)
+    # A mean of headings in [-pi, pi) can round just outside that interval at either end.
+    return min(max(sums[2] / sums[3], -PI), _BELOW_PI)
 
 
 @njit(cache=True, inline="always")
@@ -642,6 +645,63 @@ def neighbourhood_all(P, TH, R, L, periodic, system_one, use_cells, max_cells_pe
     return tilde, indptr, idx, off, k, most
 
 
+@njit(cache=True, parallel=True)
+def neighbourhood_dense_par(P, TH, R, L, periodic, system_one, cap, dcap, d_idx, d_off):
+    """``neighbourhood_all`` of a batch whose copies all take the dense path, one copy per
+    thread iteration. With cap > 0 copy b records its lists into its own region
+    [b dcap, (b + 1) dcap) of the scratch d_idx / d_off, then the regions are packed into CSR
+    in copy order. Each copy runs the serial arithmetic on its own rows, so thetã and the
+    lists are bitwise ``neighbourhood_all``'s for any number of threads.
+
+    Returns (thetã, indptr, idx, off, nnz, most records of one copy): complete iff
+    nnz < cap and most < dcap (else call again with more room).
+    """
+    B, n = TH.shape
+    rec = cap > 0
+    room = max(cap, 1)
+    X = np.empty((B, n))
+    Y = np.empty((B, n))
+    C = np.empty((B, n))
+    S = np.empty((B, n))
+    counts = np.zeros(B * n, np.int64)
+    acc = np.empty((B, n, 4))
+    nrec = np.zeros(B, np.int64)
+    tilde = np.empty((B, n))
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    for b in prange(B):
+        for i in range(n):
+            X[b, i] = P[b, i, 0]
+            Y[b, i] = P[b, i, 1]
+            C[b, i] = np.cos(TH[b, i])
+            S[b, i] = np.sin(TH[b, i])
+        lo = b * dcap if rec else 0
+        hi = lo + dcap if rec else 1
+        nrec[b] = _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, counts,
+                               d_idx[lo:hi], d_off[lo:hi], rec, 0)
+        for i in range(n):
+            tilde[b, i] = _aligned_from_sums(acc[b, i], system_one)
+    indptr = np.zeros(B * n + 1, np.int64)
+    idx = np.empty(room, np.int64)
+    off = np.empty((room, 2))
+    most = 0
+    nnz = 0
+    if rec:
+        for r in range(B * n):
+            indptr[r + 1] = indptr[r] + counts[r]
+        nnz = indptr[B * n]
+        for b in range(B):
+            most = max(most, nrec[b])
+        if most < dcap and nnz < cap:
+            for b in prange(B):
+                k0 = indptr[b * n]
+                s0 = b * dcap
+                for t in range(nrec[b]):
+                    idx[k0 + t] = d_idx[s0 + t]
+                    off[k0 + t, 0] = d_off[s0 + t, 0]
+                    off[k0 + t, 1] = d_off[s0 + t, 1]
+    return tilde, indptr, idx, off, nnz, most
+
+
 @njit(cache=True)
 def update_all(X, Y, TILDE, INC, v, L, periodic):
     """The second half of ``step_all``: headings wrap(thetã + increment) and the move,
@@ -678,6 +738,26 @@ def update_state(P, TILDE, INC, v, L, periodic):
     return P2, TH2, True
 
 
+@njit(cache=True, parallel=True)
+def update_state_par(P, TILDE, INC, v, L, periodic):
+    """``update_state`` with the copies spread over the threads (bitwise the same)."""
+    B, n = TILDE.shape
+    P2 = np.empty((B, n, 2))
+    TH2 = np.empty((B, n))
+    for b in range(B):
+        for i in range(n):
+            if not np.isfinite(INC[b, i]):
+                return P2, TH2, False
+    for b in prange(B):
+        for i in range(n):
+            th, _, _, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
+                                   periodic)
+            TH2[b, i] = th
+            P2[b, i, 0] = x
+            P2[b, i, 1] = y
+    return P2, TH2, True
+
+
 @njit(cache=True)
 def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_per_axis):
     """One fused step of B copies: ``align_all`` then ``update_all``; returns new (X, Y, TH)
@@ -687,10 +767,56 @@ def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_
     return X2, Y2, TH2, tilde
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _arc(th, buf):
-    """d_theta of one copy: 2 pi minus the largest circular gap."""
+    """d_theta of one copy: 2 pi minus the largest circular gap, in O(n) without a sort.
+
+    ``buf`` (2 n,) is scratch. The headings' range [lo, hi] is cut into n buckets of width
+    (hi - lo) / n, smaller than the mean gap (hi - lo) / (n - 1), so the largest gap is never
+    inside a bucket: it is the wrap-around gap or one between the max of a non-empty bucket
+    and the min of the next non-empty one. The bucket index is monotone in theta, so these
+    are differences of sorted neighbours, computed with the same operations as after a
+    sort: the result is bitwise the sorted version's.
+    """
     n = th.shape[0]
+    lo = th[0]
+    hi = th[0]
+    for i in range(1, n):
+        x = th[i]
+        if x < lo:
+            lo = x
+        if x > hi:
+            hi = x
+    gap = lo + TWO_PI - hi
+    if hi > lo and n > 1:
+        bmin = buf[:n]
+        bmax = buf[n: 2 * n]
+        for k in range(n):
+            bmin[k] = np.inf
+            bmax[k] = -np.inf
+        scale = n / (hi - lo)
+        for i in range(n):
+            x = th[i]
+            k = min(int((x - lo) * scale), n - 1)
+            if x < bmin[k]:
+                bmin[k] = x
+            if x > bmax[k]:
+                bmax[k] = x
+        prev = bmax[0]  # bucket 0 holds lo
+        for k in range(1, n):
+            if bmin[k] <= bmax[k]:
+                g = bmin[k] - prev
+                if g > gap:
+                    gap = g
+                prev = bmax[k]
+    return max(TWO_PI - gap, 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _arc_sorted(th, buf):
+    """d_theta of one copy by a sort (the reference of ``_arc``; ``buf`` (>= n,) scratch)."""
+    n = th.shape[0]
+    buf = buf[:n]
     buf[:] = th
     buf.sort()
     gap = buf[0] + TWO_PI - buf[n - 1]
@@ -699,6 +825,17 @@ def _arc(th, buf):
         if g > gap:
             gap = g
     return max(TWO_PI - gap, 0.0)
+
+
+@njit(cache=True)
+def arc_all(TH, sorted_ref):
+    """d_theta (B,) of headings (B, n): ``_arc`` (or, ``sorted_ref``, the sort it replaces)."""
+    B, n = TH.shape
+    out = np.empty(B)
+    buf = np.empty(2 * n)
+    for b in range(B):
+        out[b] = _arc_sorted(TH[b], buf) if sorted_ref else _arc(TH[b], buf)
+    return out
 
 
 @njit(cache=True)
@@ -728,7 +865,7 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
     ss2 = np.empty(n)
     perm2 = np.empty(n, np.int64)
     out = np.empty((n, 4))
-    buf = np.empty(n)
+    buf = np.empty(2 * n)
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
@@ -800,7 +937,7 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
     Cb = np.cos(THb)
     Sb = np.sin(THb)
     acc = np.empty((1, n, 4))
-    buf = np.empty(n)
+    buf = np.empty(2 * n)
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
@@ -827,18 +964,34 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
     TH[b] = THb[0]
 
 
+@njit(cache=True, nogil=True)
+def _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_cells_per_axis,
+              phi, arc, with_arc):
+    if use_cells[b]:
+        _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
+                        phi, arc, with_arc)
+    else:
+        _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, with_arc)
+
+
 @njit(cache=True)
 def run_all(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_cells_per_axis,
             phi, arc, with_arc):
     """T fused steps of every copy, in place on X, Y, TH (B, n); increments INCS (T, B, n).
 
-    phi, arc (T, B) are measured after each step (arc, d_theta, only when ``with_arc``: it
-    costs a sort). Copies are independent, so each runs its T steps in turn.
+    phi, arc (T, B) are measured after each step (arc, d_theta, only when ``with_arc``).
+    Copies are independent, so each runs its T steps in turn (``run_all_par``: on every
+    core, bitwise the same).
     """
     for b in range(X.shape[0]):
-        if use_cells[b]:
-            _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one,
-                            max_cells_per_axis, phi, arc, with_arc)
-        else:
-            _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc,
-                            with_arc)
+        _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
+                  max_cells_per_axis, phi, arc, with_arc)
+
+
+@njit(cache=True, parallel=True)
+def run_all_par(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_cells_per_axis,
+                phi, arc, with_arc):
+    """``run_all`` with the copies spread over the threads (one copy per iteration)."""
+    for b in prange(X.shape[0]):
+        _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
+                  max_cells_per_axis, phi, arc, with_arc)

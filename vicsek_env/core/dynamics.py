@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from vicsek_env.core import _kernels
@@ -214,8 +215,9 @@ def aligned_headings(
     if system == "I":
         return wrap_angle(np.arctan2(ss, sc))
     if system == "II":
-        # Rounding of a mean of values just below pi must not reach pi itself.
-        return np.minimum(mean, np.nextafter(PI, 0.0))
+        # Rounding of a mean of values just below pi must not reach pi itself (nor a mean of
+        # values at -pi go below it).
+        return np.clip(mean, -PI, np.nextafter(PI, 0.0))
     raise ValueError(f"system = {system!r} is invalid: must be 'I' or 'II'")
 
 
@@ -266,6 +268,16 @@ def _xy(state: VicsekState) -> tuple[np.ndarray, np.ndarray]:
 _E1 = np.zeros(1, np.int64)
 _EOFF = np.zeros((1, 2))
 
+#: Agent-updates of one call below which the batched kernels stay on one thread (a parallel
+#: launch costs some microseconds; the env's one-copy step is far below this).
+PARALLEL_MIN_WORK = 1024
+
+
+def use_threads(B: int, work: float) -> bool:
+    """Whether a call over B independent copies doing ``work`` agent-updates runs on every
+    core (``numba.set_num_threads`` caps them; the result is the same either way)."""
+    return B > 1 and work >= PARALLEL_MIN_WORK and numba.get_num_threads() > 1
+
 
 def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = None,
                   lists: bool = False, method: Method = "auto") -> Neighbourhood:
@@ -282,10 +294,15 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
         TH = np.ascontiguousarray(state.headings, dtype=float)
         R = np.ascontiguousarray(state.radii, dtype=float)
         one = params.system == "I"
+        threads = use_threads(state.B, state.B * state.n)
         if lists:
             tilde, nb = sums_and_lists(P, TH, R, box, one, plan.use_cells,
-                                       plan.max_cells_per_axis, plan.workspace)
+                                       plan.max_cells_per_axis, plan.workspace, threads)
             return Neighbourhood(tilde, nb)
+        if threads and not plan.use_cells.any():
+            tilde = _kernels.neighbourhood_dense_par(P, TH, R, float(box or 0.0),
+                                                     box is not None, one, 0, 1, _E1, _EOFF)[0]
+            return Neighbourhood(tilde, None)
         tilde = _kernels.neighbourhood_all(P, TH, R, float(box or 0.0), box is not None, one,
                                            plan.use_cells, plan.max_cells_per_axis, 0, _E1,
                                            _E1, _EOFF)[0]
@@ -316,9 +333,11 @@ def _update_kernel(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
                    params: VicsekParams) -> VicsekState | None:
     """The default-weights update in one kernel; None when an increment is not finite."""
     box = params.box
-    P, TH, ok = _kernels.update_state(np.ascontiguousarray(state.positions, dtype=float),
-                                      np.ascontiguousarray(aligned, dtype=float), inc,
-                                      float(params.v), float(box or 0.0), box is not None)
+    fn = _kernels.update_state_par if use_threads(state.B, state.B * state.n) \
+        else _kernels.update_state
+    P, TH, ok = fn(np.ascontiguousarray(state.positions, dtype=float),
+                   np.ascontiguousarray(aligned, dtype=float), inc, float(params.v),
+                   float(box or 0.0), box is not None)
     return VicsekState(P, TH, state.radii, state.t + 1) if ok else None
 
 
@@ -371,8 +390,10 @@ def run_steps(
         X, Y, TH = X.copy(), Y.copy(), TH.copy()
         phi = np.empty((T, state.B))
         arc = np.full((T, state.B), np.nan)
-        _kernels.run_all(X, Y, TH, R, inc, float(params.v), L, periodic, params.system == "I",
-                         use_cells, mc, phi, arc, with_d_theta)
+        run = _kernels.run_all_par if use_threads(state.B, T * state.B * state.n) \
+            else _kernels.run_all
+        run(X, Y, TH, R, inc, float(params.v), L, periodic, params.system == "I", use_cells, mc,
+            phi, arc, with_d_theta)
         return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + T), phi, arc
     phi = np.empty((T, state.B))
     arc = np.empty((T, state.B))

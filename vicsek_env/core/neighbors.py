@@ -128,12 +128,21 @@ class Workspace:
     the sort by row). The engine keeps one in its Plan. The kernels hold the GIL and the
     scratch is only used within one call, so sharing one is safe (the guess just worsens)."""
 
-    __slots__ = ("nnz", "s_row", "s_idx", "s_off")
+    __slots__ = ("nnz", "s_row", "s_idx", "s_off", "dense_most", "d_idx", "d_off")
 
     def __init__(self) -> None:
         self.nnz = -1
         self.s_row = self.s_idx = _EMPTY1
         self.s_off = _EMPTYOFF
+        # The threaded dense pass: records of the fullest copy last time, per-copy regions.
+        self.dense_most = -1
+        self.d_idx = _EMPTY1
+        self.d_off = _EMPTYOFF
+
+    def _regions(self, size: int) -> None:
+        if size > self.d_idx.shape[0]:
+            self.d_idx = np.empty(size, np.int64)
+            self.d_off = np.empty((size, 2))
 
     def _scratch(self, size: int) -> None:
         if size > self.s_idx.shape[0]:
@@ -156,17 +165,22 @@ def _guess_pairs(P: np.ndarray, R: np.ndarray, box: float | None) -> int:
 def sums_and_lists(
     P: np.ndarray, TH: np.ndarray, R: np.ndarray, box: float | None, system_one: bool,
     use_cells: np.ndarray, max_cells_per_axis: int, ws: Workspace | None = None,
+    threads: bool = False,
 ) -> tuple[np.ndarray, Neighbors]:
     """thetã (B, n) and the neighbour lists from one traversal (``K.neighbourhood_all``).
 
     P: (B, n, 2), TH, R: (B, n), contiguous float64. ``ws`` sizes the buffers from the last
     call; when they overflow they grow and the pass is redone (the sums are the same).
+    ``threads``: a batch of dense copies runs on every core (``K.neighbourhood_dense_par``,
+    bitwise the same result).
     """
     B, n = R.shape
     ws = Workspace() if ws is None else ws
     need = ws.nnz if ws.nnz >= 0 else _guess_pairs(P, R, box)
     cap = need + need // 8 + n + 1
     cells = bool(use_cells.any())
+    if not cells and threads:
+        return _dense_lists_par(P, TH, R, box, system_one, ws, need, cap)
     if cells:
         ws._scratch(cap // B + n + 1)
     L, periodic = float(box or 0.0), box is not None
@@ -179,6 +193,24 @@ def sums_and_lists(
         cap = max(cap, nnz + nnz // 8 + n + 1)
         ws._scratch(most + most // 8 + n + 1)
     ws.nnz = nnz
+    return tilde, Neighbors(B, n, indptr, idx[:nnz], off[:nnz])
+
+
+def _dense_lists_par(P, TH, R, box, system_one, ws, need, cap):
+    B, n = R.shape
+    per = ws.dense_most if ws.dense_most >= 0 else need // B
+    dcap = per + per // 8 + n + 1
+    L, periodic = float(box or 0.0), box is not None
+    while True:
+        ws._regions(B * dcap)
+        tilde, indptr, idx, off, nnz, most = K.neighbourhood_dense_par(
+            P, TH, R, L, periodic, system_one, cap, dcap, ws.d_idx, ws.d_off)
+        if nnz < cap and most < dcap:
+            break
+        cap = max(cap, nnz + nnz // 8 + n + 1)
+        dcap = max(dcap, most + most // 8 + n + 1)
+    ws.nnz = nnz
+    ws.dense_most = most
     return tilde, Neighbors(B, n, indptr, idx[:nnz], off[:nnz])
 
 

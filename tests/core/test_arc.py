@@ -1,0 +1,33 @@
+"""d_theta without a sort (the bucketed largest gap) is bitwise the sorted computation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vicsek_env.core import _kernels as K
+from vicsek_env.core.metrics import covering_arc
+
+
+def _cases():
+    rng = np.random.default_rng(0)
+    pi = np.pi
+    yield rng.uniform(-pi, pi, (50, 40))
+    yield rng.uniform(-pi, pi, (3, 10**4))
+    yield rng.uniform(-0.01, 0.01, (20, 64))  # ordered flock
+    yield np.concatenate([rng.uniform(-pi, -3.0, (20, 30)), rng.uniform(3.0, np.nextafter(pi, 0),
+                                                                          (20, 30))], axis=1)
+    yield np.round(rng.uniform(-pi, pi, (20, 100)), 1)  # many exact ties
+    yield np.full((2, 17), 0.3)  # all equal
+    yield rng.uniform(-pi, pi, (10, 1))
+    yield rng.uniform(-pi, pi, (10, 2))
+    yield np.linspace(-pi, pi, 101, endpoint=False)[None]  # equally spaced: every gap a tie
+    yield -pi + 1e-13 * rng.integers(0, 5, (10, 50))  # a tiny range near -pi
+
+
+@pytest.mark.parametrize("th", list(_cases()))
+def test_bucketed_arc_is_the_sorted_arc_bitwise(th):
+    th = np.ascontiguousarray(th, float)
+    fast = K.arc_all(th, False)
+    assert np.array_equal(fast, K.arc_all(th, True))
+    assert np.array_equal(fast, covering_arc(th))
