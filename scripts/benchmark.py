@@ -133,8 +133,8 @@ from vicsek_env import VicsekParams
 from vicsek_env.control import ControlConfig, ControlledVicsek
 
 
-def env_steps_per_s(steps):
-    env = vicsek_env.make("vicsek/order-v0", n=40, max_steps=10**9)
+def env_steps_per_s(steps, n=40):
+    env = vicsek_env.make("vicsek/order-v0", n=n, max_steps=10**9)
     env.reset(seed=0)
     for k, a in enumerate(env.possible_agents):
         env.action_space(a).seed(k)
@@ -167,12 +167,68 @@ def engine_agent_steps_per_s(steps, B=64, n=40):
     return steps * B * n / (time.perf_counter() - t0)
 
 
+def vecenv_agent_steps_per_s(steps, B=64, n=40):
+    from vicsek_env.envs.vec_env import VicsekVecEnv
+
+    venv = VicsekVecEnv("vicsek/order-v0", B, n=n, seed=0)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-0.3, 0.3, size=(B * n, 1)) for _ in range(8)]
+    for k in range(10):
+        venv.step(acts[k % 8])
+    t0 = time.perf_counter()
+    for k in range(steps):
+        venv.step(acts[k % 8])
+    return steps * B * n / (time.perf_counter() - t0)
+
+
 if __name__ == "__main__":
     env_steps, engine_steps = int(sys.argv[1]), int(sys.argv[2])
     print(json.dumps({"env_steps_per_s": env_steps_per_s(env_steps),
-                      "engine_agent_steps_per_s": engine_agent_steps_per_s(engine_steps)}))
+                      "env_steps_per_s_n1000": env_steps_per_s(max(50, env_steps // 10), 1000),
+                      "engine_agent_steps_per_s": engine_agent_steps_per_s(engine_steps),
+                      "vecenv_agent_steps_per_s": vecenv_agent_steps_per_s(engine_steps)}))
 """
-ENV_KEYS = ("env_steps_per_s", "engine_agent_steps_per_s")
+ENV_KEYS = ("env_steps_per_s", "env_steps_per_s_n1000", "engine_agent_steps_per_s",
+            "vecenv_agent_steps_per_s")
+
+# Core rows for --baseline-rev (names present in every layout: run_steps(..., with_d_theta=)).
+CORE_SNIPPET = r"""
+import json, math, sys, time
+import numba
+import numpy as np
+from vicsek_env import UniformNoise, VicsekParams
+from vicsek_env.core.dynamics import initial_state, run_steps
+
+
+def rate(n, B, rho, arc, threads, budget=3e6, reps=3):
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    L = math.sqrt(n / rho)
+    p = VicsekParams(n=n, L=L, v=0.03, radius=1.0, noise=UniformNoise(0.5))
+    s = initial_state(p, np.random.default_rng(12345), B)
+    T = max(20, int(budget / (n * B)))
+    inc = p.noise.sample(np.random.default_rng(1), (T, B, n))
+    run_steps(s, p, inc[:2], with_d_theta=arc)
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        run_steps(s, p, inc, with_d_theta=arc)
+        ts.append(time.perf_counter() - t0)
+    return n * B * T / sorted(ts)[len(ts) // 2]
+
+
+if __name__ == "__main__":
+    max_n = int(sys.argv[1])
+    cases = {"n=1e4 rho=4": (10**4, 1, 4, False), "n=1e4 rho=16": (10**4, 1, 16, False),
+             "n=1e4 rho=4 d_theta": (10**4, 1, 4, True), "256x40 1 thread": (40, 256, 4, False),
+             "n=1e6 rho=4": (10**6, 1, 4, False), "n=1e6 rho=4 d_theta": (10**6, 1, 4, True)}
+    out = {}
+    for name, (n, B, rho, arc) in cases.items():
+        if n <= max_n:
+            out[name] = rate(n, B, rho, arc, 1)
+    out["256x40 all threads"] = rate(40, 256, 4, False, 64)
+    print(json.dumps(out))
+"""
 
 
 def _env_rows_in(tree: Path, env_steps: int, engine_steps: int) -> dict:
@@ -190,9 +246,17 @@ def controlled_case(repeats: int, env_steps: int, engine_steps: int) -> dict:
     ns: dict = {}
     exec(compile(ENV_SNIPPET, "<env-snippet>", "exec"), ns)
     env = [ns["env_steps_per_s"](env_steps) for _ in range(repeats)]
+    env_k = [ns["env_steps_per_s"](max(50, env_steps // 10), 1000) for _ in range(repeats)]
     eng = [ns["engine_agent_steps_per_s"](engine_steps) for _ in range(repeats)]
-    return {"n": 40, "engine_B": 64, "env_steps_per_s": statistics.median(env),
-            "engine_agent_steps_per_s": statistics.median(eng)}
+    out = {"n": 40, "engine_B": 64, "env_steps_per_s": statistics.median(env),
+           "env_steps_per_s_n1000": statistics.median(env_k),
+           "engine_agent_steps_per_s": statistics.median(eng)}
+    try:
+        out["vecenv_agent_steps_per_s"] = statistics.median(
+            ns["vecenv_agent_steps_per_s"](engine_steps) for _ in range(repeats))
+    except ImportError:  # no stable-baselines3 (extra ``train``)
+        pass
+    return out
 
 
 def baseline_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -> dict:
@@ -220,6 +284,145 @@ def baseline_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -
     return {"rev": rev, "sha": sha, "rounds": rounds, "current": med["A"], "baseline": med["B"],
             "ratio_current_over_baseline": {k: med["A"][k] / med["B"][k] for k in ENV_KEYS},
             "runs": runs}
+
+
+def core_baseline_compare(rev: str, rounds: int, max_n: int) -> dict:
+    """The A/B core rows (``CORE_SNIPPET``) of this tree and of ``rev``, interleaved."""
+    here = Path(__file__).resolve().parent.parent
+    sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    tmp = Path(tempfile.mkdtemp(prefix="vicsek-baseline-"))
+    tree = tmp / "tree"
+    subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(tree), sha],
+                   capture_output=True, text=True, check=True)
+    runs: dict = {"A": [], "B": []}
+    try:
+        for r in range(rounds):
+            for side, root in (("A", here), ("B", tree)):
+                out = subprocess.run([sys.executable, "-c", CORE_SNIPPET, str(max_n)],
+                                     env=dict(os.environ, PYTHONPATH=str(root)),
+                                     cwd=tempfile.gettempdir(), capture_output=True, text=True,
+                                     check=True)
+                runs[side].append(json.loads(out.stdout.strip().splitlines()[-1]))
+            print(f"  core baseline round {r + 1}/{rounds}", file=sys.stderr)
+    finally:
+        subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(tree)],
+                       capture_output=True, text=True)
+        subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
+    keys = list(runs["A"][0])
+    med = {side: {k: statistics.median(x[k] for x in runs[side]) for k in keys} for side in runs}
+    return {"rev": rev, "sha": sha, "rounds": rounds, "current": med["A"], "baseline": med["B"],
+            "ratio_current_over_baseline": {k: med["A"][k] / med["B"][k] for k in keys}}
+
+
+def _core_ratios(rates: dict) -> dict:
+    """The issue's ratios from one side's core rows (time ratios, lower is better)."""
+    out = {}
+    r = rates
+    if "n=1e4 rho=16" in r:
+        out["time per update rho=16 / rho=4"] = r["n=1e4 rho=4"] / r["n=1e4 rho=16"]
+    out["time with d_theta / without, n=1e4"] = r["n=1e4 rho=4"] / r["n=1e4 rho=4 d_theta"]
+    if "n=1e6 rho=4" in r:
+        out["time per update n=1e6 / n=1e4"] = r["n=1e4 rho=4"] / r["n=1e6 rho=4"]
+        out["time with d_theta / without, n=1e6"] = r["n=1e6 rho=4"] / r["n=1e6 rho=4 d_theta"]
+    out["256x40 all threads / 1 thread"] = r["256x40 all threads"] / r["256x40 1 thread"]
+    return out
+
+
+def thread_scaling(load: bool) -> dict:
+    """Batched rows with 1 and 2 threads, the machine quiet or one core loaded."""
+    import numba
+
+    ns: dict = {}
+    exec(compile(CORE_SNIPPET.split("if __name__")[0], "<core-snippet>", "exec"), ns)
+    eng_ns: dict = {}
+    exec(compile(ENV_SNIPPET.split("if __name__")[0], "<env-snippet>", "exec"), eng_ns)
+    stop = proc = None
+    if load:
+        ctx = mp.get_context("spawn")
+        stop = ctx.Event()
+        proc = ctx.Process(target=_busy, args=(stop,), daemon=True)
+        proc.start()
+        time.sleep(0.5)
+    rows = {}
+    try:
+        for k in (1, 2):
+            rows[f"run_steps 256x40, {k} thr"] = ns["rate"](40, 256, 4, False, k)
+            rows[f"run_steps 8x1e4, {k} thr"] = ns["rate"](10**4, 8, 4, False, k, budget=4e6)
+            numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
+            rows[f"engine B=64 n=40, {k} thr"] = eng_ns["engine_agent_steps_per_s"](100)
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        if stop is not None:
+            stop.set()
+            proc.join()
+    return {"threading_layer": _layer(), "load": load, "rows": rows}
+
+
+def _layer() -> str:
+    import numba
+
+    try:
+        return numba.threading_layer()
+    except ValueError:
+        return "not initialised"
+
+
+MEM_SNIPPET = r"""
+import json, resource, sys
+import numpy as np
+from vicsek_env import UniformNoise, VicsekParams
+
+
+def rss():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+what = sys.argv[1]
+out = {}
+if what == "layers":
+    from vicsek_env.core.dynamics import initial_state, run_steps
+    n = 10**6
+    p = VicsekParams(n=n, L=500.0, v=0.03, radius=1.0, noise=UniformNoise(0.5))
+    inc = p.noise.sample(np.random.default_rng(1), (1, 1, n))
+    base = rss()
+    s = initial_state(p, np.random.default_rng(0), 1)
+    out["state"] = (rss() - base) / n
+    base = rss()
+    run_steps(s, p, inc, with_d_theta=True)
+    out["run_steps working set"] = (rss() - base) / n
+    from vicsek_env.science import simulate as sim
+    out["noise chunk (at most CHUNK_BYTES)"] = getattr(sim, "CHUNK_BYTES", None)
+elif what == "simulate_1e6":
+    from vicsek_env.science.simulate import simulate
+    p = VicsekParams(n=10**6, L=500.0, v=0.03, radius=1.0, noise=UniformNoise(0.5))
+    simulate(p, 24, seed=0)
+    out["peak RSS bytes"] = rss()
+elif what == "records":
+    from vicsek_env.science.simulate import simulate
+    p = VicsekParams(n=10, L=1.6, v=0.03, radius=1.0, noise=UniformNoise(0.5))
+    simulate(p, 10, seed=0)
+    base = rss()
+    r = simulate(p, 3_000_000, seed=0)
+    rec = r.phi.nbytes + r.d_theta.nbytes
+    out["records bytes"] = rec
+    out["peak RSS growth / records"] = (rss() - base) / rec
+print(json.dumps(out))
+"""
+
+
+def memory_rows(tree: Path | None = None) -> dict:
+    """Bytes per agent of the core layers at n = 1e6, the peak RSS of ``simulate`` at
+    n = 1e6 and of a recorded run over its records, each in a fresh process."""
+    root = tree or Path(__file__).resolve().parent.parent
+    out = {}
+    for what in ("layers", "simulate_1e6", "records"):
+        res = subprocess.run([sys.executable, "-c", MEM_SNIPPET, what],
+                             env=dict(os.environ, PYTHONPATH=str(root)),
+                             cwd=tempfile.gettempdir(), capture_output=True, text=True,
+                             check=True)
+        out.update(json.loads(res.stdout.strip().splitlines()[-1]))
+    return out
 
 
 def _timed_rate(fn, steps: int, work: float, warm: int = 3) -> float:
@@ -307,6 +510,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline-rev", default=None, metavar="REV",
                     help="also time the controlled-env rows of git revision REV, interleaved")
     ap.add_argument("--rounds", type=int, default=5, help="A/B rounds of --baseline-rev")
+    ap.add_argument("--core-ab-max-n", type=int, default=10**6,
+                    help="largest n of the A/B core rows of --baseline-rev")
+    ap.add_argument("--skip-core-ab", action="store_true",
+                    help="with --baseline-rev: the env rows only")
+    ap.add_argument("--threads", action="store_true",
+                    help="thread scaling (1 and 2 threads), quiet and with one core loaded")
+    ap.add_argument("--memory", action="store_true",
+                    help="bytes per agent of each layer, simulate's peak RSS at n = 1e6")
     ap.add_argument("--skip-torchrl", action="store_true", help="no TorchRL env rows")
     ap.add_argument("--torchrl-device", default="cpu",
                     help="device of the TorchRL torch-backend rows (cpu, cuda)")
@@ -346,6 +557,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.baseline_rev:
         result["baseline"] = baseline_compare(args.baseline_rev, args.rounds, args.env_steps,
                                               args.engine_steps)
+        if not args.skip_core_ab:
+            result["core_baseline"] = core_baseline_compare(args.baseline_rev, args.rounds,
+                                                            args.core_ab_max_n)
+    if args.threads:
+        result["threads"] = [thread_scaling(False), thread_scaling(True)]
+    if args.memory:
+        result["memory"] = memory_rows()
     if not args.skip_env and not args.skip_torchrl:
         tr = torchrl_rows(args.torchrl_device, args.torchrl_dtype)
         if tr is not None:
@@ -380,16 +598,42 @@ def main(argv: list[str] | None = None) -> int:
         c = result["controlled"]
         print("\nControlled env, vicsek/order-v0, n = 40 (random actions)")
         print(f"  PettingZoo dict API:        {c['env_steps_per_s']:>10.4g} env-steps/s")
+        print(f"  PettingZoo dict API n=1000: {c['env_steps_per_s_n1000']:>10.4g} env-steps/s")
         print(f"  ControlledVicsek, B = 64:   {c['engine_agent_steps_per_s']:>10.4g} "
               "agent-steps/s")
+        if "vecenv_agent_steps_per_s" in c:
+            print(f"  VicsekVecEnv, B = 64:       {c['vecenv_agent_steps_per_s']:>10.4g} "
+                  "agent-steps/s (observations and rewards included)")
     if "baseline" in result:
         bl = result["baseline"]
         print(f"\nA/B, this tree (A) vs {bl['rev']} ({bl['sha'][:10]}) (B), {bl['rounds']} "
               "interleaved rounds, medians:")
-        for key, unit in zip(ENV_KEYS, ("env-steps/s", "agent-steps/s")):
+        for key, unit in zip(ENV_KEYS, ("env-steps/s", "env-steps/s", "agent-steps/s",
+                                        "agent-steps/s")):
             a, b = bl["current"][key], bl["baseline"][key]
             print(f"  {key:<26} A {a:>10.4g}   B {b:>10.4g}   A/B "
                   f"{bl['ratio_current_over_baseline'][key]:.2f}x  ({unit})")
+    if "core_baseline" in result:
+        cb = result["core_baseline"]
+        print(f"\nA/B core rows (run_steps, agent-updates/s), this tree (A) vs {cb['rev']} "
+              f"({cb['sha'][:10]}) (B), {cb['rounds']} interleaved rounds, medians:")
+        for k in cb["current"]:
+            print(f"  {k:<24} A {cb['current'][k]:>10.4g}   B {cb['baseline'][k]:>10.4g}   "
+                  f"A/B {cb['ratio_current_over_baseline'][k]:.2f}x")
+        for side, name in (("current", "A"), ("baseline", "B")):
+            rat = _core_ratios(cb[side])
+            print(f"  ratios {name}: " + ", ".join(f"{k} {v:.2f}" for k, v in rat.items()))
+    if "threads" in result:
+        for t in result["threads"]:
+            print(f"\nThreads ({t['threading_layer']}), "
+                  f"{'one core loaded by a busy loop' if t['load'] else 'quiet'}:")
+            for k, v in t["rows"].items():
+                print(f"  {k:<28} {v:>10.4g} /s")
+    if "memory" in result:
+        m = result["memory"]
+        print("\nMemory: " + ", ".join(
+            f"{k} {v:.4g}" + (" B/agent" if k in ("state", "run_steps working set") else "")
+            for k, v in m.items() if v is not None))
     if "torchrl" in result:
         tr = result["torchrl"]
         print(f"\nTorchRL env, vicsek/order-v0, n = {tr['n']}, step_and_maybe_reset, zero actions "
