@@ -21,6 +21,14 @@ interleaved A, B, A, B, ... for ``--rounds`` rounds; it prints the medians and t
     python scripts/benchmark.py --load     # with another process loading a core
     python scripts/benchmark.py --skip-core --baseline-rev 478f1c5   # env rows, A/B
     python scripts/benchmark.py --skip-core --torchrl-device cuda  # TorchRL rows on a GPU
+    python scripts/benchmark.py --baseline-rev 99efc33 --threads --memory --skip-torchrl
+
+``--baseline-rev`` also times core rows of both trees, interleaved (``CORE_SNIPPET``:
+n = 1e4 at density 4 and 16, with and without d_theta, n = 1e6, 256 x 40 on one thread and on
+all) and prints the issue's ratios for each side; ``--skip-core-ab`` leaves them out.
+``--threads``: 256 x 40, 8 x 1e4 and the engine (B = 64) with 1 and 2 threads, quiet and with
+a busy loop on one core. ``--memory``: bytes per agent of the state and of ``run_steps``' working
+set at n = 1e6, the peak RSS of ``simulate`` at n = 1e6, a recorded run's RSS over its records.
 
 The TorchRL env (extra ``torchrl``; skipped when absent or with ``--skip-torchrl``):
 ``make_torchrl("vicsek/order-v0", num_envs=B, backend=...)`` at n = 40, B = 64 and B = 4096,
