@@ -18,3 +18,10 @@ def test_quick_start_runs():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0, out.stderr
+
+
+def test_ci_runs_the_readme_test_line():
+    first, second = [line.strip() for line in README.read_text().splitlines()[:2]]
+    assert first.endswith("vicsek evaluate") and second.endswith("pytest")
+    ci = (README.parent / ".ci" / "run").read_text().splitlines()
+    assert second in [line.strip() for line in ci]
