@@ -343,8 +343,6 @@ def thread_scaling(load: bool) -> dict:
 
     ns: dict = {}
     exec(compile(CORE_SNIPPET.split("if __name__")[0], "<core-snippet>", "exec"), ns)
-    eng_ns: dict = {}
-    exec(compile(ENV_SNIPPET.split("if __name__")[0], "<env-snippet>", "exec"), eng_ns)
     stop = proc = None
     if load:
         ctx = mp.get_context("spawn")
@@ -358,13 +356,31 @@ def thread_scaling(load: bool) -> dict:
             rows[f"run_steps 256x40, {k} thr"] = ns["rate"](40, 256, 4, False, k)
             rows[f"run_steps 8x1e4, {k} thr"] = ns["rate"](10**4, 8, 4, False, k, budget=4e6)
             numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
-            rows[f"engine B=64 n=40, {k} thr"] = eng_ns["engine_agent_steps_per_s"](100)
+            for mode in ((False,) if k == 1 else (True, "auto")):
+                rows[f"engine B=64 n=40, {k} thr, threads={mode}"] = _engine_rate(mode, 300)
     finally:
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         if stop is not None:
             stop.set()
             proc.join()
     return {"threading_layer": _layer(), "load": load, "rows": rows}
+
+
+def _engine_rate(mode, steps: int, B: int = 64, n: int = 40) -> float:
+    """Agent-steps/s of ``ControlledVicsek(threads=mode)`` (random actions, obs, rewards)."""
+    from vicsek_env.control import ControlConfig, ControlledVicsek
+
+    eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B, threads=mode)
+    rng = np.random.default_rng(0)
+    eng.reset(rng)
+    acts = [rng.uniform(eng.action_low, eng.action_high, size=(B, n, eng.action_dim))
+            for _ in range(8)]
+    for k in range(10):
+        eng.step(acts[k % 8], rng)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        eng.step(acts[k % 8], rng)
+    return steps * B * n / (time.perf_counter() - t0)
 
 
 def _layer() -> str:
@@ -382,8 +398,26 @@ import numpy as np
 from vicsek_env import UniformNoise, VicsekParams
 
 
-def rss():
+def _status(key):
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(key):
+                return int(line.split()[1]) * 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def rss():
+    # Peak RSS since the last reset() (Linux: VmHWM after clear_refs), else the process peak.
+    return _status("VmHWM:")
+
+
+def reset():
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+    return _status("VmRSS:")
 
 
 what = sys.argv[1]
@@ -393,10 +427,11 @@ if what == "layers":
     n = 10**6
     p = VicsekParams(n=n, L=500.0, v=0.03, radius=1.0, noise=UniformNoise(0.5))
     inc = p.noise.sample(np.random.default_rng(1), (1, 1, n))
-    base = rss()
+    run_steps(initial_state(p, np.random.default_rng(0), 1), p, inc, with_d_theta=True)
+    base = reset()
     s = initial_state(p, np.random.default_rng(0), 1)
     out["state"] = (rss() - base) / n
-    base = rss()
+    base = reset()
     run_steps(s, p, inc, with_d_theta=True)
     out["run_steps working set"] = (rss() - base) / n
     from vicsek_env.science import simulate as sim
@@ -410,7 +445,7 @@ elif what == "records":
     from vicsek_env.science.simulate import simulate
     p = VicsekParams(n=10, L=1.6, v=0.03, radius=1.0, noise=UniformNoise(0.5))
     simulate(p, 10, seed=0)
-    base = rss()
+    base = reset()
     r = simulate(p, 3_000_000, seed=0)
     rec = r.phi.nbytes + r.d_theta.nbytes
     out["records bytes"] = rec

@@ -10,11 +10,12 @@ from vicsek_env import VicsekParams
 from vicsek_env.control import ControlConfig, ControlledVicsek
 
 
-def _episode(threads: int):
+def _episode(threads: int, mode=True):
     old = numba.get_num_threads()
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        eng = ControlledVicsek(VicsekParams(n=40, L=5.0), ControlConfig(), batch=48)
+        eng = ControlledVicsek(VicsekParams(n=40, L=5.0), ControlConfig(), batch=48,
+                               threads=mode)
         rng = np.random.default_rng(3)
         eng.reset(rng)
         out = []
@@ -29,5 +30,14 @@ def _episode(threads: int):
 
 
 def test_engine_is_the_same_for_one_and_two_threads():
-    for a, b in zip(_episode(1), _episode(2)):
-        assert np.array_equal(a, b)
+    ref = _episode(1, False)
+    for got in (_episode(1), _episode(2), _episode(2, "auto")):
+        for a, b in zip(ref, got):
+            assert np.array_equal(a, b)
+
+
+def test_threads_mode_is_checked():
+    import pytest
+
+    with pytest.raises(ValueError, match="threads"):
+        ControlledVicsek(VicsekParams(n=10), ControlConfig(), batch=2, threads="yes")

@@ -23,6 +23,7 @@ draw (same seed, same trajectory, bit for bit).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -133,14 +134,73 @@ def _measures_kernel_par(theta, cos_t, sin_t, phi, d_theta, max_abs):
         d_theta[b] = _arc(theta[b], np.empty(2 * n))
 
 
+class ThreadChoice:
+    """Serial or threaded kernels for one engine's steps, chosen by measured step time.
+
+    Both give bitwise the same results, so the choice changes only the speed. Short parallel
+    regions (the env's step is a few of ~0.1 ms) gain on a quiet machine but lose several
+    times over when another process holds a core (a worker waits for its time slice), so
+    neither is right always: the faster one so far runs, and now and then the other is
+    timed again (a probe). A probe that loses doubles the wait before the next one (up to
+    ``MAX_WAIT`` steps), one that wins resets it to ``PROBE``. Each keeps an exponential
+    average of its step time (its first time dropped: it includes the pool's start).
+
+    ``mode``: False (the default: serial, never slower than serial under foreign load),
+    True (threaded whenever ``use_threads`` allows) or "auto" (the timed choice above: on a
+    quiet 2-core machine ~1.6x at B = 64, n = 40; under load its probes cost a few threaded
+    steps of tens of ms each, then at most one per MAX_WAIT steps).
+    """
+
+    PROBE = 16
+    MAX_WAIT = 4096
+
+    def __init__(self, B: int, n: int, mode: bool | str = False) -> None:
+        self.B, self.n = B, n
+        self.mode = mode
+        self.avg = [None, None]
+        self.seen = [0, 0]
+        self.k = 0
+        self.wait = self.PROBE
+        self.next_probe = self.PROBE
+        self.probing = False
+
+    def pick(self) -> bool:
+        if self.mode is False or not use_threads(self.B, self.B * self.n):
+            return False
+        if self.mode is True:
+            return True
+        self.k += 1
+        serial, threaded = self.avg
+        if threaded is None or serial is None:
+            return threaded is None  # each twice: its first time is dropped
+        best = threaded < serial
+        self.probing = self.k >= self.next_probe
+        return (not best) if self.probing else best
+
+    def record(self, threaded: bool, seconds: float) -> None:
+        self.seen[threaded] += 1
+        if self.seen[threaded] == 1:
+            return
+        old = self.avg[threaded]
+        self.avg[threaded] = seconds if old is None else 0.5 * old + 0.5 * seconds
+        if self.probing:
+            other = self.avg[not threaded]
+            won = other is not None and seconds < other
+            self.wait = self.PROBE if won else min(2 * self.wait, self.MAX_WAIT)
+            self.next_probe = self.k + self.wait
+            self.probing = False
+
+
 class ControlledVicsek:
     """B copies of the controlled system with their episode bookkeeping, arrays only.
 
     Arguments: ``params``, ``config`` (resolved here against params), ``batch`` (B),
     ``method`` (neighbour search), ``adversary`` (the function of the "adversary"
     uncertainty mode), ``observe`` (False: no observations and rewards, for rollouts of
-    baselines that read the state) and ``clip_tol`` (how far outside its bound an action
-    component may lie before it counts as clipped; default CLIP_TOL * eta).
+    baselines that read the state), ``clip_tol`` (how far outside its bound an action
+    component may lie before it counts as clipped; default CLIP_TOL * eta) and ``threads``
+    (the step's kernels over copies on every core: False, True or "auto", see
+    ``ThreadChoice``; the results are bitwise the same).
 
     Attributes after ``reset``: state (VicsekState), aligned (thetã of state, (B, n)),
     neighbors (its Neighbors, or None when not observed), t (B,) int, clip_counts (B, n)
@@ -150,7 +210,8 @@ class ControlledVicsek:
 
     def __init__(self, params: VicsekParams, config: ControlConfig | None = None,
                  batch: int = 1, method: Method = "auto", *, adversary: Adversary | None = None,
-                 observe: bool = True, clip_tol: float | None = None) -> None:
+                 observe: bool = True, clip_tol: float | None = None,
+                 threads: bool | str = False) -> None:
         from vicsek_env.tasks import get_task
 
         if not isinstance(params, VicsekParams):
@@ -190,25 +251,32 @@ class ControlledVicsek:
         self.action_low, self.action_high = action_bounds(self.config, params)
         self.state: VicsekState | None = None
         self.obs: np.ndarray | None = None
+        if threads not in (False, True, "auto"):
+            raise ValueError(f"threads = {threads!r} is invalid: must be False, True or 'auto'")
+        self.threads = ThreadChoice(B, n, threads)
 
     # -- state
-    def _refresh(self) -> None:
+    def _refresh(self, threads: bool | None = None) -> None:
         """The neighbourhood of the current state, once: thetã, lists, obs and measures."""
         from vicsek_env.tasks import Snapshot
 
         s = self.state
         p, cfg = self.params, self.config
-        nbh = neighbourhood(s, p, self._plan, lists=self.observing, method=self.method)
+        if threads is None:
+            threads = self.threads.mode is not False and use_threads(self.B, self.B * self.n)
+        nbh = neighbourhood(s, p, self._plan, lists=self.observing, method=self.method,
+                            threads=threads)
         self.aligned = nbh.aligned
         self.neighbors = nbh.lists
         headings = np.ascontiguousarray(s.headings, float)
         cos_t, sin_t = np.cos(headings), np.sin(headings)
         if self.observing:
-            self.obs = observe(s, self.aligned, self.neighbors, cfg, p, self.t, cos_t, sin_t)
+            self.obs = observe(s, self.aligned, self.neighbors, cfg, p, self.t, cos_t, sin_t,
+                               threads)
         self._phi = np.empty(self.B)
         self._d_theta = np.empty(self.B)
         self._max_abs = np.empty(self.B)
-        fn = _measures_kernel_par if use_threads(self.B, self.B * self.n) else _measures_kernel
+        fn = _measures_kernel_par if threads else _measures_kernel
         fn(headings, cos_t, sin_t, self._phi, self._d_theta, self._max_abs)
         self.snapshot = Snapshot(s.headings, cfg, self.neighbors, phi=self._phi,
                                  d_theta=self._d_theta, max_abs=self._max_abs,
@@ -317,7 +385,9 @@ class ControlledVicsek:
         cfg, p = self.config, self.params
         u, delta, clipped, lp_agents = self._controls(a)
         b = sample_uncertainty(cfg.uncertainty, p, rng, self.state, u, delta, self.adversary)
-        new = update(self.state, self.aligned, u + b, p)
+        threads = self.threads.pick()
+        t0 = time.perf_counter()
+        new = update(self.state, self.aligned, u + b, p, threads)
         # Commit only after everything that can raise.
         self.state = new
         self.t = self.t + 1
@@ -326,7 +396,8 @@ class ControlledVicsek:
         lp = self._lp_fixed_sum if lp_agents is self._lp_fixed else lp_agents.sum(axis=1)
         self.log_prob = self.log_prob + lp
         self.log_prob_agents = self.log_prob_agents + lp_agents
-        self._refresh()
+        self._refresh(threads)
+        self.threads.record(threads, time.perf_counter() - t0)
         rew = (self.reward_task.reward(cfg.reward_scope, self.snapshot) if self.observing
                else None)
         hit = self.in_target()

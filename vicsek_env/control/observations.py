@@ -212,19 +212,23 @@ def observe(
     t: np.ndarray | None = None,
     cos_t: np.ndarray | None = None,
     sin_t: np.ndarray | None = None,
+    threads: bool | None = None,
 ) -> np.ndarray:
     """Local observations of all B*n agents: (B, n, obs_dim) float32, layout
     ``observation_layout``. tilde: thetã (B, n) of ``state``; nb: its neighbour lists;
     t: (B,) step counters (for ``obs_time``); cos_t, sin_t: cos and sin of the headings when
     the caller has them. One compiled pass over the lists (no per-agent Python loop);
-    ``k_nearest`` is the same selection in plain numpy."""
+    ``k_nearest`` is the same selection in plain numpy. ``threads``: the copies on every
+    core (None: ``dynamics.use_threads``), bitwise the same."""
     B, n = state.headings.shape
     R = B * n
     if cos_t is None or sin_t is None:
         theta = np.ascontiguousarray(state.headings, float)
         cos_t, sin_t = np.cos(theta), np.sin(theta)
     out = np.empty((R, obs_dim(cfg)), np.float32)
-    fn = _obs_kernel_par if use_threads(B, R) else _obs_kernel
+    if threads is None:
+        threads = use_threads(B, R)
+    fn = _obs_kernel_par if threads else _obs_kernel
     fn(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), n,
                 np.ascontiguousarray(cos_t, float).reshape(R),
                 np.ascontiguousarray(sin_t, float).reshape(R),

@@ -280,9 +280,11 @@ def use_threads(B: int, work: float) -> bool:
 
 
 def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = None,
-                  lists: bool = False, method: Method = "auto") -> Neighbourhood:
+                  lists: bool = False, method: Method = "auto",
+                  threads: bool | None = None) -> Neighbourhood:
     """thetã(t) of ``state`` (and its neighbour lists when ``lists``). ``plan``: the state's
-    ``Plan`` (built here from the radii when None).
+    ``Plan`` (built here from the radii when None). ``threads``: run the copies on every core
+    (None: ``use_threads``); the result is bitwise the same either way.
 
     Default weights: one traversal per state, the sums of ``_kernels.align_all`` (bitwise)
     with the lists recorded from the same accepted pairs. Other weights: the numpy path.
@@ -294,7 +296,8 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
         TH = np.ascontiguousarray(state.headings, dtype=float)
         R = np.ascontiguousarray(state.radii, dtype=float)
         one = params.system == "I"
-        threads = use_threads(state.B, state.B * state.n)
+        if threads is None:
+            threads = use_threads(state.B, state.B * state.n)
         if lists:
             tilde, nb = sums_and_lists(P, TH, R, box, one, plan.use_cells,
                                        plan.max_cells_per_axis, plan.workspace, threads)
@@ -315,14 +318,14 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
 
 
 def update(state: VicsekState, aligned: np.ndarray, increments: np.ndarray,
-           params: VicsekParams) -> VicsekState:
+           params: VicsekParams, threads: bool | None = None) -> VicsekState:
     """theta(t+1) = wrap(thetã(t) + increment) and the move: the state after ``state``, given
-    its thetã (B, n) and the increments (B, n) (checked)."""
+    its thetã (B, n) and the increments (B, n) (checked). ``threads`` as ``neighbourhood``."""
     if (type(increments) is np.ndarray and increments.dtype == np.float64
             and increments.shape == state.headings.shape
             and isinstance(params.weights, DefaultWeights)):
         # Fast path: the kernel checks finiteness itself (check_array raises otherwise).
-        new = _update_kernel(state, aligned, increments, params)
+        new = _update_kernel(state, aligned, increments, params, threads)
         if new is not None:
             return new
     return _update(state, aligned, check_array("increments", increments, state.headings.shape),
@@ -330,11 +333,12 @@ def update(state: VicsekState, aligned: np.ndarray, increments: np.ndarray,
 
 
 def _update_kernel(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
-                   params: VicsekParams) -> VicsekState | None:
+                   params: VicsekParams, threads: bool | None = None) -> VicsekState | None:
     """The default-weights update in one kernel; None when an increment is not finite."""
     box = params.box
-    fn = _kernels.update_state_par if use_threads(state.B, state.B * state.n) \
-        else _kernels.update_state
+    if threads is None:
+        threads = use_threads(state.B, state.B * state.n)
+    fn = _kernels.update_state_par if threads else _kernels.update_state
     P, TH, ok = fn(np.ascontiguousarray(state.positions, dtype=float),
                    np.ascontiguousarray(aligned, dtype=float), inc, float(params.v),
                    float(box or 0.0), box is not None)

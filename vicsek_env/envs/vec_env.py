@@ -80,7 +80,8 @@ class VicsekVecEnv(VecEnv):
     before the overrides), ``seed`` (seeds the first reset), ``method`` (neighbour search),
     and keyword overrides of any VicsekParams / ControlConfig field or the env shorthands
     (``eta``, ``leader``, ``leader_gain``, ``max_cycles``). ``render_mode`` "rgb_array"
-    renders copy 0.
+    renders copy 0. ``threads``: the step's kernels over copies on every core (False, True or
+    "auto": ``control.engine.ThreadChoice``; bitwise the same results).
     """
 
     def __init__(
@@ -93,6 +94,7 @@ class VicsekVecEnv(VecEnv):
         seed: int | None = None,
         method: Method = "auto",
         render_mode: str | None = None,
+        threads: bool | str = False,
         **overrides: Any,
     ) -> None:
         if isinstance(num_copies, bool) or not isinstance(num_copies, (int, np.integer)) \
@@ -106,7 +108,8 @@ class VicsekVecEnv(VecEnv):
         params, config = resolve(env_id, params, config, **overrides)
         self.env_id = env_id
         self.params = params
-        self.core = ControlledVicsek(params, config, batch=int(num_copies), method=method)
+        self.core = ControlledVicsek(params, config, batch=int(num_copies), method=method,
+                                     threads=threads)
         self.config = self.core.config
         self.B, self.n = self.core.B, self.core.n
         self.render_mode = render_mode
