@@ -29,11 +29,14 @@ CASES = [
 
 
 @pytest.mark.parametrize("p", CASES)
-def test_run_steps_is_the_same_for_one_and_two_threads(p):
+def test_run_steps_is_the_same_for_one_and_two_threads(p, monkeypatch):
+    from vicsek_env.core import dynamics
+
+    monkeypatch.setattr(dynamics, "RUN_MIN_WORK", 0)  # these small runs on every core too
     rng = np.random.default_rng(5)
     s = initial_state(p, rng, 7)
     inc = p.noise.sample(rng, (30, 7, p.n))
-    assert use_threads(7, inc.size) or numba.config.NUMBA_NUM_THREADS == 1
+    assert use_threads(7, inc.size, 0) or numba.config.NUMBA_NUM_THREADS == 1
     one = _with_threads(1, lambda: run_steps(s, p, inc))
     two = _with_threads(2, lambda: run_steps(s, p, inc))
     for a, b in zip((one[0].positions, one[0].headings, one[1], one[2]),

@@ -219,15 +219,14 @@ def observe(
     t: (B,) step counters (for ``obs_time``); cos_t, sin_t: cos and sin of the headings when
     the caller has them. One compiled pass over the lists (no per-agent Python loop);
     ``k_nearest`` is the same selection in plain numpy. ``threads``: the copies on every
-    core (None: ``dynamics.use_threads``), bitwise the same."""
+    core where ``dynamics.use_threads`` allows (None: serial), bitwise the same."""
     B, n = state.headings.shape
     R = B * n
     if cos_t is None or sin_t is None:
         theta = np.ascontiguousarray(state.headings, float)
         cos_t, sin_t = np.cos(theta), np.sin(theta)
     out = np.empty((R, obs_dim(cfg)), np.float32)
-    if threads is None:
-        threads = use_threads(B, R)
+    threads = bool(threads) and use_threads(B, R)
     fn = _obs_kernel_par if threads else _obs_kernel
     fn(nb.indptr, nb.indices, np.ascontiguousarray(nb.offsets), n,
                 np.ascontiguousarray(cos_t, float).reshape(R),

@@ -268,15 +268,20 @@ def _xy(state: VicsekState) -> tuple[np.ndarray, np.ndarray]:
 _E1 = np.zeros(1, np.int64)
 _EOFF = np.zeros((1, 2))
 
-#: Agent-updates of one call below which the batched kernels stay on one thread (a parallel
-#: launch costs some microseconds; the env's one-copy step is far below this).
+#: Agent-updates of one call below which the batched kernels stay on one thread when threads
+#: are asked for (a parallel launch costs some microseconds).
 PARALLEL_MIN_WORK = 1024
+#: ``run_steps`` goes on every core by itself from this many agent-updates per call (~0.2 s):
+#: a launch can wait a whole time slice for a worker when another process holds a core
+#: (measured: tens of ms), which only a long call amortises. Shorter calls and the
+#: step-by-step functions stay serial unless asked (``threads=True``).
+RUN_MIN_WORK = 10**6
 
 
-def use_threads(B: int, work: float) -> bool:
-    """Whether a call over B independent copies doing ``work`` agent-updates runs on every
+def use_threads(B: int, work: float, min_work: float = PARALLEL_MIN_WORK) -> bool:
+    """Whether a call over B independent copies doing ``work`` agent-updates may run on every
     core (``numba.set_num_threads`` caps them; the result is the same either way)."""
-    return B > 1 and work >= PARALLEL_MIN_WORK and numba.get_num_threads() > 1
+    return B > 1 and work >= min_work and numba.get_num_threads() > 1
 
 
 def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = None,
@@ -284,7 +289,7 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
                   threads: bool | None = None) -> Neighbourhood:
     """thetã(t) of ``state`` (and its neighbour lists when ``lists``). ``plan``: the state's
     ``Plan`` (built here from the radii when None). ``threads``: run the copies on every core
-    (None: ``use_threads``); the result is bitwise the same either way.
+    where ``use_threads`` allows (None: serial); the result is bitwise the same either way.
 
     Default weights: one traversal per state, the sums of ``_kernels.align_all`` (bitwise)
     with the lists recorded from the same accepted pairs. Other weights: the numpy path.
@@ -296,8 +301,7 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
         TH = np.ascontiguousarray(state.headings, dtype=float)
         R = np.ascontiguousarray(state.radii, dtype=float)
         one = params.system == "I"
-        if threads is None:
-            threads = use_threads(state.B, state.B * state.n)
+        threads = bool(threads) and use_threads(state.B, state.B * state.n)
         if lists:
             tilde, nb = sums_and_lists(P, TH, R, box, one, plan.use_cells,
                                        plan.max_cells_per_axis, plan.workspace, threads)
@@ -336,8 +340,7 @@ def _update_kernel(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
                    params: VicsekParams, threads: bool | None = None) -> VicsekState | None:
     """The default-weights update in one kernel; None when an increment is not finite."""
     box = params.box
-    if threads is None:
-        threads = use_threads(state.B, state.B * state.n)
+    threads = bool(threads) and use_threads(state.B, state.B * state.n)
     fn = _kernels.update_state_par if threads else _kernels.update_state
     P, TH, ok = fn(np.ascontiguousarray(state.positions, dtype=float),
                    np.ascontiguousarray(aligned, dtype=float), inc, float(params.v),
@@ -394,7 +397,7 @@ def run_steps(
         X, Y, TH = X.copy(), Y.copy(), TH.copy()
         phi = np.empty((T, state.B))
         arc = np.full((T, state.B), np.nan)
-        run = _kernels.run_all_par if use_threads(state.B, T * state.B * state.n) \
+        run = _kernels.run_all_par if use_threads(state.B, T * state.B * state.n, RUN_MIN_WORK) \
             else _kernels.run_all
         run(X, Y, TH, R, inc, float(params.v), L, periodic, params.system == "I", use_cells, mc,
             phi, arc, with_d_theta)
