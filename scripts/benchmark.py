@@ -40,7 +40,6 @@ resets) with fixed zero actions, in agent-steps/s; next to them ``VicsekVecEnv``
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import multiprocessing as mp
@@ -50,14 +49,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from vicsek_env import UniformNoise, VicsekModel, VicsekParams  # noqa: E402
-from vicsek_env.core.dynamics import run_steps  # noqa: E402
+from vicsek_env import UniformNoise, VicsekModel, VicsekParams
+from vicsek_env.cli import parse
+from vicsek_env.core.dynamics import run_steps
 
 DENSITY = 4.0
 RADIUS = 1.0
@@ -242,7 +242,7 @@ if __name__ == "__main__":
 def _env_rows_in(tree: Path, env_steps: int, engine_steps: int) -> dict:
     """One measurement of the controlled-env rows with the package of ``tree``."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    # Run from a neutral folder so that neither tree shadows the other on sys.path.
+    # Run from a neutral folder so that neither tree shadows the other on the import path.
     out = subprocess.run([sys.executable, "-c", ENV_SNIPPET, str(env_steps), str(engine_steps)],
                          env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True,
                          check=True)
@@ -535,38 +535,48 @@ def _busy(stop) -> None:
         x += 1
 
 
+@dataclass
+class Args:
+    json: bool = False
+    """print JSON instead of a table"""
+    repeats: int = 5
+    """timings per case (the median is reported)"""
+    max_n: int = 10**6
+    """largest single-copy n"""
+    pyvicsek_max_n: int = 10**5
+    """largest n timed with pyvicsek (its large cases are slow)"""
+    load: bool = False
+    """load one core with a busy process"""
+    skip_env: bool = False
+    """core only"""
+    skip_core: bool = False
+    """no core cases (the env rows only, e.g. with --baseline-rev)"""
+    env_steps: int = 2000
+    """PettingZoo env steps per controlled-env timing (n = 40)"""
+    engine_steps: int = 100
+    """batched engine steps (B = 64, n = 40) per timing"""
+    baseline_rev: str | None = None
+    """also time the controlled-env rows of git revision REV, interleaved"""
+    rounds: int = 5
+    """A/B rounds of --baseline-rev"""
+    core_ab_max_n: int = 10**6
+    """largest n of the A/B core rows of --baseline-rev"""
+    skip_core_ab: bool = False
+    """with --baseline-rev: the env rows only"""
+    threads: bool = False
+    """thread scaling (1 and 2 threads), quiet and with one core loaded"""
+    memory: bool = False
+    """bytes per agent of each layer, simulate's peak RSS at n = 1e6"""
+    skip_torchrl: bool = False
+    """no TorchRL env rows"""
+    torchrl_device: str = "cpu"
+    """device of the TorchRL torch-backend rows (cpu, cuda)"""
+    torchrl_dtype: Literal["float64", "float32"] = "float64"
+    """dtype of the TorchRL torch-backend rows"""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--max-n", type=int, default=10**6, help="largest single-copy n")
-    ap.add_argument("--pyvicsek-max-n", type=int, default=10**5,
-                    help="largest n timed with pyvicsek (its large cases are slow)")
-    ap.add_argument("--load", action="store_true", help="load one core with a busy process")
-    ap.add_argument("--skip-env", action="store_true", help="core only")
-    ap.add_argument("--skip-core", action="store_true",
-                    help="no core cases (the env rows only, e.g. with --baseline-rev)")
-    ap.add_argument("--env-steps", type=int, default=2000,
-                    help="PettingZoo env steps per controlled-env timing (n = 40)")
-    ap.add_argument("--engine-steps", type=int, default=100,
-                    help="batched engine steps (B = 64, n = 40) per timing")
-    ap.add_argument("--baseline-rev", default=None, metavar="REV",
-                    help="also time the controlled-env rows of git revision REV, interleaved")
-    ap.add_argument("--rounds", type=int, default=5, help="A/B rounds of --baseline-rev")
-    ap.add_argument("--core-ab-max-n", type=int, default=10**6,
-                    help="largest n of the A/B core rows of --baseline-rev")
-    ap.add_argument("--skip-core-ab", action="store_true",
-                    help="with --baseline-rev: the env rows only")
-    ap.add_argument("--threads", action="store_true",
-                    help="thread scaling (1 and 2 threads), quiet and with one core loaded")
-    ap.add_argument("--memory", action="store_true",
-                    help="bytes per agent of each layer, simulate's peak RSS at n = 1e6")
-    ap.add_argument("--skip-torchrl", action="store_true", help="no TorchRL env rows")
-    ap.add_argument("--torchrl-device", default="cpu",
-                    help="device of the TorchRL torch-backend rows (cpu, cuda)")
-    ap.add_argument("--torchrl-dtype", default="float64", choices=("float64", "float32"),
-                    help="dtype of the TorchRL torch-backend rows")
-    args = ap.parse_args(argv)
+    args = parse(Args, argv, prog="benchmark.py", description=__doc__.splitlines()[0])
 
     stop = None
     if args.load:
@@ -614,7 +624,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_env and not args.skip_core:
         for name in ("bench_env", "bench_vecenv"):
             try:
-                mod = __import__(name)
+                mod = __import__(name)  # a sibling script: scripts/ is first on the import path when run
             except ImportError:
                 continue
             if hasattr(mod, "measure"):

@@ -197,6 +197,7 @@ SCRIPTS = {  # script -> how it parses argv
     "train_rllib": "parse_args",
     "bench_env": "main",
     "bench_vecenv": "main",
+    "benchmark": "main",
 }
 
 
@@ -223,8 +224,6 @@ def test_reproduce_paper_is_the_options_of_vicsek_reproduce():
 
 def test_no_script_edits_sys_path():
     for path in (ROOT / "scripts").glob("*.py"):
-        if path.name == "benchmark.py":  # not part of this surface (yet)
-            continue
         assert "sys.path" not in path.read_text(), path.name
     assert not (ROOT / "scripts" / "dataclass_args.py").exists()
 
