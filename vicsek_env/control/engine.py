@@ -98,40 +98,37 @@ class StepResult:
     b: np.ndarray = field(repr=False, default=None)      # (B, n) drawn uncertainty
 
 
+@njit(cache=True, inline="always")
+def _measure_copy(b, theta, cos_t, sin_t, phi, d_theta, max_abs, buf):
+    """Copy b of ``_measures_kernel``: phi, d_theta, max |theta| into phi[b], ..."""
+    n = theta.shape[1]
+    sc = 0.0
+    ss = 0.0
+    m = 0.0
+    for i in range(n):
+        sc += cos_t[b, i]
+        ss += sin_t[b, i]
+        m = max(m, abs(theta[b, i]))
+    phi[b] = math.sqrt(sc * sc + ss * ss) / n
+    max_abs[b] = m
+    d_theta[b] = _arc(theta[b], buf)
+
+
 @njit(cache=True)
 def _measures_kernel(theta, cos_t, sin_t, phi, d_theta, max_abs):
     """Per copy of (B, n) headings: phi, d_theta (as ``metrics.covering_arc``, bitwise, by
     buckets: no sort), max |theta|."""
-    B, n = theta.shape
-    buf = np.empty(2 * n)
-    for b in range(B):
-        sc = 0.0
-        ss = 0.0
-        m = 0.0
-        for i in range(n):
-            sc += cos_t[b, i]
-            ss += sin_t[b, i]
-            m = max(m, abs(theta[b, i]))
-        phi[b] = math.sqrt(sc * sc + ss * ss) / n
-        max_abs[b] = m
-        d_theta[b] = _arc(theta[b], buf)
+    buf = np.empty(2 * theta.shape[1])
+    for b in range(theta.shape[0]):
+        _measure_copy(b, theta, cos_t, sin_t, phi, d_theta, max_abs, buf)
 
 
 @njit(cache=True, parallel=True)
 def _measures_kernel_par(theta, cos_t, sin_t, phi, d_theta, max_abs):
     """``_measures_kernel`` with the copies spread over the threads (bitwise the same)."""
-    B, n = theta.shape
-    for b in prange(B):
-        sc = 0.0
-        ss = 0.0
-        m = 0.0
-        for i in range(n):
-            sc += cos_t[b, i]
-            ss += sin_t[b, i]
-            m = max(m, abs(theta[b, i]))
-        phi[b] = math.sqrt(sc * sc + ss * ss) / n
-        max_abs[b] = m
-        d_theta[b] = _arc(theta[b], np.empty(2 * n))
+    for b in prange(theta.shape[0]):
+        _measure_copy(b, theta, cos_t, sin_t, phi, d_theta, max_abs,
+                      np.empty(2 * theta.shape[1]))
 
 
 class ThreadChoice:

@@ -719,6 +719,17 @@ def update_all(X, Y, TILDE, INC, v, L, periodic):
     return X2, Y2, TH2
 
 
+@njit(cache=True, inline="always")
+def _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2):
+    """Copy b of ``update_state``: headings and positions moved, into TH2[b], P2[b]."""
+    for i in range(TILDE.shape[1]):
+        th, _, _, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
+                               periodic)
+        TH2[b, i] = th
+        P2[b, i, 0] = x
+        P2[b, i, 1] = y
+
+
 @njit(cache=True)
 def update_state(P, TILDE, INC, v, L, periodic):
     """``update_all`` on positions P (B, n, 2): returns (P2 (B, n, 2), TH2 (B, n), ok), ok
@@ -726,15 +737,10 @@ def update_state(P, TILDE, INC, v, L, periodic):
     B, n = TILDE.shape
     P2 = np.empty((B, n, 2))
     TH2 = np.empty((B, n))
+    if not np.isfinite(INC).all():
+        return P2, TH2, False
     for b in range(B):
-        for i in range(n):
-            if not np.isfinite(INC[b, i]):
-                return P2, TH2, False
-            th, _, _, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
-                                   periodic)
-            TH2[b, i] = th
-            P2[b, i, 0] = x
-            P2[b, i, 1] = y
+        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2)
     return P2, TH2, True
 
 
@@ -744,17 +750,10 @@ def update_state_par(P, TILDE, INC, v, L, periodic):
     B, n = TILDE.shape
     P2 = np.empty((B, n, 2))
     TH2 = np.empty((B, n))
-    for b in range(B):
-        for i in range(n):
-            if not np.isfinite(INC[b, i]):
-                return P2, TH2, False
+    if not np.isfinite(INC).all():
+        return P2, TH2, False
     for b in prange(B):
-        for i in range(n):
-            th, _, _, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
-                                   periodic)
-            TH2[b, i] = th
-            P2[b, i, 0] = x
-            P2[b, i, 1] = y
+        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2)
     return P2, TH2, True
 
 
