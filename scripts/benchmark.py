@@ -267,60 +267,55 @@ def controlled_case(repeats: int, env_steps: int, engine_steps: int) -> dict:
     return out
 
 
-def baseline_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -> dict:
-    """The controlled-env rows of this tree (A) and of git revision ``rev`` (B), interleaved
-    A, B, A, B, ... in fresh subprocesses; medians per side and A / B."""
+def _interleaved(rev: str, rounds: int, label: str, measure) -> tuple[str, dict]:
+    """``measure(root) -> dict`` of this tree (A) and of git revision ``rev`` (B, checked out
+    into a temporary worktree, removed afterwards), interleaved A, B, A, B, ... ``rounds``
+    times. Returns (the revision's sha, {"A": [...], "B": [...]})."""
     here = Path(__file__).resolve().parent.parent
     sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", f"{rev}^{{commit}}"],
                          capture_output=True, text=True, check=True).stdout.strip()
-    tmp = Path(tempfile.mkdtemp(prefix="vicsek-baseline-"))
-    tree = tmp / "tree"
+    tree = Path(tempfile.mkdtemp(prefix="vicsek-baseline-")) / "tree"
     subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(tree), sha],
                    capture_output=True, text=True, check=True)
     runs: dict = {"A": [], "B": []}
     try:
         for r in range(rounds):
             for side, root in (("A", here), ("B", tree)):
-                runs[side].append(_env_rows_in(root, env_steps, engine_steps))
-            print(f"  baseline round {r + 1}/{rounds}", file=sys.stderr)
+                runs[side].append(measure(root))
+            print(f"  {label} round {r + 1}/{rounds}", file=sys.stderr)
     finally:
         subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(tree)],
                        capture_output=True, text=True)
         subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
-    med = {side: {k: statistics.median(x[k] for x in runs[side]) for k in ENV_KEYS}
-           for side in runs}
+    return sha, runs
+
+
+def _ab_summary(rev: str, sha: str, rounds: int, runs: dict, keys) -> dict:
+    med = {side: {k: statistics.median(x[k] for x in runs[side]) for k in keys} for side in runs}
     return {"rev": rev, "sha": sha, "rounds": rounds, "current": med["A"], "baseline": med["B"],
-            "ratio_current_over_baseline": {k: med["A"][k] / med["B"][k] for k in ENV_KEYS},
-            "runs": runs}
+            "ratio_current_over_baseline": {k: med["A"][k] / med["B"][k] for k in keys}}
+
+
+def baseline_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -> dict:
+    """The controlled-env rows of this tree (A) and of git revision ``rev`` (B), interleaved
+    A, B, A, B, ... in fresh subprocesses; medians per side and A / B."""
+    sha, runs = _interleaved(rev, rounds, "baseline",
+                             lambda root: _env_rows_in(root, env_steps, engine_steps))
+    return {**_ab_summary(rev, sha, rounds, runs, ENV_KEYS), "runs": runs}
 
 
 def core_baseline_compare(rev: str, rounds: int, max_n: int) -> dict:
     """The A/B core rows (``CORE_SNIPPET``) of this tree and of ``rev``, interleaved."""
-    here = Path(__file__).resolve().parent.parent
-    sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", f"{rev}^{{commit}}"],
-                         capture_output=True, text=True, check=True).stdout.strip()
-    tmp = Path(tempfile.mkdtemp(prefix="vicsek-baseline-"))
-    tree = tmp / "tree"
-    subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(tree), sha],
-                   capture_output=True, text=True, check=True)
-    runs: dict = {"A": [], "B": []}
-    try:
-        for r in range(rounds):
-            for side, root in (("A", here), ("B", tree)):
-                out = subprocess.run([sys.executable, "-c", CORE_SNIPPET, str(max_n)],
-                                     env=dict(os.environ, PYTHONPATH=str(root)),
-                                     cwd=tempfile.gettempdir(), capture_output=True, text=True,
-                                     check=True)
-                runs[side].append(json.loads(out.stdout.strip().splitlines()[-1]))
-            print(f"  core baseline round {r + 1}/{rounds}", file=sys.stderr)
-    finally:
-        subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(tree)],
-                       capture_output=True, text=True)
-        subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
-    keys = list(runs["A"][0])
-    med = {side: {k: statistics.median(x[k] for x in runs[side]) for k in keys} for side in runs}
-    return {"rev": rev, "sha": sha, "rounds": rounds, "current": med["A"], "baseline": med["B"],
-            "ratio_current_over_baseline": {k: med["A"][k] / med["B"][k] for k in keys}}
+
+    def measure(root: Path) -> dict:
+        out = subprocess.run([sys.executable, "-c", CORE_SNIPPET, str(max_n)],
+                             env=dict(os.environ, PYTHONPATH=str(root)),
+                             cwd=tempfile.gettempdir(), capture_output=True, text=True,
+                             check=True)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    sha, runs = _interleaved(rev, rounds, "core baseline", measure)
+    return _ab_summary(rev, sha, rounds, runs, list(runs["A"][0]))
 
 
 def _core_ratios(rates: dict) -> dict:
