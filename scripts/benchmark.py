@@ -176,7 +176,10 @@ def engine_agent_steps_per_s(steps, B=64, n=40):
 
 
 def vecenv_agent_steps_per_s(steps, B=64, n=40):
-    from vicsek_env.envs.vec_env import VicsekVecEnv
+    try:
+        from vicsek_env.envs.vec_env import VicsekVecEnv
+    except ImportError:  # revisions before the layered package
+        from vicsek_env.vec_env import VicsekVecEnv
 
     venv = VicsekVecEnv("vicsek/order-v0", B, n=n, seed=0)
     venv.reset()
