@@ -24,6 +24,8 @@ import numpy as np
 
 from agents.base import Policy
 from vicsek_env.cli import Command, UsageError, fail
+from vicsek_env.control.actions import clip_actions
+from vicsek_env.control.config import ControlConfig
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.science.simulate import ModelOptions
 
@@ -33,7 +35,8 @@ DEFAULT_PROPOSAL = {"disorder": "disorder", "spread": "spread", "disconnect": "d
 
 
 class Widened(Policy):
-    """``policy`` with its interval widened to delta >= frac * eta (u kept, clipped)."""
+    """``policy`` with its interval widened to delta >= frac * eta (u kept, then clipped into
+    the admissible set by the one clip, ``control.actions.clip_actions``)."""
 
     def __init__(self, policy: Policy, frac: float) -> None:
         super().__init__()
@@ -46,12 +49,13 @@ class Widened(Policy):
     def reset(self, params: VicsekParams, state, strict: bool = True) -> None:
         self.inner.reset(params, state, strict=strict)
         self.params, self.B, self.n = params, state.B, state.n
+        self._clip = ControlConfig(action_mode="adaptive",
+                                   delta_min=self.frac * params.eta).resolved(params)
 
     def act(self, state, aligned, t):
         u, delta = self.inner.act(state, aligned, t)
-        eta = float(self.params.eta)
-        delta = np.maximum(delta, self.frac * eta)
-        return np.clip(u, -(eta - delta), eta - delta), delta
+        u, delta, _ = clip_actions(np.stack((u, delta), axis=-1), self._clip, self.params)
+        return u, delta
 
     def bound(self, params=None):
         return self.inner.bound(params)

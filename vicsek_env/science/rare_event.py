@@ -43,11 +43,12 @@ from typing import Literal
 
 import numpy as np
 
+from vicsek_env.control.actions import clip_actions
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.control.uncertainty import log_prob_agents
 from vicsek_env.core.dynamics import VicsekState, neighbourhood, update
-from vicsek_env.core.graph import n_weak_components_batch
-from vicsek_env.core.metrics import covering_arc, order_parameter
-from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import VicsekParams
+from vicsek_env.tasks import Snapshot, get_task
 
 __all__ = ["TARGETS", "in_target", "ordered_start", "RareEventResult", "importance_sample",
            "plain_monte_carlo", "relative_variance"]
@@ -58,14 +59,12 @@ Target = Literal["disorder", "spread", "disconnect"]
 
 def in_target(kind: str, state: VicsekState, params: VicsekParams, eps: float = 0.1
               ) -> np.ndarray:
-    """(B,) bool: which copies lie in the target set ``kind``."""
-    if kind == "disorder":
-        return order_parameter(state.headings) <= eps
-    if kind == "spread":
-        return covering_arc(state.headings) >= math.pi
-    if kind == "disconnect":
-        return n_weak_components_batch(state.positions, state.radii, params.box) > 1
-    raise ValueError(f"target = {kind!r} is invalid: must be one of {TARGETS}")
+    """(B,) bool: which copies lie in the target set ``kind``: the task file's own target
+    (``vicsek_env.tasks``), so the estimate is of the set the env and the controllers use."""
+    if kind not in TARGETS:
+        raise ValueError(f"target = {kind!r} is invalid: must be one of {TARGETS}")
+    cfg = ControlConfig(task=kind, eps=eps).resolved(params)
+    return np.asarray(get_task(kind).target(Snapshot.of_state(state, params, cfg)), bool)
 
 
 def ordered_start(params: VicsekParams, seed: int = 0, *, heading: float = 0.0,
@@ -89,19 +88,10 @@ def _tile(state: VicsekState, B: int) -> VicsekState:
                        np.repeat(state.radii, B, 0), 0)
 
 
-def _admissible(noise, u: np.ndarray, delta: np.ndarray):
-    """The controller's (u, delta) projected onto |u| <= eta - delta, delta in (0, eta]."""
-    eta = float(noise.eta)
-    delta = np.clip(np.asarray(delta, float), 1e-12 * eta, eta)
-    u = np.clip(np.asarray(u, float), -(eta - delta), eta - delta)
-    return u, delta
-
-
-def _log_prob(noise, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    if isinstance(noise, UniformNoise):
-        return np.log((hi - lo) / (2.0 * noise.eta))
-    with np.errstate(divide="ignore"):
-        return np.log(np.maximum(noise.prob_interval(lo, hi), 1e-300))
+def _projection(params: VicsekParams) -> ControlConfig:
+    """The adaptive action config whose clip (``control.actions.clip_actions``) projects a
+    controller's (u, delta) onto |u| <= eta - delta, delta in [1e-12 eta, eta]."""
+    return ControlConfig(action_mode="adaptive", delta_min=1e-12 * params.eta).resolved(params)
 
 
 @dataclass
@@ -171,6 +161,7 @@ def _run_batch(params, start, policy, target, eps, T, B, w, mixture, rng):
     n = params.n
     if policy is not None:
         policy.reset(params, state, strict=False)
+        proj = _projection(params)
     logw = np.zeros(B)
     logpi = np.zeros(B)  # log prod P(I) (the Lemma `robust` path probability)
     active = ~in_target(target, state, params, eps)
@@ -184,9 +175,10 @@ def _run_batch(params, start, policy, target, eps, T, B, w, mixture, rng):
             xi = noise.sample(rng, (B, n))
         else:
             u, delta = policy.act(state, aligned, t)
-            u, delta = _admissible(noise, u, delta)
+            u, delta, _ = clip_actions(np.stack((u, delta), axis=-1), proj, params)
             lo, hi = u - delta, u + delta
-            lp = _log_prob(noise, lo, hi)
+            with np.errstate(divide="ignore"):
+                lp = log_prob_agents(noise, u, delta)
             plain = noise.sample(rng, (B, n))
             cond = noise.sample_interval(rng, lo, hi)
             if mixture == "agent":
