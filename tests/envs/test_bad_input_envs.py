@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from extras import require
 
 from vicsek_env.envs.gym_env import VicsekCentralEnv
 from vicsek_env.envs.parallel_env import VicsekParallelEnv
@@ -107,11 +108,16 @@ def test_a_good_state_still_draws_the_radii_from_the_stream():
     assert np.array_equal(_draws_par(env), _draws_par(ref))
 
 
-vec_env = pytest.importorskip("vicsek_env.envs.vec_env")
+def _vec_env_cls():
+    # The VecEnv needs the `train` extra: a skip locally without it, a failure under CI.
+    require("stable_baselines3", "train")
+    from vicsek_env.envs.vec_env import VicsekVecEnv
+
+    return VicsekVecEnv
 
 
 def _venv():
-    return vec_env.VicsekVecEnv("vicsek/order-v0", num_copies=2, n=N)
+    return _vec_env_cls()("vicsek/order-v0", num_copies=2, n=N)
 
 
 @pytest.mark.parametrize("seed", BAD_SEEDS, ids=repr)
@@ -121,7 +127,7 @@ def test_vec_env_refuses_bad_seeds(seed):
     with pytest.raises(ValueError, match="seed = .* is invalid"):
         v.seed(seed)
     with pytest.raises(ValueError, match="seed = .* is invalid"):
-        vec_env.VicsekVecEnv("vicsek/order-v0", num_copies=1, n=N, seed=seed)
+        _vec_env_cls()("vicsek/order-v0", num_copies=1, n=N, seed=seed)
     ref = _venv()
     ref.seed(4)
     assert np.array_equal(v.reset(), ref.reset())  # the pending seed is still 4

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from extras import require
 
 from vicsek_env.cli import UsageError, main
 from vicsek_env.science import sweep as sw
@@ -90,7 +91,7 @@ def test_bad_sweeps_are_refused_before_any_work(argv, msg, tmp_path, capsys):
 
 
 def test_sweep_on_a_local_ray(tmp_path):
-    pytest.importorskip("ray")
+    require("ray", "ray")  # a skip locally without the extra, a failure under CI
     cfg = small(tmp_path, address="local", jobs=2, eta=(1.0, 2.0), seeds=1)
     rep = sw.run_sweep(cfg)
     assert rep.ran == 2
