@@ -161,8 +161,8 @@ def env_steps_per_s(steps, n=40):
     return steps / (time.perf_counter() - t0)
 
 
-def engine_agent_steps_per_s(steps, B=64, n=40):
-    eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B)
+def engine_agent_steps_per_s(steps, B=64, n=40, **engine_kw):
+    eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B, **engine_kw)
     rng = np.random.default_rng(0)
     eng.reset(rng)
     acts = [rng.uniform(eng.action_low, eng.action_high, size=(B, n, eng.action_dim))
@@ -365,20 +365,10 @@ def thread_scaling(load: bool) -> dict:
 
 
 def _engine_rate(mode, steps: int, B: int = 64, n: int = 40) -> float:
-    """Agent-steps/s of ``ControlledVicsek(threads=mode)`` (random actions, obs, rewards)."""
-    from vicsek_env.control import ControlConfig, ControlledVicsek
-
-    eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B, threads=mode)
-    rng = np.random.default_rng(0)
-    eng.reset(rng)
-    acts = [rng.uniform(eng.action_low, eng.action_high, size=(B, n, eng.action_dim))
-            for _ in range(8)]
-    for k in range(10):
-        eng.step(acts[k % 8], rng)
-    t0 = time.perf_counter()
-    for k in range(steps):
-        eng.step(acts[k % 8], rng)
-    return steps * B * n / (time.perf_counter() - t0)
+    """Agent-steps/s of ``ControlledVicsek(threads=mode)``: the env snippet's own timing."""
+    ns: dict = {}
+    exec(compile(ENV_SNIPPET.split("if __name__")[0], "<env-snippet>", "exec"), ns)
+    return ns["engine_agent_steps_per_s"](steps, B, n, threads=mode)
 
 
 def _layer() -> str:
