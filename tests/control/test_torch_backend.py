@@ -31,7 +31,7 @@ def _angle_err(a, b):
 @pytest.mark.parametrize("system", ["I", "II"])
 @pytest.mark.parametrize("boundary", ["periodic", "open"])
 def test_float64_matches_numba_over_200_steps(system, boundary):
-    params, ne, te = _pair("vicsek/order-v0", system=system, boundary=boundary)
+    params, ne, te = _pair("vicsek/order-v1", system=system, boundary=boundary)
     rng = np.random.default_rng(0)
     ne.reset(rng)
     te.set_state(ne.state)
@@ -55,10 +55,10 @@ def test_float64_matches_numba_over_200_steps(system, boundary):
 
 
 @pytest.mark.parametrize("env_id,kw", [
-    ("vicsek/order-leader-v0", {}),
+    ("vicsek/order-leader-v1", {}),
     ("vicsek/turn-v0", {"action_mode": "adaptive", "egocentric": True, "obs_time": True,
                         "obs_position": True, "K": 3}),
-    ("vicsek/spread-v0", {"K": 40}),
+    ("vicsek/spread-v1", {"K": 40}),
 ])
 def test_other_options_match(env_id, kw):
     params, ne, te = _pair(env_id, n=12, **kw)
@@ -76,7 +76,7 @@ def test_other_options_match(env_id, kw):
 
 
 def test_uniform_draws_partial_reset_and_seed():
-    params, cfg = resolve("vicsek/order-v0", n=10, max_steps=3)
+    params, cfg = resolve("vicsek/order-v1", n=10, max_steps=3)
     runs = []
     for _ in range(2):
         te = TorchControlledVicsek(params, cfg, batch=3, seed=5, dtype=torch.float32)
@@ -95,16 +95,16 @@ def test_uniform_draws_partial_reset_and_seed():
 
 
 def test_refusals_name_the_numba_backend():
-    for env_id, kw in [("vicsek/order-v0", {"uncertainty": "extreme"}),
-                       ("vicsek/order-v0", {"reward_scope": "local"}),
-                       ("vicsek/disconnect-v0", {})]:
+    for env_id, kw in [("vicsek/order-v1", {"uncertainty": "extreme"}),
+                       ("vicsek/order-v1", {"reward_scope": "local"}),
+                       ("vicsek/disconnect-v1", {})]:
         params, cfg = resolve(env_id, n=8, **kw)
         with pytest.raises(ValueError, match="backend='numba'"):
             TorchControlledVicsek(params, cfg)
 
 
 def test_nan_actions_raise_on_cpu():
-    params, cfg = resolve("vicsek/order-v0", n=8)
+    params, cfg = resolve("vicsek/order-v1", n=8)
     te = TorchControlledVicsek(params, cfg, batch=2, seed=0)
     te.reset()
     a = torch.zeros(2, 8, 1)

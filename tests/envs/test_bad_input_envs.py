@@ -117,7 +117,7 @@ def _vec_env_cls():
 
 
 def _venv():
-    return _vec_env_cls()("vicsek/order-v0", num_copies=2, n=N)
+    return _vec_env_cls()("vicsek/order-v1", num_copies=2, n=N)
 
 
 @pytest.mark.parametrize("seed", BAD_SEEDS, ids=repr)
@@ -127,7 +127,7 @@ def test_vec_env_refuses_bad_seeds(seed):
     with pytest.raises(ValueError, match="seed = .* is invalid"):
         v.seed(seed)
     with pytest.raises(ValueError, match="seed = .* is invalid"):
-        _vec_env_cls()("vicsek/order-v0", num_copies=1, n=N, seed=seed)
+        _vec_env_cls()("vicsek/order-v1", num_copies=1, n=N, seed=seed)
     ref = _venv()
     ref.seed(4)
     assert np.array_equal(v.reset(), ref.reset())  # the pending seed is still 4

@@ -17,8 +17,8 @@ from vicsek_env.registry import ENVS, gym_id, register_all
 
 
 @pytest.mark.parametrize("observation", ["local", "state"])
-@pytest.mark.parametrize("gid", ["vicsek_env/order-v0", "vicsek_env/disorder-II-v0",
-                                 "vicsek_env/disconnect-v0"])
+@pytest.mark.parametrize("gid", ["vicsek_env/order-v1", "vicsek_env/disorder-II-v1",
+                                 "vicsek_env/disconnect-v1"])
 def test_check_env(gid, observation):
     env = gymnasium.make(gid, n=5, max_steps=20, observation=observation)
     check_env(env.unwrapped, skip_render_check=True)
@@ -26,7 +26,7 @@ def test_check_env(gid, observation):
 
 
 def test_check_env_with_rendering_and_adaptive_actions():
-    env = VicsekCentralEnv("vicsek/order-v0", n=4, action_mode="adaptive",
+    env = VicsekCentralEnv("vicsek/order-v1", n=4, action_mode="adaptive",
                            render_mode="rgb_array")
     check_env(env)
     assert env.action_space.shape == (8,)
@@ -47,7 +47,7 @@ def test_every_id_registered_and_makes():
 def test_registration_needs_no_sb3_and_module_prefix_works():
     code = ("import sys; sys.modules['stable_baselines3'] = None\n"
             "import gymnasium\n"
-            "e = gymnasium.make('vicsek_env.envs:vicsek_env/order-v0', n=3)\n"
+            "e = gymnasium.make('vicsek_env.envs:vicsek_env/order-v1', n=3)\n"
             "print(e.reset(seed=0)[0].shape)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)
@@ -77,7 +77,7 @@ def test_same_seed_same_trajectory_as_pettingzoo():
 
 
 def test_bad_input():
-    env = VicsekCentralEnv("vicsek/order-v0", n=3)
+    env = VicsekCentralEnv("vicsek/order-v1", n=3)
     with pytest.raises(ResetNeeded):
         env.step(np.zeros(3, np.float32))
     env.reset(seed=0)
@@ -88,7 +88,7 @@ def test_bad_input():
         env.step(np.array([0.0, np.nan, 0.0]))
     np.testing.assert_array_equal(env.core.state.headings, h)
     with pytest.raises(ValueError, match="observation"):
-        VicsekCentralEnv("vicsek/order-v0", observation="pixels")
+        VicsekCentralEnv("vicsek/order-v1", observation="pixels")
     with pytest.raises(ValueError, match="not registered"):
         VicsekCentralEnv("vicsek/none-v0")
 
@@ -98,7 +98,7 @@ def test_sb3_make_vec_env():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
-    venv = make_vec_env("vicsek_env/order-v0", n_envs=2, seed=0,
+    venv = make_vec_env("vicsek_env/order-v1", n_envs=2, seed=0,
                         env_kwargs={"n": 4, "max_steps": 10})
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
     model.learn(64)

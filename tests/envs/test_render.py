@@ -15,7 +15,7 @@ from vicsek_env.envs.render import Renderer, save_episode
 
 
 def _frames(k=3, **opts):
-    env = registry.make("vicsek/order-v0", n=8, render_mode="rgb_array",
+    env = registry.make("vicsek/order-v1", n=8, render_mode="rgb_array",
                         render_options={"size": (96, 80), **opts})
     env.reset(seed=1)
     frames = [env.render()]
@@ -36,13 +36,13 @@ def test_circles_trails_and_open_boundary():
     a = _frames(k=4, circles=True, trail=3)
     b = _frames(k=4)
     assert not np.array_equal(a[-1], b[-1])
-    env = registry.make("vicsek/spread-v0", n=5, render_mode="rgb_array")
+    env = registry.make("vicsek/spread-v1", n=5, render_mode="rgb_array")
     env.reset(seed=0)
     assert env.render().shape == (480, 480, 3)
 
 
 def test_render_arguments_checked():
-    env = registry.make("vicsek/order-v0", n=4)
+    env = registry.make("vicsek/order-v1", n=4)
     with pytest.raises(ValueError, match="mode"):
         Renderer(env.params, mode="ascii")
     with pytest.raises(ValueError, match="size"):
@@ -80,7 +80,7 @@ def test_save_mp4(tmp_path):
 
 def test_import_needs_no_display_and_no_matplotlib():
     code = ("import sys, vicsek_env, vicsek_env.envs.parallel_env, vicsek_env.registry, vicsek_env.control; "
-            "e = vicsek_env.registry.make('vicsek/order-v0', n=4); e.reset(seed=0); "
+            "e = vicsek_env.registry.make('vicsek/order-v1', n=4); e.reset(seed=0); "
             "assert 'matplotlib' not in sys.modules, 'matplotlib imported eagerly'")
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=120)
@@ -88,7 +88,7 @@ def test_import_needs_no_display_and_no_matplotlib():
 
 def test_human_mode_runs_headless():
     code = ("import numpy as np, vicsek_env.registry as r; "
-            "e = r.make('vicsek/order-v0', n=4, render_mode='human'); e.reset(seed=0); "
+            "e = r.make('vicsek/order-v1', n=4, render_mode='human'); e.reset(seed=0); "
             "e.step({a: np.zeros(1, np.float32) for a in e.agents}); e.close()")
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["MPLBACKEND"] = "Agg"
@@ -103,16 +103,16 @@ def test_episode_frame_title_wheel_circle_and_gauge():
     from vicsek_env.envs.render import EngineRenderer
     from vicsek_env.tasks import TASKS
 
-    env = registry.make("vicsek/spread-v0", n=6)
+    env = registry.make("vicsek/spread-v1", n=6)
     env.reset(seed=0)
     cfg = env.core.config
-    r = EngineRenderer(env.params, label="zero on vicsek/spread-v0", circle_agent=2,
+    r = EngineRenderer(env.params, label="zero on vicsek/spread-v1", circle_agent=2,
                        gauge=(TASKS["spread"].plot, cfg), size=(200, 200))
     frame = r.draw(env.core)
     assert frame.shape == (200, 200, 3)
     ren = r._renderer
     title = ren.ax.get_title()
-    assert title.startswith("zero on vicsek/spread-v0\nt = 0, phi = ")
+    assert title.startswith("zero on vicsek/spread-v1\nt = 0, phi = ")
     assert [t.get_text() for t in ren.wheel_ax.get_xticklabels()] == ["0", "pi/2", "pi",
                                                                       "-pi/2"]
     circles = [p for p in ren.ax.patches if isinstance(p, Circle)]

@@ -14,14 +14,14 @@ from vicsek_env.registry import make  # noqa: E402
 
 
 def _venv(copies=2, n=4, max_steps=6):
-    v = ss.pettingzoo_env_to_vec_env_v1(make("vicsek/order-v0", n=n, max_steps=max_steps))
+    v = ss.pettingzoo_env_to_vec_env_v1(make("vicsek/order-v1", n=n, max_steps=max_steps))
     return ss.concat_vec_envs_v1(v, copies, num_cpus=0, base_class="stable_baselines3")
 
 
 def test_supersuit_vec_env_contract():
     venv = _venv()
     assert venv.num_envs == 8
-    native = VicsekVecEnv("vicsek/order-v0", 2, n=4, max_steps=6)
+    native = VicsekVecEnv("vicsek/order-v1", 2, n=4, max_steps=6)
     assert venv.observation_space == native.observation_space
     assert venv.action_space == native.action_space
     # SuperSuit 3.11's SB3 wrapper has no working seed() (ConcatVecEnv lacks it): seed the

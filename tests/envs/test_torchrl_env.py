@@ -37,7 +37,7 @@ def test_check_env_specs_torch(env_id):
 
 
 def test_layout_and_partial_reset():
-    env = make_torchrl("vicsek/order-v0", num_envs=3, n=5, max_steps=2)
+    env = make_torchrl("vicsek/order-v1", num_envs=3, n=5, max_steps=2)
     env.set_seed(0)
     td = env.rollout(5, break_when_any_done=False)
     assert td["agents", "observation"].shape == (3, 5, 5, env.obs_dim)
@@ -55,7 +55,7 @@ def test_layout_and_partial_reset():
 
 def test_seeded_rollouts_repeat():
     def roll(backend):
-        env = VicsekTorchRLEnv("vicsek/order-v0", 2, backend=backend, n=6)
+        env = VicsekTorchRLEnv("vicsek/order-v1", 2, backend=backend, n=6)
         env.set_seed(3)
         torch.manual_seed(0)  # the random actions of rollout() come from torch's generator
         return env.rollout(4, break_when_any_done=False)["next", "agents", "reward"]
@@ -65,7 +65,7 @@ def test_seeded_rollouts_repeat():
 
 def test_backends_agree_through_the_env():
     kw = {"n": 8, "uncertainty": "zero"}
-    a, b = (make_torchrl("vicsek/order-v0", 2, backend=be, **kw) for be in ("numba", "torch"))
+    a, b = (make_torchrl("vicsek/order-v1", 2, backend=be, **kw) for be in ("numba", "torch"))
     a.set_seed(0)
     a.reset()
     b.core.set_state(a.core.state)
@@ -89,13 +89,13 @@ def _with(env, act):
 
 def test_bad_arguments():
     with pytest.raises(ValueError, match="backend"):
-        make_torchrl("vicsek/order-v0", backend="jax")
+        make_torchrl("vicsek/order-v1", backend="jax")
     with pytest.raises(ValueError, match="num_envs"):
-        make_torchrl("vicsek/order-v0", num_envs=0)
+        make_torchrl("vicsek/order-v1", num_envs=0)
 
 
 def test_vicsek_env_make_torchrl_is_the_lazy_entry():
     import vicsek_env
 
-    env = vicsek_env.make_torchrl("vicsek/order-v0", num_envs=3, n=5)
+    env = vicsek_env.make_torchrl("vicsek/order-v1", num_envs=3, n=5)
     assert isinstance(env, VicsekTorchRLEnv) and tuple(env.batch_size) == (3,)

@@ -26,7 +26,7 @@ def _actions(rng, venv, scale=1.2):
 
 
 def test_shapes_dtypes_spaces():
-    venv = VicsekVecEnv("vicsek/order-v0", 3, n=7, K=4, max_steps=10, seed=0)
+    venv = VicsekVecEnv("vicsek/order-v1", 3, n=7, K=4, max_steps=10, seed=0)
     N = 21
     assert venv.num_envs == N
     obs = venv.reset()
@@ -42,7 +42,7 @@ def test_shapes_dtypes_spaces():
     r = venv.last_result
     np.testing.assert_allclose(rew.reshape(3, 7), np.repeat(r.phi[:, None], 7, 1), rtol=1e-6)
     # adaptive mode: (u, delta) actions, flat (N,) rejected
-    v2 = VicsekVecEnv("vicsek/order-v0", 2, n=5, action_mode="adaptive", seed=1)
+    v2 = VicsekVecEnv("vicsek/order-v1", 2, n=5, action_mode="adaptive", seed=1)
     v2.reset()
     assert v2.action_space.shape == (2,)
     v2.step(_actions(np.random.default_rng(1), v2))
@@ -53,7 +53,7 @@ def test_shapes_dtypes_spaces():
 
 
 def test_auto_reset_truncation_and_terminal_observation():
-    venv = VicsekVecEnv("vicsek/order-v0", 2, n=4, max_steps=5, seed=3)
+    venv = VicsekVecEnv("vicsek/order-v1", 2, n=4, max_steps=5, seed=3)
     venv.reset()
     rng = np.random.default_rng(0)
     for _ in range(4):
@@ -62,7 +62,7 @@ def test_auto_reset_truncation_and_terminal_observation():
     last_obs = venv.core.obs.reshape(8, -1).copy()
     a = _actions(rng, venv)
     # The terminal observation is the observation of the state after the last step.
-    ref = VicsekVecEnv("vicsek/order-v0", 2, n=4, max_steps=6, seed=3)
+    ref = VicsekVecEnv("vicsek/order-v1", 2, n=4, max_steps=6, seed=3)
     ref.reset()
     rng2 = np.random.default_rng(0)
     for _ in range(4):
@@ -85,14 +85,14 @@ def test_auto_reset_truncation_and_terminal_observation():
 
 def test_termination_is_not_truncation_and_only_ended_copies_reset():
     # alpha = 2 pi: S1 is everything, so every copy terminates at its first step.
-    venv = VicsekVecEnv("vicsek/order-v0", 3, n=4, alpha=2 * np.pi, terminate_on_target=True,
+    venv = VicsekVecEnv("vicsek/order-v1", 3, n=4, alpha=2 * np.pi, terminate_on_target=True,
                         seed=0)
     venv.reset()
     _, _, done, infos = venv.step(np.zeros((12, 1), np.float32))
     assert done.all()
     assert all(d["TimeLimit.truncated"] is False and d["is_success"] is True for d in infos)
     # Only some copies ending: the others keep their state.
-    venv = VicsekVecEnv("vicsek/order-v0", 3, n=4, max_steps=3, seed=0)
+    venv = VicsekVecEnv("vicsek/order-v1", 3, n=4, max_steps=3, seed=0)
     venv.reset()
     venv.step(np.zeros((12, 1), np.float32))
     venv.core.t[1] = 0  # copy 1 is two steps behind the others
@@ -107,7 +107,7 @@ def test_termination_is_not_truncation_and_only_ended_copies_reset():
 
 def test_seed_determinism():
     def run(seed, steps=30):
-        venv = VicsekVecEnv("vicsek/order-v0", 2, n=6, max_steps=12)
+        venv = VicsekVecEnv("vicsek/order-v1", 2, n=6, max_steps=12)
         venv.seed(seed)
         out = [venv.reset()]
         rng = np.random.default_rng(99)
@@ -118,7 +118,7 @@ def test_seed_determinism():
     a, b, c = run(5), run(5), run(6)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
-    venv = VicsekVecEnv("vicsek/order-v0", 2, n=6)
+    venv = VicsekVecEnv("vicsek/order-v1", 2, n=6)
     assert venv.seed(7) == [7] * 12
     first = venv.reset()
     second = venv.reset()  # no new seed: the stream continues
@@ -131,8 +131,8 @@ def test_seed_determinism():
     np.testing.assert_array_equal(np.random.get_state()[1], st)  # noqa: NPY002
 
 
-@pytest.mark.parametrize("env_id", ["vicsek/order-v0", "vicsek/disorder-II-v0",
-                                    "vicsek/order-hetero-v0"])
+@pytest.mark.parametrize("env_id", ["vicsek/order-v1", "vicsek/disorder-II-v1",
+                                    "vicsek/order-hetero-v1"])
 def test_same_seed_same_observations_as_pettingzoo(env_id):
     """B = 1: observations, rewards, dones, auto-resets all as VicsekParallelEnv."""
     kw = {"n": 6, "max_steps": 7}
@@ -161,11 +161,11 @@ def test_batch_slots_match_pettingzoo_copies():
     """B > 1: slot b * n + i is agent i of copy b, stepped exactly as the PettingZoo env."""
     kw = {"n": 5, "uncertainty": "zero", "max_steps": 50}
     B = 3
-    venv = VicsekVecEnv("vicsek/order-open-v0", B, seed=2, **kw)
+    venv = VicsekVecEnv("vicsek/order-open-v1", B, seed=2, **kw)
     venv.reset()
     envs = []
     for b in range(B):
-        e = VicsekParallelEnv(**{**ENVS["vicsek/order-open-v0"].kwargs, **kw})
+        e = VicsekParallelEnv(**{**ENVS["vicsek/order-open-v1"].kwargs, **kw})
         s = venv.core.state
         obs, _ = e.reset(seed=0, options={"state": {"positions": s.positions[b],
                                                       "headings": s.headings[b],
@@ -185,7 +185,7 @@ def test_batch_slots_match_pettingzoo_copies():
 
 
 def test_bad_input_leaves_state_untouched():
-    venv = VicsekVecEnv("vicsek/order-v0", 2, n=3, seed=0)
+    venv = VicsekVecEnv("vicsek/order-v1", 2, n=3, seed=0)
     with pytest.raises(ValueError, match="reset"):
         venv.step(np.zeros((6, 1)))
     venv.reset()
@@ -202,18 +202,18 @@ def test_bad_input_leaves_state_untouched():
     assert (venv.core.t == 0).all()
     for kw in ({"num_copies": 0}, {"num_copies": 1.5}):
         with pytest.raises(ValueError, match="num_copies"):
-            VicsekVecEnv("vicsek/order-v0", **kw)
+            VicsekVecEnv("vicsek/order-v1", **kw)
     with pytest.raises(ValueError, match="not registered"):
         VicsekVecEnv("vicsek/nope-v0")
     with pytest.raises(ValueError, match="not an option"):
-        VicsekVecEnv("vicsek/order-v0", bogus=1)
+        VicsekVecEnv("vicsek/order-v1", bogus=1)
 
 
 def test_sb3_api_and_wrappers():
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    venv = VicsekVecEnv("vicsek/order-v0", 2, n=4, max_steps=8, seed=0,
+    venv = VicsekVecEnv("vicsek/order-v1", 2, n=4, max_steps=8, seed=0,
                         render_mode="rgb_array")
     assert venv.get_attr("n") == [4] * 8
     assert venv.env_method("__repr__", indices=[0, 1]) == [repr(venv)] * 2
