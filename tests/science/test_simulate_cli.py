@@ -49,3 +49,21 @@ def test_simulate_rejects_bad_parameters(tmp_path, capsys):
         err = capsys.readouterr().err
         assert msg in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_simulate_refuses_gaussian_noise_without_its_size(tmp_path, capsys):
+    """--noise gaussian with neither --sigma nor --variance: one line, exit 2, before any
+    work (it used to take std = --eta silently)."""
+    import pytest
+
+    out = tmp_path / "g.npz"
+    with pytest.raises(SystemExit) as info:
+        main(["simulate", "--noise", "gaussian", "--eta", "0.4", "--steps", "5",
+              "--out", str(out), "--quiet"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--noise gaussian needs --sigma" in err[0] and "--variance" in err[0]
+    assert not out.exists()
+    # with its size it runs
+    assert main(["simulate", "--noise", "gaussian", "--sigma", "0.2", "--steps", "5",
+                 "--out", str(out), "--quiet"]) == 0

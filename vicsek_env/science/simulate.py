@@ -548,7 +548,8 @@ class ModelOptions:
     noise: Literal["uniform", "gaussian"] = "uniform"
     """the noise law"""
     eta: float = 0.5
-    """uniform: half-width of [-eta, eta] (radians); gaussian: the std if no sigma or variance"""
+    """uniform: half-width of [-eta, eta] (radians); gaussian: not used (give --sigma or
+    --variance)"""
     sigma: float | None = None
     """gaussian: standard deviation"""
     variance: float | None = None
@@ -558,12 +559,16 @@ class ModelOptions:
         """The model; ValueError when the options are inconsistent or out of range."""
         if self.noise == "uniform":
             noise = UniformNoise(self.eta)
+        elif self.sigma is None and self.variance is None:
+            # no silent std = --eta: the uniform half-width is not a Gaussian's size
+            raise ValueError("--noise gaussian needs --sigma (the standard deviation) or "
+                             "--variance; --eta is the uniform half-width")
         elif self.sigma is not None and self.variance is not None:
             raise ValueError("give only one of --sigma and --variance")
         elif self.variance is not None:
             noise = GaussianNoise(variance=self.variance)
         else:
-            noise = GaussianNoise(std=self.sigma if self.sigma is not None else self.eta)
+            noise = GaussianNoise(std=self.sigma)
         radius = (self.radius if self.radius_max is None
                   else UniformRadius(self.radius, self.radius_max))
         return VicsekParams(n=self.n, system=self.system, boundary=self.boundary, L=self.L,
@@ -656,8 +661,7 @@ def _as_flags(message: str, opts: ModelOptions) -> str:
     """A parameter object's message in the flags' words (``VicsekParams.n = 0`` -> ``--n 0``)."""
     import re
 
-    std = "--sigma" if opts.sigma is not None else "--eta"
-    names = {"UniformNoise.eta": "--eta", "GaussianNoise.std": std,
+    names = {"UniformNoise.eta": "--eta", "GaussianNoise.std": "--sigma",
              "GaussianNoise.variance": "--variance", "UniformRadius.low": "--radius",
              "UniformRadius.high": "--radius-max", "VicsekParams.radius": "--radius"}
     for f in ("n", "L", "v", "system", "boundary"):
