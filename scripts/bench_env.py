@@ -1,6 +1,6 @@
 """Speed of the PettingZoo env through its dict API: env-steps per second.
 
-Cases: ``vicsek/order-v0`` (System I, periodic, r = 1, v = 0.03, eta = 0.5, delta = eta / 4,
+Cases: ``vicsek/order-v1`` (System I, periodic, r = 1, v = 0.03, eta = 0.5, delta = eta / 4,
 uniform b) with K = 8, observations, rewards and infos built every step, at n = 40 (L = 5, the
 id's default) and n = 1000 at the same density (L = 5 sqrt(n / 40)). Actions are fixed
 random dicts of float32 arrays (drawn once, cycled), so the policy costs nothing. Each figure
@@ -44,7 +44,7 @@ def _actions(env, rng: np.random.Generator, k: int = 8) -> list[dict]:
 
 def measure_case(n: int, steps: int, repeats: int = 5, K: int = 8) -> dict:
     L = 5.0 * math.sqrt(n / 40.0)
-    env = registry.make("vicsek/order-v0", n=n, L=L, K=K, max_steps=10**9)
+    env = registry.make("vicsek/order-v1", n=n, L=L, K=K, max_steps=10**9)
     env.reset(seed=0)
     acts = _actions(env, np.random.default_rng(0))
     for k in range(20):  # warm-up: compiled kernels, caches
@@ -64,7 +64,7 @@ def measure_case(n: int, steps: int, repeats: int = 5, K: int = 8) -> dict:
 def measure(repeats: int = 5) -> dict:
     """All cases, as a JSON-able dict (``scripts/benchmark.py`` folds this in)."""
     rows = [measure_case(n, steps, repeats) for n, steps in CASES]
-    return {"env": "vicsek/order-v0", "api": "pettingzoo parallel dict", "cases": rows,
+    return {"env": "vicsek/order-v1", "api": "pettingzoo parallel dict", "cases": rows,
             "target_env_steps_per_s_n40": 5000,
             "meets_target": rows[0]["env_steps_per_s"] >= 5000}
 
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print("PettingZoo dict API, vicsek/order-v0, K = 8, obs + rewards + infos every step "
+    print("PettingZoo dict API, vicsek/order-v1, K = 8, obs + rewards + infos every step "
           f"(median of {args.repeats})")
     print(f"{'n':>6} {'L':>7} {'env-steps/s':>12} {'us/step':>9} {'agent-steps/s':>14}")
     for r in result["cases"]:

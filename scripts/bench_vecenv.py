@@ -4,7 +4,7 @@
     python scripts/bench_vecenv.py --no-ppo   # figure 1 only; --help lists the options
     python scripts/benchmark.py               # includes them (imports ``measure``)
 
-1. ``VicsekVecEnv("vicsek/order-v0", B=64, n=40)`` (2560 slots, K = 8): agent-steps per second
+1. ``VicsekVecEnv("vicsek/order-v1", B=64, n=40)`` (2560 slots, K = 8): agent-steps per second
    of ``step`` (observations, rewards, dones, infos and auto-resets included; fixed random
    actions), the median of ``repeats`` timings. Target: >= 1e6.
 2. A short PPO run (SB3 defaults but n_steps = 32, batch 1024, 2 epochs; B = 16, n = 40):
@@ -44,7 +44,7 @@ class Args:
 
 
 def vecenv_rate(B: int = 64, n: int = 40, steps: int = 200, repeats: int = 3,
-                env_id: str = "vicsek/order-v0") -> dict:
+                env_id: str = "vicsek/order-v1") -> dict:
     from vicsek_env.envs.vec_env import VicsekVecEnv
 
     venv = VicsekVecEnv(env_id, B, n=n, seed=0)
@@ -91,7 +91,7 @@ def ppo_env_share(B: int = 16, n: int = 40, timesteps: int = 200_000, seed: int 
             return out
 
     torch.set_num_threads(1)
-    venv = Timed(VicsekVecEnv("vicsek/order-v0", B, n=n, max_steps=200, seed=seed))
+    venv = Timed(VicsekVecEnv("vicsek/order-v1", B, n=n, max_steps=200, seed=seed))
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=1024, n_epochs=2, seed=seed,
                 device="cpu", policy_kwargs={"log_std_init": -1.5})
     model.learn(2 * venv.num_envs * 32)  # warm-up: kernels, torch

@@ -9,7 +9,7 @@ kernel is timed on the same cases in the same run (its model uses vectorial nois
 neighbour work) and the ratio is printed. ``--load`` runs a busy process on one core during
 the measurements, to show what a shared 2-core machine does to the numbers.
 
-The controlled env at n = 40 (``vicsek/order-v0``): the PettingZoo dict API (reset, then
+The controlled env at n = 40 (``vicsek/order-v1``): the PettingZoo dict API (reset, then
 steps with random actions drawn from the action spaces, env-steps/s) and the batched engine
 ``ControlledVicsek(params, cfg, batch=64)`` (agent-steps/s). ``--baseline-rev REV`` times
 the same two rows for git revision REV in the same run: REV is checked out into a temporary
@@ -31,7 +31,7 @@ a busy loop on one core. ``--memory``: bytes per agent of the state and of ``run
 set at n = 1e6, the peak RSS of ``simulate`` at n = 1e6, a recorded run's RSS over its records.
 
 The TorchRL env (extra ``torchrl``; skipped when absent or with ``--skip-torchrl``):
-``make_torchrl("vicsek/order-v0", num_envs=B, backend=...)`` at n = 40, B = 64 and B = 4096,
+``make_torchrl("vicsek/order-v1", num_envs=B, backend=...)`` at n = 40, B = 64 and B = 4096,
 both backends (torch in ``--torchrl-dtype``, on ``--torchrl-device``), timed over
 ``step_and_maybe_reset`` (what the collectors call: step, observations, rewards, partial
 resets) with fixed zero actions, in agent-steps/s; next to them ``VicsekVecEnv`` at B = 64 (extra
@@ -142,7 +142,7 @@ from vicsek_env.control import ControlConfig, ControlledVicsek
 
 
 def env_steps_per_s(steps, n=40):
-    env = vicsek_env.make("vicsek/order-v0", n=n, max_steps=10**9)
+    env = vicsek_env.make("vicsek/order-v1", n=n, max_steps=10**9)
     env.reset(seed=0)
     for k, a in enumerate(env.possible_agents):
         env.action_space(a).seed(k)
@@ -181,7 +181,7 @@ def vecenv_agent_steps_per_s(steps, B=64, n=40):
     except ImportError:  # revisions before the layered package
         from vicsek_env.vec_env import VicsekVecEnv
 
-    venv = VicsekVecEnv("vicsek/order-v0", B, n=n, seed=0)
+    venv = VicsekVecEnv("vicsek/order-v1", B, n=n, seed=0)
     venv.reset()
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-0.3, 0.3, size=(B * n, 1)) for _ in range(8)]
@@ -478,7 +478,7 @@ def torchrl_rows(device: str = "cpu", dtype: str = "float64", n: int = 40,
     for B in batches:
         for backend in ("numba", "torch"):
             dev = device if backend == "torch" else "cpu"
-            env = make_torchrl("vicsek/order-v0", num_envs=B, backend=backend, device=dev,
+            env = make_torchrl("vicsek/order-v1", num_envs=B, backend=backend, device=dev,
                                dtype=dtype, n=n, seed=0)
             td = env.reset()
             td.set(("agents", "action"), torch.zeros((B, n, env.action_dim), device=dev))
@@ -506,7 +506,7 @@ def torchrl_rows(device: str = "cpu", dtype: str = "float64", n: int = 40,
         from vicsek_env.envs.vec_env import VicsekVecEnv
     except ImportError:
         return out
-    venv = VicsekVecEnv("vicsek/order-v0", 64, n=n, seed=0)
+    venv = VicsekVecEnv("vicsek/order-v1", 64, n=n, seed=0)
     venv.reset()
     zeros = np.zeros((64 * n, 1))
     rate = _timed_rate(lambda: venv.step(zeros), 200, 64 * n)
@@ -637,7 +637,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"time per agent, n=1e6 over n=1e4: {result['time_per_agent_1e6_over_1e4']:.2f}x")
     if "controlled" in result:
         c = result["controlled"]
-        print("\nControlled env, vicsek/order-v0, n = 40 (random actions)")
+        print("\nControlled env, vicsek/order-v1, n = 40 (random actions)")
         print(f"  PettingZoo dict API:        {c['env_steps_per_s']:>10.4g} env-steps/s")
         print(f"  PettingZoo dict API n=1000: {c['env_steps_per_s_n1000']:>10.4g} env-steps/s")
         print(f"  ControlledVicsek, B = 64:   {c['engine_agent_steps_per_s']:>10.4g} "
@@ -677,7 +677,7 @@ def main(argv: list[str] | None = None) -> int:
             for k, v in m.items() if v is not None))
     if "torchrl" in result:
         tr = result["torchrl"]
-        print(f"\nTorchRL env, vicsek/order-v0, n = {tr['n']}, step_and_maybe_reset, zero actions "
+        print(f"\nTorchRL env, vicsek/order-v1, n = {tr['n']}, step_and_maybe_reset, zero actions "
               f"(torch backend: {tr['dtype']})")
         print(f"  {'env':<13} {'backend':<7} {'device':<7} {'B':>5} {'agent-steps/s':>14}")
         for r in tr["rows"]:

@@ -3,7 +3,7 @@
 dataclass (``agents.evaluate.EvaluateConfig``), so the flags, defaults and docs are one.
 
     python scripts/evaluate_baselines.py                       # the default run (< 2 min)
-    python scripts/evaluate_baselines.py --policy lem3 --policy zero --env vicsek/disorder-v0 --seeds 5
+    python scripts/evaluate_baselines.py --policy lem3 --policy zero --env vicsek/disorder-v1 --seeds 5
     python scripts/evaluate_baselines.py --policy sb3:runs/<run>/model.zip --env vicsek/order-II-v0
     python scripts/evaluate_baselines.py --help                # every argument, with its doc
 

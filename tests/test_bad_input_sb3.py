@@ -22,7 +22,7 @@ def model(tmp_path, monkeypatch):
     with zipfile.ZipFile(p, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("data", json.dumps({"x": 1}) * 200)
         zf.writestr("policy.pth", b"\0" * 4000)
-    sb3_policy.write_sidecar(p, algo="ppo", form="shared", env_id="vicsek/order-v0",
+    sb3_policy.write_sidecar(p, algo="ppo", form="shared", env_id="vicsek/order-v1",
                              overrides={}, params=VicsekParams(n=5), config=ControlConfig())
     return p
 

@@ -233,7 +233,7 @@ def test_python_m_vicsek_env_cli_runs_the_commands():
     out = subprocess.run([sys.executable, "-m", "vicsek_env.cli", "envs"], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert "vicsek/order-v0" in out.stdout
+    assert "vicsek/order-v1" in out.stdout
 
 
 def test_the_cli_module_loads_tyro_only_when_parsing():

@@ -1,8 +1,9 @@
-"""The vicsek/<task>-v0 registry: ids, overrides, PettingZoo's make, the `vicsek envs` command."""
+"""The vicsek/<name>-v<version> registry: ids, overrides, PettingZoo's make, the `vicsek envs` command."""
 
 from __future__ import annotations
 
 import math
+import re
 
 import pettingzoo
 import pytest
@@ -19,7 +20,7 @@ def test_every_id_is_constructible_three_ways():
     ids = registry.list_envs()
     assert len(ids) == len(set(ids)) >= 10
     for env_id in ids:
-        assert env_id.startswith("vicsek/") and env_id.endswith("-v0")
+        assert re.fullmatch(r"vicsek/[a-zA-Z0-9-]+-v[0-9]+", env_id), env_id
         for env in (registry.make(env_id), pettingzoo.make("parallel", env_id)):
             assert isinstance(env, VicsekParallelEnv)
             env.reset(seed=0)
@@ -44,20 +45,20 @@ def test_required_variants_are_present():
 
 
 def test_overrides_reach_params_and_config():
-    env = registry.make("vicsek/order-v0", n=7, system="II", K=3, delta=0.1, max_steps=9)
+    env = registry.make("vicsek/order-v1", n=7, system="II", K=3, delta=0.1, max_steps=9)
     assert (env.params.n, env.params.system, env.config.K, env.config.delta,
             env.config.max_steps) == (7, "II", 3, 0.1, 9)
-    env = pettingzoo.make("parallel", "vicsek/order-leader-v0", n=5, max_cycles=4)
+    env = pettingzoo.make("parallel", "vicsek/order-leader-v1", n=5, max_cycles=4)
     assert env.params.weights.leader_of == (-1, 0, 0, 0, 0) and env.config.max_steps == 4
     env = registry.make("vicsek/sim-v0", eta=0.3)
     assert env.params.noise == UniformNoise(0.3)
     g = GaussianNoise(std=0.12, eta=0.4)
     env = pettingzoo.make("parallel", "vicsek/sim-v0", noise=g)  # beats the id's eta
     assert env.params.noise == g
-    env = registry.make("vicsek/order-leader-v0", weights=DefaultWeights())  # beats leader
+    env = registry.make("vicsek/order-leader-v1", weights=DefaultWeights())  # beats leader
     assert env.params.weights == DefaultWeights()
     with pytest.raises(ValueError, match="not an option"):
-        registry.make("vicsek/order-v0", colour="red")
+        registry.make("vicsek/order-v1", colour="red")
 
 
 def test_unknown_id():
@@ -84,8 +85,8 @@ def test_every_env_form_merges_overrides_like_make():
     from vicsek_env.registry import make, resolve
 
     noise = GaussianNoise(std=0.3)
-    params, config = resolve("vicsek/order-v0", n=5, noise=noise, max_cycles=17)
+    params, config = resolve("vicsek/order-v1", n=5, noise=noise, max_cycles=17)
     assert params.noise == noise and params.n == 5 and config.max_steps == 17
-    assert make("vicsek/order-v0", n=5, noise=noise).params.noise == noise
-    assert VicsekCentralEnv("vicsek/order-v0", n=5, noise=noise).params.noise == noise
-    assert VicsekVecEnv("vicsek/order-v0", 2, n=5, noise=noise).params.noise == noise
+    assert make("vicsek/order-v1", n=5, noise=noise).params.noise == noise
+    assert VicsekCentralEnv("vicsek/order-v1", n=5, noise=noise).params.noise == noise
+    assert VicsekVecEnv("vicsek/order-v1", 2, n=5, noise=noise).params.noise == noise

@@ -1,13 +1,13 @@
-"""Named environments ``vicsek/<task>-v0``, read from the task files of ``vicsek_env.tasks``.
+"""Named environments ``vicsek/<name>-v<version>``, read from the task files of ``vicsek_env.tasks``.
 
 Each id's keyword arguments are its task's name and defaults (the start distribution among
 them), then the id's own overrides, then the caller's. ``register_all`` (run by importing
 ``vicsek_env.envs``) registers every id with PettingZoo, in both the "parallel" and the "aec"
-registry, and with Gymnasium as ``vicsek_env/<task>-v0`` (the centralised form), so that
+registry, and with Gymnasium as ``vicsek_env/<name>-v<version>`` (the centralised form), so that
 
-    pettingzoo.make("parallel", "vicsek/order-v0", n=20)   # or "aec"
-    gymnasium.make("vicsek_env/order-v0", n=10)
-    vicsek_env.make("vicsek/order-v0", n=20)
+    pettingzoo.make("parallel", "vicsek/order-v1", n=20)   # or "aec"
+    gymnasium.make("vicsek_env/order-v1", n=10)
+    vicsek_env.make("vicsek/order-v1", n=20)
 
 build the env. Overrides are any ``VicsekParams`` field, any ``ControlConfig`` field, or the
 shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles`` (``control.split_overrides``).
@@ -21,10 +21,10 @@ from functools import partial
 from typing import Any
 
 from vicsek_env.cli import Command
-from vicsek_env.tasks import ENV_IDS
+from vicsek_env.tasks import ENV_IDS, TASKS
 
 __all__ = ["EnvEntry", "ENVS", "GYM_NAMESPACE", "gym_id", "make", "make_aec", "list_envs",
-           "describe", "resolve", "register_all", "EnvsOptions",
+           "describe", "resolve", "RETIRED", "register_all", "EnvsOptions",
            "COMMAND"]
 
 GYM_NAMESPACE = "vicsek_env"
@@ -40,12 +40,15 @@ class EnvEntry:
     description: str
     kwargs: dict[str, Any] = field(default_factory=dict)
     evaluate: bool = False
+    level: str | None = None
+    benchmark: bool = True
 
 
 #: Every registered id and its entry, in task order.
 ENVS: dict[str, EnvEntry] = {
     env_id: EnvEntry(env_id, task.name, e.description,
-                     {"task": task.name, **task.defaults, **e.overrides}, e.evaluate)
+                     {"task": task.name, **task.defaults, **e.overrides}, e.evaluate,
+                     e.level, e.benchmark)
     for env_id, (task, e) in ENV_IDS.items()
 }
 
@@ -63,7 +66,13 @@ def _merge(defaults: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any
     return kw
 
 
+#: Ids a task no longer registers (its meaning changed: a new version), with the reason.
+RETIRED: dict[str, str] = {old: why for task in TASKS.values() for old, why in task.retired.items()}
+
+
 def _entry(env_id: str) -> EnvEntry:
+    if env_id in RETIRED:
+        raise ValueError(RETIRED[env_id])
     if env_id not in ENVS:
         raise ValueError(f"env id {env_id!r} is not registered: known ids are {list(ENVS)}")
     return ENVS[env_id]
@@ -99,9 +108,9 @@ def make_aec(env_id: str, **overrides: Any):
 
 
 def gym_id(env_id: str) -> str:
-    """``vicsek/order-v0`` -> ``vicsek_env/order-v0``, the id of the Gymnasium form."""
+    """``vicsek/order-v1`` -> ``vicsek_env/order-v1``, the id of the Gymnasium form."""
     if not env_id.startswith("vicsek/"):
-        raise ValueError(f"env id {env_id!r} is invalid: expected 'vicsek/<task>-v0'")
+        raise ValueError(f"env id {env_id!r} is invalid: expected 'vicsek/<name>-v<version>'")
     return GYM_NAMESPACE + "/" + env_id[len("vicsek/"):]
 
 
@@ -148,4 +157,4 @@ def _run(opts: EnvsOptions) -> int:
 
 #: ``vicsek envs`` (lists every id with a one-line description).
 COMMAND = Command("envs", EnvsOptions, _run, "list the registered environment ids",
-                  "List every registered vicsek/<task>-v0 id.")
+                  "List every registered vicsek/<name>-v<version> id.")

@@ -23,7 +23,7 @@ from vicsek_env.core.neighbors import Neighbors, neighbor_lists
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.core.targets import max_abs_heading
 
-__all__ = ["Task", "EnvId", "Snapshot", "Plotted", "PHI"]
+__all__ = ["Task", "EnvId", "Snapshot", "Plotted", "PHI", "LEVELS"]
 
 
 class Snapshot:
@@ -79,16 +79,33 @@ class Snapshot:
         return self._nb
 
 
+#: The difficulty ladder of every task: n = 10, 40 (the task's main id), 100, and small noise.
+LEVELS = ("small", "medium", "large", "quiet")
+
+
 @dataclass(frozen=True)
 class EnvId:
     """One registered id ``vicsek/<name>-v<version>``: its description and the overrides of
-    the task's defaults. ``evaluate``: part of ``vicsek evaluate``'s default set."""
+    the task's defaults. ``evaluate``: part of ``vicsek evaluate``'s default set.
+    ``level``: its rung of the difficulty ladder (``LEVELS``), None for a variant (another
+    system, boundary, radii or weights). ``benchmark``: a benchmark id, one that needs
+    control (the uncontrolled ``zero`` and the ``random`` policy reach the target in at most
+    5% of episodes within ``max_steps``, the task's controller in all of them, within its
+    lemma's bound <= ``max_steps``; ``tests/tasks/test_need_control.py`` checks it); False for
+    the paper's simulation settings, kept for reproduction (no lemma is admissible there)."""
 
     name: str
     description: str
     overrides: dict[str, Any] = field(default_factory=dict)
     version: int = 0
     evaluate: bool = False
+    level: str | None = None
+    benchmark: bool = True
+
+    def __post_init__(self) -> None:
+        if self.level is not None and self.level not in LEVELS:
+            raise ValueError(f"EnvId.level = {self.level!r} is invalid: must be one of "
+                             f"{LEVELS} or None")
 
     @property
     def id(self) -> str:
@@ -147,7 +164,9 @@ class Task:
     overrides every id of the task starts from (its start distribution among them).
     ``baseline``: the ``agents.make`` name of the paper's controller for this task;
     ``baselines``: every policy name that is a baseline for it. ``rank`` orders the tasks
-    in listings. ``plotted``: the quantity its figures plot (None: phi)."""
+    in listings. ``plotted``: the quantity its figures plot (None: phi). ``retired``: ids
+    this task no longer registers (a changed meaning bumps the version, as Gymnasium does),
+    each with the reason and its successor; building one raises that message."""
 
     name: str
     description: str
@@ -160,6 +179,7 @@ class Task:
     baselines: tuple[str, ...] = ()
     rank: int = 100
     plotted: Plotted | None = None
+    retired: dict[str, str] = field(default_factory=dict)
 
     @property
     def plot(self) -> Plotted:

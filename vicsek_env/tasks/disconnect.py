@@ -1,9 +1,15 @@
 """Disconnect: make G(t) not weakly connected (`result_2` on the open plane, `result_4` in the
 periodic box keep two halves apart for T steps), from the ordered set S1_eta.
 
-Start: headings uniform on [-alpha/2, alpha/2] (``start="ordered"``).
+Start: a cohesive ordered flock (``start="flock"``): headings uniform on [-alpha/2, alpha/2],
+positions uniform in a disc of diameter r, so G(0) is complete (connected). The uncontrolled
+flock stays aligned and together: ``zero`` and ``random`` disconnect it in at most 5% of
+episodes within ``max_steps``.
+Horizon: ``max_steps`` is the controller's bound rounded up to the next 100.
 Rewards: shared 1 if G(t+1) is not weakly connected, else 0; local 1 - |C_i| / n, C_i the
 weak component of agent i.
+Versions: v1 starts from the connected flock; v0 (positions uniform on the box) started
+already disconnected in about half of all resets.
 """
 
 from collections import deque
@@ -74,7 +80,7 @@ TASK = Task(
     target=target,
     shared_reward=shared_reward,
     local_reward=local_reward,
-    defaults={"start": "ordered"},
+    defaults={"start": "flock", "max_steps": 1100},
     baseline="disconnect",
     baselines=("disconnect", "result_2", "result_4"),
     rank=4,
@@ -82,7 +88,18 @@ TASK = Task(
                     target=_one, target_label="1 component: connected (the target is > 1)",
                     lo=0.0, hi=None, integer=True, window=_window),
     ids=(
-        EnvId("disconnect", "disconnect: make G(t) not weakly connected from S1_eta, System I, "
-              "periodic", evaluate=True),
+        EnvId("disconnect", "disconnect: make G(t) not weakly connected from a connected "
+              "ordered flock, System I, periodic L=5, n=40", version=1, evaluate=True,
+              level="medium"),
+        EnvId("disconnect-small", "disconnect: make G(t) not weakly connected from a flock, "
+              "periodic, n=10", {"n": 10}, version=1, level="small"),
+        EnvId("disconnect-large", "disconnect: make G(t) not weakly connected from a flock, "
+              "periodic, n=100", {"n": 100}, version=1, level="large"),
+        EnvId("disconnect-quiet", "disconnect: make G(t) not weakly connected from a flock, "
+              "periodic, small noise eta=0.2", {"eta": 0.2, "max_steps": 2600}, version=1,
+              level="quiet"),
     ),
+    retired={"vicsek/disconnect-v0": "vicsek/disconnect-v0 is retired: its start (positions "
+             "uniform on the box) was already disconnected in about half of all resets; use "
+             "vicsek/disconnect-v1 (a connected flock)"},
 )

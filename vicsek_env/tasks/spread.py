@@ -1,8 +1,15 @@
 """Spread: reach (S3_pi)^c = {d_theta >= pi} (`lem3_new` on the open plane, `lem4_new` in the
 periodic box), from the ordered set S1_eta.
 
-Start: headings uniform on [-alpha/2, alpha/2] (``start="ordered"``).
+Start: a cohesive ordered flock (``start="flock"``): headings uniform on [-alpha/2, alpha/2],
+positions uniform in a disc of diameter r, so G(0) is complete. Aligned, the flock averages
+its noise away and its covering arc stays near 2 delta: ``zero`` and ``random`` reach
+d_theta >= pi in at most 5% of episodes within ``max_steps``.
+Horizon: ``max_steps`` is the controller's bound rounded up to the next 100.
 Rewards: shared min(d_theta(t+1) / pi, 1); local the same on N_i.
+Versions: v1 starts from the cohesive flock; from v0's start (positions uniform on the box)
+the flock fell apart, each heading diffused on its own and ``zero`` reached the target in
+every episode, in ~78 steps against 546 for `lem3_new`.
 """
 
 import math
@@ -12,6 +19,8 @@ import numpy as np
 from vicsek_env.control.rewards import local_covering_arc
 from vicsek_env.core.targets import spread_at_least
 from vicsek_env.tasks.base import EnvId, Plotted, Snapshot, Task
+
+_OPEN = {"boundary": "open"}
 
 
 def target(s: Snapshot):
@@ -45,7 +54,7 @@ TASK = Task(
     target=target,
     shared_reward=shared_reward,
     local_reward=local_reward,
-    defaults={"start": "ordered"},
+    defaults={"start": "flock"},
     baseline="spread",
     baselines=("spread", "lem3_new", "lem4_new"),
     rank=2,
@@ -53,9 +62,23 @@ TASK = Task(
                     value=d_theta, target=pi,
                     target_label="target pi", hi=2 * math.pi),
     ids=(
-        EnvId("spread", "spread: reach d_theta >= pi from S1_eta, System I, open plane",
-              {"boundary": "open"}, evaluate=True),
-        EnvId("spread-periodic", "spread: reach d_theta >= pi from S1_eta, System I, periodic L=5",
-              evaluate=True),
+        EnvId("spread", "spread: reach d_theta >= pi from a cohesive ordered flock, System I, "
+              "open plane, n=40", {**_OPEN, "max_steps": 600}, version=1, evaluate=True,
+              level="medium"),
+        EnvId("spread-small", "spread: reach d_theta >= pi from a flock, System I, open, n=10",
+              {**_OPEN, "n": 10, "max_steps": 600}, version=1, level="small"),
+        EnvId("spread-large", "spread: reach d_theta >= pi from a flock, System I, open, n=100",
+              {**_OPEN, "n": 100, "max_steps": 600}, version=1, level="large"),
+        EnvId("spread-quiet", "spread: reach d_theta >= pi from a flock, System I, open, small "
+              "noise eta=0.2", {**_OPEN, "eta": 0.2, "max_steps": 1400}, version=1,
+              level="quiet"),
+        EnvId("spread-periodic", "spread: reach d_theta >= pi from a flock, System I, periodic "
+              "L=5", {"max_steps": 900}, version=1, evaluate=True),
     ),
+    retired={
+        f"vicsek/{name}-v0": f"vicsek/{name}-v0 is retired: from its start (positions uniform "
+        f"on the box) the uncontrolled model reached d_theta >= pi by itself; use "
+        f"vicsek/{name}-v1 (a cohesive flock)"
+        for name in ("spread", "spread-periodic")
+    },
 )

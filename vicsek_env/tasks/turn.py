@@ -2,6 +2,10 @@
 {max_i |wrap(theta_i - psi)| <= alpha / 2} (`turn_1`; repeated, a vortex, `vortex_1`).
 
 Start: headings uniform on [-alpha/2, alpha/2] (``start="ordered"``).
+The uncontrolled flock keeps its heading near 0: ``zero`` and ``random`` reach the turned
+band in no episode of 50 (`turn_1` needs at most 10 steps).
+Horizon: turn-v0 keeps its original 500 steps; the ladder ids use 100 (the bound rounded up
+to the next 100: over 500 steps ``random`` at n = 10 reached the band in 2% of episodes).
 Rewards: shared mean_i cos(theta_i - psi); local cos(theta_i - psi).
 """
 
@@ -52,7 +56,15 @@ TASK = Task(
                     target=target_heading, target_label="target heading psi",
                     lo=-math.pi, hi=math.pi, unwrap=True),
     ids=(
-        EnvId("turn", "turn: steer the ordered flock to heading pi/2, System I, periodic",
-              evaluate=True),
+        EnvId("turn", "turn: steer the ordered flock to heading pi/2, System I, periodic, n=40",
+              evaluate=True, level="medium"),
+        EnvId("turn-small", "turn: steer the ordered flock to heading pi/2, n=10",
+              {"n": 10, "max_steps": 100},
+              level="small"),
+        EnvId("turn-large", "turn: steer the ordered flock to heading pi/2, n=100",
+              {"n": 100, "max_steps": 100},
+              level="large"),
+        EnvId("turn-quiet", "turn: steer the ordered flock to heading pi/2, small noise "
+              "eta=0.2", {"eta": 0.2, "max_steps": 100}, level="quiet"),
     ),
 )
