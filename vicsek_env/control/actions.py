@@ -7,6 +7,16 @@ validates it once with ``check_actions`` and clips it with ``clip_actions``:
 
     fixed:    |u_i| <= eta - delta                 (delta fixed by the config)
     adaptive: delta_i in [delta_min, eta], then |u_i| <= eta - delta_i
+
+With ``action_scale="normalized"`` every component lies in [-1, 1] (the box Gymnasium's
+checker recommends) and maps affinely onto the same set (``denormalize_actions``):
+
+    fixed:    u_i = a_i0 (eta - delta)
+    adaptive: delta_i = delta_min + (a_i1 + 1) / 2 (eta - delta_min),  u_i = a_i0 (eta - delta_i)
+
+``clip_actions`` clips the components into [-1, 1] first (counted as absolute actions are),
+then maps them; ``normalize_actions`` is the inverse map, for absolute controllers (the
+baselines of ``agents``) driving a normalised env.
 """
 
 from __future__ import annotations
@@ -19,17 +29,25 @@ import numpy as np
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["CLIP_TOL", "action_bounds", "check_actions", "clip_actions", "stack_agent_actions"]
+__all__ = ["CLIP_TOL", "action_bounds", "check_actions", "clip_actions", "stack_agent_actions",
+           "normalize_actions", "denormalize_actions"]
 
 #: An action component counts as clipped only if it lies outside its bound by more than this
 #: fraction of eta: float32 action spaces round their bounds, which is not a real violation.
 CLIP_TOL = 1e-6
 
 
+def _resolved(cfg: ControlConfig, params: VicsekParams) -> ControlConfig:
+    return cfg if cfg.delta is not None and cfg.delta_min is not None else cfg.resolved(params)
+
+
 def action_bounds(cfg: ControlConfig, params: VicsekParams) -> tuple[np.ndarray, np.ndarray]:
     """Box bounds of one agent's action: fixed (u,) in [-(eta - delta), eta - delta];
-    adaptive (u, delta) in [-(eta - delta_min), eta - delta_min] x [delta_min, eta]."""
-    cfg = cfg if cfg.delta is not None else cfg.resolved(params)
+    adaptive (u, delta) in [-(eta - delta_min), eta - delta_min] x [delta_min, eta];
+    ``action_scale="normalized"``: [-1, 1] per component."""
+    cfg = _resolved(cfg, params)
+    if cfg.action_scale == "normalized":
+        return np.full(cfg.action_dim, -1.0), np.full(cfg.action_dim, 1.0)
     eta = params.eta
     if cfg.action_mode == "fixed":
         m = eta - cfg.delta
@@ -91,6 +109,47 @@ def stack_agent_actions(values: Sequence[Any], names: Sequence[str], action_dim:
     return np.array([np.asarray(x) for x in values])
 
 
+def denormalize_actions(a: np.ndarray, cfg: ControlConfig, params: VicsekParams
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised actions a (..., action_dim), components in [-1, 1], as absolute (u, delta),
+    each (...): fixed u = a0 (eta - delta); adaptive delta = delta_min + (a1 + 1) / 2
+    (eta - delta_min), u = a0 (eta - delta). A pure affine map: no check, no clip (components
+    outside [-1, 1] map outside the admissible set; ``clip_actions`` clips before mapping)."""
+    cfg = _resolved(cfg, params)
+    a = np.asarray(a, float)
+    eta = params.eta
+    if cfg.action_mode == "fixed":
+        return a[..., 0] * (eta - cfg.delta), np.full(a.shape[:-1], cfg.delta)
+    delta = cfg.delta_min + (a[..., 1] + 1.0) * (0.5 * (eta - cfg.delta_min))
+    # a1 = 1 must give delta = eta exactly (then u = 0), not eta plus a rounding error.
+    delta = np.minimum(delta, eta)
+    return a[..., 0] * (eta - delta), delta
+
+
+def normalize_actions(u: np.ndarray, delta: np.ndarray | None, cfg: ControlConfig,
+                      params: VicsekParams) -> np.ndarray:
+    """Absolute (u, delta), each (...), as the normalised actions a (..., action_dim) that
+    ``denormalize_actions`` maps back onto them (the inverse map, unchecked and unclipped:
+    an inadmissible (u, delta) gives components outside [-1, 1], which the env clips and
+    counts as it would the absolute action). Fixed mode ignores ``delta`` (may be None): the
+    env's delta is the config's. Where eta - delta = 0 (u must be 0) a0 = 0; where
+    eta = delta_min (delta must be eta) a1 = 1."""
+    cfg = _resolved(cfg, params)
+    u = np.asarray(u, float)
+    eta = params.eta
+    if cfg.action_mode == "fixed":
+        m = eta - cfg.delta
+        a0 = u / m if m > 0 else np.zeros_like(u)
+        return a0[..., None]
+    delta = np.broadcast_to(np.asarray(delta, float), u.shape)
+    m = eta - delta
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a0 = np.where(m > 0, u / np.where(m > 0, m, 1.0), 0.0)
+    span = eta - cfg.delta_min
+    a1 = (2.0 * (delta - cfg.delta_min) / span - 1.0) if span > 0 else np.ones_like(u)
+    return np.stack((a0, a1), axis=-1)
+
+
 def clip_actions(
     actions: np.ndarray, cfg: ControlConfig, params: VicsekParams, tol: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -98,10 +157,18 @@ def clip_actions(
 
     Adaptive mode clips delta into [delta_min, eta] first, then u into +-(eta - delta_i).
     ``clipped`` is true where some component was out of range by more than ``tol``
-    (default CLIP_TOL * eta).
+    (default CLIP_TOL * eta). ``action_scale="normalized"``: every component is clipped into
+    [-1, 1] (counted beyond tol / eta, i.e. CLIP_TOL by default: the same fraction of its
+    range), then mapped by ``denormalize_actions``; u and delta are the absolute values.
     """
     eta = params.eta
     tol = CLIP_TOL * eta if tol is None else tol
+    if cfg.action_scale == "normalized":
+        tol_n = tol / eta
+        a = np.minimum(np.maximum(actions, -1.0), 1.0)
+        clipped = (np.abs(actions) > 1.0 + tol_n).any(axis=-1)
+        u, delta = denormalize_actions(a, cfg, params)
+        return u, delta, clipped
     if cfg.action_mode == "fixed":
         delta = np.full(actions.shape[:2], cfg.delta)
         raw_u = actions[..., 0]

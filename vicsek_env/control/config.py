@@ -17,16 +17,17 @@ import numpy as np
 from vicsek_env.control.uncertainty import UNCERTAINTIES, Adversary
 from vicsek_env.core.noise import CustomNoise, UniformNoise, ZeroNoise
 from vicsek_env.core.params import LeaderFollowerWeights, VicsekParams
-from vicsek_env.core.validation import check_int, check_positive_finite
+from vicsek_env.core.validation import check_int, check_nonneg_finite, check_positive_finite
 
-__all__ = ["ControlConfig", "ACTION_MODES", "STARTS", "SHORTHANDS",
+__all__ = ["ControlConfig", "ACTION_MODES", "ACTION_SCALES", "STARTS", "SHORTHANDS",
            "split_overrides", "task_names"]
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 
 ACTION_MODES = ("fixed", "adaptive")
-STARTS = ("params", "ordered")
+ACTION_SCALES = ("absolute", "normalized")
+STARTS = ("params", "ordered", "flock")
 #: Override names that are not fields: eta (uniform noise), leader, leader_gain, max_cycles.
 SHORTHANDS = ("eta", "leader", "leader_gain", "max_cycles")
 
@@ -49,6 +50,10 @@ class ControlConfig:
         K: neighbour slots in the observation (>= 0).
         action_mode: "fixed" (action = u, delta = ``delta``) or "adaptive" (action =
             (u, delta_i), delta_i in [delta_min, eta]).
+        action_scale: "absolute" (the action is (u[, delta]) itself) or "normalized" (every
+            component in [-1, 1], as Gymnasium's checker recommends: fixed u = a0 (eta -
+            delta); adaptive delta = delta_min + (a1 + 1) / 2 (eta - delta_min), then u =
+            a0 (eta - delta); see ``actions.denormalize_actions``).
         delta: the fixed uncertainty width, in (0, eta]; None: eta / 4. delta = eta forces
             u = 0 (the uncontrolled model under uniform b).
         delta_min: the smallest delta in adaptive mode, in (0, eta]; None: eta / 100.
@@ -61,13 +66,23 @@ class ControlConfig:
         reward_scope: "shared" (every agent gets the global value) or "local" (a
             neighbourhood version, see the task files).
         terminate_on_target: end the episode (terminated) when the target set is reached.
+        reward_weight: scales the task's reward (>= 0; 0 drops it).
+        target_bonus: added to every agent's reward on the step the target set is first
+            reached in the episode (>= 0).
+        bound_weight: adds w * log P(xi_i in [u_i - delta_i, u_i + delta_i]) of the step
+            (>= 0; the Lemma `robust` bound): shared scope the mean over agents, local scope
+            each agent's own, so a shared episode return carries w / n * log_path_prob.
         max_steps: truncation horizon (>= 1).
         alpha: width of S1 (order, turn), in (0, 2 pi]; None: eta.
         eps: S2_eps threshold (disorder), in (0, 1).
         target_heading: the turn task's heading, in [-pi, pi).
         start: "params" (the params' initial condition) or "ordered" (positions as params,
             headings then redrawn uniform on [-alpha/2, alpha/2], i.e. inside S1_alpha,
-            the starting set of the paper's disorder, spread, turn and disconnect results).
+            the starting set of the paper's disorder, spread, turn and disconnect results)
+            or "flock" (a cohesive ordered flock: headings as "ordered", positions uniform
+            in a disc of diameter min_i r_i around a uniform centre, so G(0) is complete;
+            the uncontrolled model then stays ordered and connected, which is what makes
+            the disorder, spread and disconnect tasks need control).
         obs_position: add own position / L to the observation.
         obs_time: add t / max_steps.
         egocentric: express thetã, neighbour offsets and headings in the agent's frame.
@@ -76,17 +91,21 @@ class ControlConfig:
     task: str = "order"
     K: int = 8
     action_mode: Literal["fixed", "adaptive"] = "fixed"
+    action_scale: Literal["absolute", "normalized"] = "absolute"
     delta: float | None = None
     delta_min: float | None = None
     uncertainty: str | tuple[str, ...] | Adversary = "uniform"
     reward: str | None = None
     reward_scope: Literal["shared", "local"] = "shared"
     terminate_on_target: bool = False
+    reward_weight: float = 1.0
+    target_bonus: float = 0.0
+    bound_weight: float = 0.0
     max_steps: int = 500
     alpha: float | None = None
     eps: float = 0.1
     target_heading: float = PI / 2
-    start: Literal["params", "ordered"] = "params"
+    start: Literal["params", "ordered", "flock"] = "params"
     obs_position: bool = False
     obs_time: bool = False
     egocentric: bool = False
@@ -102,6 +121,7 @@ class ControlConfig:
         choice("task", self.task, tasks)
         check_int("ControlConfig.K", self.K, 0)
         choice("action_mode", self.action_mode, ACTION_MODES)
+        choice("action_scale", self.action_scale, ACTION_SCALES)
         if self.delta is not None:
             check_positive_finite("ControlConfig.delta", self.delta, "a finite width in (0, eta]")
         if self.delta_min is not None:
@@ -125,6 +145,8 @@ class ControlConfig:
                 raise ValueError(
                     f"ControlConfig.{name} = {getattr(self, name)!r} is invalid: must be a bool"
                 )
+        for name in ("reward_weight", "target_bonus", "bound_weight"):
+            check_nonneg_finite(f"ControlConfig.{name}", getattr(self, name))
         check_int("ControlConfig.max_steps", self.max_steps, 1)
         if self.alpha is not None:
             check_positive_finite("ControlConfig.alpha", self.alpha, "a width in (0, 2 pi]")
@@ -150,6 +172,12 @@ class ControlConfig:
     @property
     def action_dim(self) -> int:
         return 1 if self.action_mode == "fixed" else 2
+
+    @property
+    def default_reward(self) -> bool:
+        """The task's reward unchanged: weight 1, no bonus, no bound term."""
+        return self.reward_weight == 1.0 and self.target_bonus == 0.0 \
+            and self.bound_weight == 0.0
 
     def replace(self, **changes: Any) -> ControlConfig:
         return replace(self, **changes)

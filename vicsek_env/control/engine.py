@@ -50,13 +50,14 @@ from vicsek_env.core.dynamics import (
     update,
     use_threads,
     wrap_angle,
+    wrap_position,
 )
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.core.validation import check_int
 
-__all__ = ["StepResult", "ControlledVicsek", "controlled_step"]
+__all__ = ["StepResult", "ControlledVicsek", "controlled_step", "flock_positions"]
 
 TWO_PI = 2.0 * math.pi
 
@@ -80,6 +81,24 @@ def controlled_step(
     return update(state, tilde, u + b, params), tilde
 
 
+def flock_positions(params: VicsekParams, radii: np.ndarray, rng: np.random.Generator
+                    ) -> np.ndarray:
+    """(B, n, 2) positions uniform in a disc of diameter min_i r_i (per copy; radii (B, n))
+    around a centre uniform on the params' initial region: every pair is within every
+    radius, so G(0) is complete (the ``start="flock"`` positions)."""
+    B, n = radii.shape
+    ini = params.initial
+    region = ini.region if ini.region is not None else params.L
+    if params.periodic:
+        region = min(region, params.L)
+    centre = rng.uniform(0.0, region, size=(B, 1, 2))
+    R = 0.5 * radii.min(axis=1)[:, None]                       # (B, 1)
+    rho = R * np.sqrt(rng.uniform(0.0, 1.0, size=(B, n)))      # uniform in the disc
+    ang = rng.uniform(-math.pi, math.pi, size=(B, n))
+    pos = centre + np.stack((rho * np.cos(ang), rho * np.sin(ang)), axis=-1)
+    return wrap_position(pos, params.L) if params.periodic else pos
+
+
 @dataclass
 class StepResult:
     """What one batched step returns. B copies, n agents."""
@@ -96,6 +115,8 @@ class StepResult:
     u: np.ndarray = field(repr=False, default=None)      # (B, n) applied control
     delta: np.ndarray = field(repr=False, default=None)  # (B, n) applied width
     b: np.ndarray = field(repr=False, default=None)      # (B, n) drawn uncertainty
+    reached: np.ndarray = field(repr=False, default=None)    # (B,) bool: hit at some t <= now
+    first_hit: np.ndarray = field(repr=False, default=None)  # (B,) int64: first such t, or -1
 
 
 @njit(cache=True, inline="always")
@@ -202,7 +223,15 @@ class ControlledVicsek:
     Attributes after ``reset``: state (VicsekState), aligned (thetã of state, (B, n)),
     neighbors (its Neighbors, or None when not observed), t (B,) int, clip_counts (B, n)
     int64 (episode totals), log_prob (B,) and log_prob_agents (B, n) (episode totals of the
-    Lemma `robust` bound), obs (B, n, obs_dim). The caller owns the generator.
+    Lemma `robust` bound), obs (B, n, obs_dim), and success: hit (B,) bool (the current
+    state is in the target set), reached (B,) bool (hit at some t in [0, now] of the
+    episode: *the* success of every front-end), first_hit (B,) int64 (the first such t, -1
+    if none), phi_sum (B,) (sum of phi over steps 1..t). The caller owns the generator.
+
+    Actions are in the config's ``action_scale`` (absolute or normalised, see
+    ``control.actions``); ``StepResult.u`` / ``delta`` are the applied absolute values.
+    Rewards are the task's, composed by the config's ``reward_weight``, ``target_bonus`` and
+    ``bound_weight`` (``_compose``; the defaults return the task's reward untouched).
     """
 
     def __init__(self, params: VicsekParams, config: ControlConfig | None = None,
@@ -281,12 +310,15 @@ class ControlledVicsek:
 
     def draw_states(self, rng: np.random.Generator, k: int) -> VicsekState:
         """k initial states as ``reset`` draws them: the params' initial condition, then with
-        ``start="ordered"`` the headings uniform on [-alpha/2, alpha/2]."""
+        ``start="ordered"`` the headings uniform on [-alpha/2, alpha/2]; with ``"flock"``
+        also the positions (``flock_positions``) after the headings."""
         s = initial_state(self.params, rng, k)
-        if self.config.start == "ordered":
+        if self.config.start in ("ordered", "flock"):
             a = self.config.alpha / 2.0
-            s = VicsekState(s.positions, wrap_angle(rng.uniform(-a, a, size=(k, self.n))),
-                            s.radii, 0)
+            hd = wrap_angle(rng.uniform(-a, a, size=(k, self.n)))
+            pos = (flock_positions(self.params, s.radii, rng) if self.config.start == "flock"
+                   else s.positions)
+            s = VicsekState(pos, hd, s.radii, 0)
         return s
 
     def _clear(self, which: np.ndarray | slice = slice(None)) -> None:
@@ -295,11 +327,30 @@ class ControlledVicsek:
             self.clip_counts = np.zeros((self.B, self.n), np.int64)
             self.log_prob = np.zeros(self.B)
             self.log_prob_agents = np.zeros((self.B, self.n))
+            self.reached = np.zeros(self.B, bool)
+            self.first_hit = np.full(self.B, -1, np.int64)
+            self.phi_sum = np.zeros(self.B)
             return
         self.t[which] = 0
         self.clip_counts[which] = 0
         self.log_prob[which] = 0.0
         self.log_prob_agents[which] = 0.0
+        self.reached[which] = False
+        self.first_hit[which] = -1
+        self.phi_sum[which] = 0.0
+
+    def _mark(self, which: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Record the target test of the current state (copies ``which``) into the episode's
+        success bookkeeping; returns the (B,) test. Success, everywhere (env infos, VecEnv
+        infos, training logs, ``vicsek evaluate``), is ``reached``: the target set was hit at
+        some step t in [0, now] of the episode, with the task file's tolerance."""
+        hit = self.in_target()
+        new = hit & ~self.reached
+        if not isinstance(which, slice):
+            new &= which
+        self.first_hit[new] = self.t[new]
+        self.reached |= new
+        return hit
 
     def reset(self, rng: np.random.Generator, which: np.ndarray | None = None) -> np.ndarray:
         """Draw new initial states (all copies, or those where ``which`` (B,) bool is true)
@@ -307,6 +358,7 @@ class ControlledVicsek:
         if which is None or self.state is None:
             self.state = self.draw_states(rng, self.B)
             self._clear()
+            which = None
         else:
             which = np.asarray(which, bool)
             k = int(which.sum())
@@ -320,6 +372,7 @@ class ControlledVicsek:
             self._clear(which)
         self._plan = Plan.of(self.state.radii, self.params, self.method)
         self._refresh()
+        self.hit = self._mark(slice(None) if which is None else which)
         return self.obs
 
     def set_state(self, state: VicsekState) -> np.ndarray:
@@ -332,6 +385,7 @@ class ControlledVicsek:
         self._clear()
         self._plan = Plan.of(self.state.radii, self.params, self.method)
         self._refresh()
+        self.hit = self._mark()
         return self.obs
 
     def in_target(self) -> np.ndarray:
@@ -357,8 +411,13 @@ class ControlledVicsek:
             # Fast path: the common case of no clipping, the constant delta and log bound.
             raw = a[..., 0]
             m = p.eta - cfg.delta
-            if raw.min() >= -m and raw.max() <= m:
-                u, clipped = raw.astype(float, copy=False), self._no_clip
+            if cfg.action_scale == "absolute":
+                if raw.min() >= -m and raw.max() <= m:
+                    u, clipped = raw.astype(float, copy=False), self._no_clip
+                else:
+                    u, _, clipped = clip_actions(a, cfg, p, self.clip_tol)
+            elif raw.min() >= -1.0 and raw.max() <= 1.0:
+                u, clipped = raw * m, self._no_clip  # = denormalize_actions, bitwise
             else:
                 u, _, clipped = clip_actions(a, cfg, p, self.clip_tol)
             delta = self._delta_fixed
@@ -368,6 +427,23 @@ class ControlledVicsek:
             return u, delta, clipped, lp_agents
         u, delta, clipped = clip_actions(a, cfg, p, self.clip_tol)
         return u, delta, clipped, log_prob_agents(p.noise, u, delta)
+
+    def _compose(self, rew: np.ndarray, lp_agents: np.ndarray) -> np.ndarray:
+        """The task's (B, n) reward with the config's composition: reward_weight * reward,
+        + target_bonus on the step the target set is first reached (first_hit == t), +
+        bound_weight * this step's log P(xi_i in [u_i - delta_i, u_i + delta_i]) (shared:
+        the mean over agents; local: the agent's own)."""
+        cfg = self.config
+        if cfg.reward_weight != 1.0:
+            rew = cfg.reward_weight * rew
+        if cfg.target_bonus != 0.0:
+            new = self.first_hit == self.t  # (B,): t >= 1 here, so never a hit at reset
+            rew = rew + cfg.target_bonus * new[:, None]
+        if cfg.bound_weight != 0.0:
+            lp = (lp_agents if cfg.reward_scope == "local"
+                  else np.repeat(lp_agents.mean(axis=1, keepdims=True), self.n, axis=1))
+            rew = rew + cfg.bound_weight * lp
+        return rew
 
     def step(self, actions: np.ndarray, rng: Rng,
              label: Callable[[tuple[int, ...]], str] | None = None) -> StepResult:
@@ -395,10 +471,14 @@ class ControlledVicsek:
         self.log_prob_agents = self.log_prob_agents + lp_agents
         self._refresh(threads)
         self.threads.record(threads, time.perf_counter() - t0)
+        hit = self.hit = self._mark()
+        self.phi_sum += self._phi
         rew = (self.reward_task.reward(cfg.reward_scope, self.snapshot) if self.observing
                else None)
-        hit = self.in_target()
+        if rew is not None and not cfg.default_reward:
+            rew = self._compose(rew, lp_agents)
         term = hit & bool(cfg.terminate_on_target)
         trunc = (self.t >= cfg.max_steps) & ~term
         return StepResult(self.obs, rew, hit, term, trunc, self._phi.copy(),
-                          self._d_theta.copy(), clipped, lp, u, delta, b)
+                          self._d_theta.copy(), clipped, lp, u, delta, b,
+                          self.reached.copy(), self.first_hit.copy())
