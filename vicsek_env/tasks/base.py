@@ -23,7 +23,7 @@ from vicsek_env.core.neighbors import Neighbors, neighbor_lists
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.core.targets import max_abs_heading
 
-__all__ = ["Task", "EnvId", "Snapshot", "Plotted", "PHI", "LEVELS"]
+__all__ = ["Task", "EnvId", "Snapshot", "Plotted", "PHI", "LEVELS", "BOUND_OBJECTIVE"]
 
 
 class Snapshot:
@@ -78,6 +78,16 @@ class Snapshot:
             self._nb = neighbor_lists(self._positions, self._radii, self._box)
         return self._nb
 
+
+#: The probability-bound objective of the ``-bound`` ids (disorder, spread): adaptive delta,
+#: normalised actions, the episode ends at the target, and the reward is a bonus on reaching
+#: it plus ``bound_weight`` times each step's mean log P(xi_i in [u_i - delta_i, u_i + delta_i])
+#: (the task's own reward dropped). A shared return is then ``target_bonus`` (if reached) +
+#: bound_weight / n * log_path_prob: the policy gains by reaching the target with the largest
+#: Lemma `robust` lower bound; never reaching (the uncontrolled delta = eta) returns about 0.
+BOUND_OBJECTIVE = {"action_mode": "adaptive", "action_scale": "normalized",
+                   "terminate_on_target": True, "reward_weight": 0.0, "target_bonus": 10.0,
+                   "bound_weight": 0.01}
 
 #: The difficulty ladder of every task: n = 10, 40 (the task's main id), 100, and small noise.
 LEVELS = ("small", "medium", "large", "quiet")

@@ -6,7 +6,8 @@ positions uniform in a disc of diameter r, so G(0) is complete. Aligned, the flo
 its noise away and its covering arc stays near 2 delta: ``zero`` and ``random`` reach
 d_theta >= pi in at most 5% of episodes within ``max_steps``.
 Horizon: ``max_steps`` is the controller's bound rounded up to the next 100.
-Rewards: shared min(d_theta(t+1) / pi, 1); local the same on N_i.
+Rewards: shared min(d_theta(t+1) / pi, 1); local the same on N_i. ``spread-bound-v1`` replaces
+them by the probability-bound objective (``base.BOUND_OBJECTIVE``; `lem3_new` fixes delta).
 Versions: v1 starts from the cohesive flock; from v0's start (positions uniform on the box)
 the flock fell apart, each heading diffused on its own and ``zero`` reached the target in
 every episode, in ~78 steps against 546 for `lem3_new`.
@@ -18,7 +19,7 @@ import numpy as np
 
 from vicsek_env.control.rewards import local_covering_arc
 from vicsek_env.core.targets import spread_at_least
-from vicsek_env.tasks.base import EnvId, Plotted, Snapshot, Task
+from vicsek_env.tasks.base import BOUND_OBJECTIVE, EnvId, Plotted, Snapshot, Task
 
 _OPEN = {"boundary": "open"}
 
@@ -72,6 +73,10 @@ TASK = Task(
         EnvId("spread-quiet", "spread: reach d_theta >= pi from a flock, System I, open, small "
               "noise eta=0.2", {**_OPEN, "eta": 0.2, "max_steps": 1400}, version=1,
               level="quiet"),
+        EnvId("spread-bound", "spread with the probability bound as objective: adaptive "
+              "delta, reward 10 on reaching d_theta >= pi + 0.01 x mean_i log P(xi_i in [u_i "
+              "+- delta_i]) per step, open plane, n=40", {**_OPEN, **BOUND_OBJECTIVE,
+                                                          "max_steps": 1000}, version=1),
         EnvId("spread-periodic", "spread: reach d_theta >= pi from a flock, System I, periodic "
               "L=5", {"max_steps": 900}, version=1, evaluate=True),
     ),
