@@ -58,8 +58,8 @@ def test_reset_and_step_shapes_and_infos():
         assert set(rew) == set(term) == set(trunc) == set(infos) == set(obs)
         assert all(isinstance(r, float) for r in rew.values())
         i0 = infos["agent_0"]
-        assert set(i0) == {"phi", "d_theta", "in_target", "clipped", "log_path_prob",
-                           "log_path_prob_agent"}
+        assert set(i0) == {"phi", "d_theta", "in_target", "success", "first_hit", "clipped",
+                           "log_path_prob", "log_path_prob_agent"}
         # uniform noise: log(delta / eta) per agent and step
         assert math.isclose(i0["log_path_prob"], t * 10 * math.log(0.25))
         assert math.isclose(i0["log_path_prob_agent"], t * math.log(0.25))

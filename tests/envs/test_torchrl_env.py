@@ -99,3 +99,17 @@ def test_vicsek_env_make_torchrl_is_the_lazy_entry():
 
     env = vicsek_env.make_torchrl("vicsek/order-v1", num_envs=3, n=5)
     assert isinstance(env, VicsekTorchRLEnv) and tuple(env.batch_size) == (3,)
+
+
+@pytest.mark.parametrize("kw", [{"action_scale": "normalized"}, {"reward_weight": 0.5},
+                                {"target_bonus": 1.0}, {"bound_weight": 0.1}])
+def test_torch_backend_refuses_the_numba_only_options(kw):
+    name = next(iter(kw))
+    with pytest.raises(ValueError, match=f"ControlConfig.{name} = .*backend='numba'"):
+        make_torchrl("vicsek/order-v1", num_envs=2, backend="torch", n=4, **kw)
+    # the numba backend takes them; normalised actions are Bounded(-1, 1)
+    env = make_torchrl("vicsek/order-v1", num_envs=2, n=4, max_steps=3, **kw)
+    check_env_specs(env, seed=0)
+    spec = env.action_spec["agents", "action"]
+    if name == "action_scale":
+        assert float(spec.space.low.min()) == -1.0 and float(spec.space.high.max()) == 1.0

@@ -75,7 +75,8 @@ def test_auto_reset_truncation_and_terminal_observation():
     for i, d in enumerate(infos):
         assert d["TimeLimit.truncated"] is True
         np.testing.assert_array_equal(d["terminal_observation"], ref_obs[i])
-        assert {"is_success", "phi", "d_theta", "log_path_prob"} <= set(d)
+        assert {"is_success", "held", "first_hit", "phi", "phi_mean", "d_theta",
+                "log_path_prob"} <= set(d)
     # the returned obs are those of fresh episodes, the counters are back to 0
     assert (venv.core.t == 0).all()
     np.testing.assert_array_equal(obs, venv.core.obs.reshape(8, -1))
@@ -227,6 +228,80 @@ def test_sb3_api_and_wrappers():
     model.learn(128)
     assert model.num_timesteps >= 128
     assert len(model.ep_info_buffer) > 0  # VecMonitor saw the truncated episodes
+
+
+def _cluster(headings):
+    from vicsek_env.core.dynamics import VicsekState
+
+    h = np.asarray(headings, float)[None]
+    n = h.shape[1]
+    pos = 2.0 + 0.01 * np.stack((np.arange(n), np.zeros(n)), -1)[None]
+    return VicsekState(pos, h, np.ones((1, n)))
+
+
+def test_terminal_info_success_is_reached_held_is_the_final_state():
+    """Zero uncertainty, a complete graph: the spread headings align at step 1 (reached,
+    first_hit 1), step 2 spreads them out of the band: is_success True, held False."""
+    venv = VicsekVecEnv(None, 1, n=4, eta=0.5, delta=0.125, uncertainty="zero", max_steps=2,
+                        seed=0)
+    venv.reset()
+    venv.core.set_state(_cluster([-0.8, 0.8, -0.8, 0.8]))
+    _, _, done, infos = venv.step(np.zeros(4, np.float32))
+    assert not done.any() and venv.core.reached[0]
+    phi1 = float(venv.last_result.phi[0])
+    m = 0.375
+    _, _, done, infos = venv.step(np.array([m, -m, m, -m], np.float32))
+    assert done.all()
+    for d in infos:
+        assert d["TimeLimit.truncated"] is True
+        assert d["is_success"] is True and d["held"] is False and d["first_hit"] == 1
+        assert d["phi_mean"] == pytest.approx((phi1 + d["phi"]) / 2)
+    assert not venv.core.reached[0] and venv.core.first_hit[0] in (-1, 0)  # a new episode
+    # never reached: is_success False, first_hit -1
+    venv.core.set_state(_cluster([-0.8, 0.8, -0.8, 0.8]))
+    venv.step(np.array([m, -m, m, -m], np.float32))
+    _, _, done, infos = venv.step(np.array([m, -m, m, -m], np.float32))
+    assert done.all() and infos[0]["is_success"] is False and infos[0]["first_hit"] == -1
+
+
+def test_vec_monitor_episode_info():
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    venv = VecMonitor(VicsekVecEnv("vicsek/order-v1", 2, n=3, max_steps=4, seed=0,
+                                   action_scale="normalized"))
+    venv.reset()
+    rng = np.random.default_rng(0)
+    total = np.zeros(6)
+    for _ in range(4):
+        _, rew, done, infos = venv.step(rng.uniform(-1, 1, (6, 1)).astype(np.float32))
+        total += rew
+    assert done.all()
+    for i, d in enumerate(infos):
+        ep = d["episode"]
+        assert set(ep) >= {"r", "l", "t"} and ep["l"] == 4 and ep["t"] >= 0
+        assert ep["r"] == pytest.approx(total[i], rel=1e-5)
+        assert "is_success" in d and "held" in d
+
+
+def test_normalized_vec_env_spaces_and_agents_adapter():
+    """A normalised VecEnv has Box(-1, 1) actions; a baseline's absolute (u, delta) drives it
+    through normalize_actions and the engine applies exactly that (u, delta)."""
+    from vicsek_env.control.actions import normalize_actions
+
+    venv = VicsekVecEnv("vicsek/order-v1", 2, n=5, action_mode="adaptive",
+                        action_scale="normalized", seed=0)
+    assert venv.action_space.low.tolist() == [-1, -1] and venv.action_space.high.tolist() == [1, 1]
+    venv.reset()
+    eta = venv.params.eta
+    rng = np.random.default_rng(1)
+    delta = rng.uniform(venv.config.delta_min, eta, (2, 5))
+    u = (eta - delta) * rng.uniform(-1, 1, (2, 5))
+    a = normalize_actions(u, delta, venv.config, venv.params).reshape(10, 2)
+    venv.step(a)
+    r = venv.last_result
+    np.testing.assert_allclose(r.u, u, atol=1e-12)
+    np.testing.assert_allclose(r.delta, delta, atol=1e-12)
+    assert not venv.core.clip_counts.any()
 
 
 def test_missing_sb3_names_the_extra():

@@ -2,7 +2,7 @@
 centralised form, the SB3 VecEnv (``vicsek_env.envs.vec_env``, extra ``train``) and rendering.
 
 Importing this package registers every id of ``vicsek_env.registry`` with PettingZoo
-(``vicsek/<task>-v0``) and Gymnasium (``vicsek_env/<task>-v0``).
+(``vicsek/<task>-v<k>``) and Gymnasium (``vicsek_env/<task>-v<k>``).
 """
 
 from vicsek_env.envs.parallel_env import ResetNeeded, VicsekParallelEnv

@@ -15,21 +15,25 @@ across agents, so it is practical for small n only (use ``vicsek_env.envs.vec_en
 | Reward            | mean over agents of the env's per-agent reward (shared: the value)     |
 | terminated        | ``terminate_on_target`` and the task's target set is reached           |
 | truncated         | t == max_steps (the env's own horizon; no TimeLimit wrapper needed)    |
-| info              | phi, d_theta, in_target, is_success (= in_target), clipped (episode    |
-|                   | total over agents), log_path_prob (the Lemma `robust` bound, summed)  |
+| info              | phi, d_theta, in_target (the current state is in the target set),     |
+|                   | success and is_success (SB3's key; both = the target set was reached  |
+|                   | at some step of the episode so far), first_hit (that step, -1 if     |
+|                   | none), clipped (episode total over agents), log_path_prob (the Lemma  |
+|                   | `robust` bound, summed)                                                |
+| action_scale      | "normalized": every component in [-1, 1] (see the PettingZoo env)    |
 
 Random stream: ``reset(seed=s)`` seeds ``self.np_random`` (= ``np.random.default_rng(s)``)
 and the dynamics draw from it exactly as ``VicsekParallelEnv`` draws from its generator, so
 the same seed gives the same trajectory as the PettingZoo env for the same actions.
 
-Registration: importing this module registers ``vicsek_env/<task>-v0`` with
-``gymnasium.register`` for every PettingZoo id ``vicsek/<task>-v0`` of ``vicsek_env.registry``
+Registration: importing this module registers ``vicsek_env/<task>-v<k>`` with
+``gymnasium.register`` for every PettingZoo id ``vicsek/<task>-v<k>`` of ``vicsek_env.registry``
 (same defaults; keyword arguments of ``gymnasium.make`` override any VicsekParams /
 ControlConfig field or shorthand, and ``observation``). Needs no stable-baselines3:
 
     import vicsek_env.envs
-    env = gymnasium.make("vicsek_env/order-v0", n=10)
-    # or without the import: gymnasium.make("vicsek_env.envs:vicsek_env/order-v0")
+    env = gymnasium.make("vicsek_env/order-v1", n=10)
+    # or without the import: gymnasium.make("vicsek_env.envs:vicsek_env/order-v1")
 """
 
 from __future__ import annotations
@@ -59,7 +63,7 @@ OBSERVATIONS = ("local", "state")
 class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
     """All n agents of one copy as one Gymnasium agent (see the module docstring).
 
-    Arguments: ``env_id`` (a registered ``vicsek/<task>-v0`` id or None), ``params``,
+    Arguments: ``env_id`` (a registered ``vicsek/<task>-v<k>`` id or None), ``params``,
     ``config``, ``observation`` ("local" or "state"), ``render_mode`` (None, "rgb_array",
     "human"), ``method``, and keyword overrides as ``VicsekParallelEnv``.
     """
@@ -109,7 +113,9 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
         return self.core.global_state()[0]
 
     def _info(self, phi: float, d_theta: float, hit: bool) -> dict[str, Any]:
-        return {"phi": phi, "d_theta": d_theta, "in_target": hit, "is_success": hit,
+        success = bool(self.core.reached[0])
+        return {"phi": phi, "d_theta": d_theta, "in_target": hit, "success": success,
+                "is_success": success, "first_hit": int(self.core.first_hit[0]),
                 "clipped": int(self.core.clip_counts.sum()),
                 "log_path_prob": float(self.core.log_prob[0])}
 

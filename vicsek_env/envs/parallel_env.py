@@ -81,11 +81,13 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     | Agents            | agent_0 ... agent_{n-1}, all acting every step               |
     | Action space      | Box(-(eta - delta), eta - delta, (1,), float32)              |
     | Action (adaptive) | Box([-(eta - delta_min), delta_min], [eta - delta_min, eta], (2,), float32) |
+    | Action normalized | Box(-1, 1, (1,) or (2,), float32) (``action_scale="normalized"``) |
     | Observation space | Box(low, high, (5 + 5 K,), float32), (45,) for K = 8         |
     | State space       | Box(low, high, (4 n,), float32), (160,) for n = 40           |
     | Rewards           | order, disorder, spread, turn, disconnect; shared or local   |
     | Render modes      | rgb_array, human; render_fps 20                              |
-    | Make              | vicsek_env.make("vicsek/order-v0", n=20, ...)                |
+    | Success (infos)   | success: target set reached at some step; first_hit: that t  |
+    | Make              | vicsek_env.make("vicsek/order-v1", n=20, ...)                |
 
     Dynamics. Each step applies, for every agent i,
     theta_i(t+1) = wrap(thetã_i(t) + u_i(t) + b_i(t)) into [-pi, pi), then moves
@@ -100,6 +102,15 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     rounding of the bounds) is clipped silently. NaN or inf, a wrong shape, a non-numeric
     dtype, a missing or an extra agent key raise ``ValueError`` and leave the state as it
     was. delta = eta forces u = 0.
+
+    Normalised actions (``action_scale="normalized"``, the scale Gymnasium's checker
+    recommends and the training scripts' default): every component a lies in [-1, 1] and
+    maps affinely onto the same admissible set: fixed u_i = a_i0 (eta - delta); adaptive
+    delta_i = delta_min + (a_i1 + 1) / 2 (eta - delta_min), then u_i = a_i0 (eta - delta_i).
+    Components outside [-1, 1] are clipped and counted as above (beyond 1e-6 of the unit
+    range). ``control.actions.normalize_actions(u, delta, cfg, params)`` is the inverse map
+    (for controllers that output absolute (u, delta)), ``denormalize_actions`` the map;
+    ``StepResult.u`` / ``delta`` of the engine are the applied absolute values.
 
     Uncertainty b_i in [-delta_i, delta_i] (``uncertainty``, the vocabulary of
     ``vicsek_env.control.uncertainty``): "uniform" (default), "zero", "plus" (+delta_i),
@@ -134,11 +145,24 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     on the new state: order phi(t+1) / local phi of N_i; disorder 1 - phi(t+1) / 1 - local
     phi; spread min(d_theta / pi, 1) / the same on N_i; turn mean_i cos(theta_i - psi) /
     cos(theta_i - psi); disconnect 1 if G(t+1) is not weakly connected / 1 - |C_i| / n
-    (C_i: i's weak component). See ``control.reward``.
+    (C_i: i's weak component). See the task files of ``vicsek_env.tasks``. Composition
+    (ControlConfig fields, finite and >= 0; the defaults give the task's reward bit for bit):
+
+        r_i = reward_weight * task reward_i
+              + target_bonus * [the target set is first reached at this step]
+              + bound_weight * (shared: mean_j l_j, local: l_i),
+        l_j = log P(xi_j in [u_j - delta_j, u_j + delta_j]) of this step,
+
+    so with shared rewards an episode's return carries bound_weight / n * ``log_path_prob``:
+    a policy that reaches the target with the largest Lemma `robust` lower bound. No step
+    earns the bonus when the episode starts in the target set (first_hit = 0).
 
     Starting state. ``reset(seed)`` draws the params' initial condition (default: positions
     uniform on [0, L)^2, headings uniform on [-pi, pi)); with ``start="ordered"`` the
-    headings are redrawn uniform on [-alpha/2, alpha/2] (inside S1_alpha).
+    headings are redrawn uniform on [-alpha/2, alpha/2] (inside S1_alpha); with
+    ``start="flock"`` also the positions, uniform in a disc of diameter min_i r_i (a
+    cohesive ordered flock, G(0) complete: the start of the v1 disorder, spread and
+    disconnect ids).
     ``reset(options={"state": VicsekState | dict(positions, headings[, radii])})`` starts
     from a given state instead; other option keys are ignored.
 
@@ -151,7 +175,10 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     and ``step`` raises ``ResetNeeded`` until ``reset``. ``step`` before ``reset`` too.
 
     Infos (every agent, every step and at reset): ``phi``, ``d_theta``, ``in_target``
-    (the current state is in the target set), ``clipped`` (this agent's clipped actions
+    (the current state is in the target set), ``success`` (the one success of every
+    front-end, ``ControlledVicsek.reached``: the target set was hit at some step t in
+    [0, now] of the episode, with the tolerance above), ``first_hit`` (the first such t, an
+    int, -1 if none), ``clipped`` (this agent's clipped actions
     so far), ``log_path_prob`` (sum over agents and steps so far of
     log P(xi in [u_i - delta_i, u_i + delta_i]): the log of the Lemma `robust` lower bound on
     the probability that the uncontrolled noisy model follows this path; log(delta_i / eta)
@@ -166,7 +193,14 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     seed continues the stream). Pickles (a user adversary must be picklable).
 
     Version history: v0, the first version (its target sets take the controllers' 1e-9
-    slack, so a controller landing on the closed edge of its band counts as reached).
+    slack, so a controller landing on the closed edge of its band counts as reached). v1
+    (``vicsek envs`` lists the ids): the System I order ids at eta = 1.6, where an order
+    controller is admissible; disorder, spread and disconnect from ``start="flock"`` with
+    per-id horizons (``max_steps``, the controller's bound rounded up); size and noise
+    ladders (-small, -large, -quiet); the retired v0 ids raise ``ValueError`` naming their
+    successor. Options added with v1 (defaults unchanged): ``action_scale``, the infos
+    ``success`` / ``first_hit``, and the reward composition ``reward_weight``,
+    ``target_bonus``, ``bound_weight``.
     """
 
     metadata = {
@@ -249,7 +283,9 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
 
     def _infos(self, phi: float, d_theta: float, hit: bool) -> dict[str, dict]:
         # One template dict copied per agent (a C-level copy), then its two own entries.
-        base = {"phi": phi, "d_theta": d_theta, "in_target": hit, "clipped": 0,
+        base = {"phi": phi, "d_theta": d_theta, "in_target": hit,
+                "success": bool(self.core.reached[0]),
+                "first_hit": int(self.core.first_hit[0]), "clipped": 0,
                 "log_path_prob": float(self.core.log_prob[0]), "log_path_prob_agent": 0.0}
         out = {}
         copy_ = base.copy

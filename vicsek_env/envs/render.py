@@ -47,7 +47,7 @@ class Renderer:
         arrow_length: arrow length in box units (default L / 25).
         wheel: draw the colour wheel that keys the arrows' colours to headings.
         circle_agent: draw this agent's interaction radius (dashed) and mark it.
-        label: the title's first line (e.g. "lem3 on vicsek/disorder-v0"); None: the system
+        label: the title's first line (e.g. "lem3 on vicsek/disorder-v1"); None: the system
             and n.
         gauge: (plotted, cfg): a bar of the task's plotted quantity at each frame, with its
             target line (``Plotted`` and the resolved ``ControlConfig``).

@@ -1,7 +1,7 @@
 """The native batched TorchRL env of the controlled system: ``EnvBase`` with ``batch_size=[B]``.
 
-    env = make_torchrl("vicsek/order-v0", num_envs=64, n=40)              # numba engine
-    env = make_torchrl("vicsek/order-v0", num_envs=4096, backend="torch", device="cuda")
+    env = make_torchrl("vicsek/order-v1", num_envs=64, n=40)              # numba engine
+    env = make_torchrl("vicsek/order-v1", num_envs=4096, backend="torch", device="cuda")
     env.set_seed(0); td = env.reset(); td = env.rand_step(td)
 
 B copies of the n-agent system are the env's batch; the n agents are one TorchRL group
@@ -22,7 +22,10 @@ validator and clip) or ``TorchControlledVicsek`` (``backend="torch"``, dense, on
 The observation and action specs are ``Bounded`` with the bounds of ``observation_bounds`` and
 ``action_bounds`` (``Unbounded`` for an unbounded observation, the open-plane position).
 Out-of-range actions are clipped and counted by the engine; NaN or inf raise (numba backend;
-the torch backend checks on the CPU only, see ``control.torch_backend``).
+the torch backend checks on the CPU only, see ``control.torch_backend``). The numba backend
+takes every ControlConfig option (``action_scale="normalized"``: Bounded(-1, 1) actions; the
+reward composition ``reward_weight``, ``target_bonus``, ``bound_weight``); the torch backend
+refuses those other than their defaults.
 
 Seeding: ``set_seed(s)`` (numba: one ``np.random.default_rng(s)`` for resets and b, as the
 VecEnv; torch: the host generator of resets and the device generator of b). Resets: a
@@ -101,6 +104,15 @@ class VicsekTorchRLEnv(EnvBase):
         else:
             from vicsek_env.control.torch_backend import TorchControlledVicsek
 
+            # Its clip and reward are the absolute, uncomposed ones (control.torch_backend).
+            for name, value, default in (("action_scale", config.action_scale, "absolute"),
+                                         ("reward_weight", config.reward_weight, 1.0),
+                                         ("target_bonus", config.target_bonus, 0.0),
+                                         ("bound_weight", config.bound_weight, 0.0)):
+                if value != default:
+                    raise ValueError(f"ControlConfig.{name} = {value!r} is not supported by "
+                                     f"backend='torch' (only {default!r}); use "
+                                     "backend='numba'")
             self.core = TorchControlledVicsek(params, config, batch=B, device=self.device,
                                               dtype=dt, seed=seed)
         self.config = self.core.config

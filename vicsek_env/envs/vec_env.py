@@ -7,7 +7,7 @@ one SB3 policy trained on this env is a policy shared by all agents (parameter s
 A step is one batched call of ``ControlledVicsek(batch=B)``: no per-agent Python loop, the
 observation, reward and done buffers are preallocated and reused.
 
-    venv = VicsekVecEnv("vicsek/order-v0", num_copies=64, n=20)   # 64 * 20 = 1280 slots
+    venv = VicsekVecEnv("vicsek/order-v1", num_copies=64, n=20)   # 64 * 20 = 1280 slots
     venv.seed(0); obs = venv.reset()                               # (1280, obs_dim) float32
     obs, rew, done, infos = venv.step(actions)                     # actions (1280, a)
 
@@ -23,7 +23,10 @@ observation, reward and done buffers are preallocated and reused.
 Episode end and auto-reset (SB3 convention): when copy b ends, its n slots report done, their
 infos hold ``terminal_observation`` (the slot's last observation, a copy) and
 ``TimeLimit.truncated`` (True when the copy hit ``max_steps`` without terminating), plus
-``is_success`` (the final state is in the task's target set), ``phi``, ``d_theta`` and
+``is_success`` (SB3's key, the one success of every front-end: the target set was reached at
+some step t in [0, T] of the episode, ``ControlledVicsek.reached``), ``held`` (the final
+state is in the target set), ``first_hit`` (the first such t, -1 if none), ``phi`` and
+``d_theta`` (of the final state), ``phi_mean`` (mean phi over steps 1..T) and
 ``log_path_prob`` (the copy's Lemma `robust` bound); then copy b is reset at once and the
 returned obs of its slots are the new episode's first ones. Info dicts of slots that did not
 end are empty. Per-copy figures of the last step (phi, d_theta, in_target, log_prob, ...) are
@@ -38,9 +41,11 @@ interleaved with the others', so it is not the PettingZoo env with some other se
 dynamics of each copy are still exactly the PettingZoo env's (tested with ``set_state`` and
 deterministic uncertainty).
 
-Actions: float arrays (B n, a) or (B n,) when a = 1; NaN or inf raise ValueError (state
-untouched); out-of-range values are clipped and counted (``core.clip_counts``) as in the
-PettingZoo env.
+Actions: float arrays (B n, a) or (B n,) when a = 1, in the config's ``action_scale``
+(``"normalized"``: Box(-1, 1), the recommended scale for training); NaN or inf raise
+ValueError (state untouched); out-of-range values are clipped and counted
+(``core.clip_counts``) as in the PettingZoo env. SB3's ``VecMonitor`` wraps the env as it
+is (its ``episode`` info: return r of each slot, length l, time t).
 
 Needs stable-baselines3 (extra ``train``): ``pip install "vicsek-env[train]"``.
 """
@@ -75,7 +80,7 @@ __all__ = ["VicsekVecEnv", "make_vec_env"]
 class VicsekVecEnv(VecEnv):
     """B copies x n agents as B * n parameter-sharing SB3 slots (see the module docstring).
 
-    Arguments: ``env_id`` (a registered ``vicsek/<task>-v0`` id, or None for the defaults),
+    Arguments: ``env_id`` (a registered ``vicsek/<task>-v<k>`` id, or None for the defaults),
     ``num_copies`` (B >= 1), ``params`` / ``config`` (as ``VicsekParallelEnv``; applied
     before the overrides), ``seed`` (seeds the first reset), ``method`` (neighbour search),
     and keyword overrides of any VicsekParams / ControlConfig field or the env shorthands
@@ -194,8 +199,11 @@ class VicsekVecEnv(VecEnv):
             copies = np.flatnonzero(ended)
             for b in copies.tolist():
                 trunc = bool(r.truncated[b])
-                common = {"TimeLimit.truncated": trunc, "is_success": bool(r.in_target[b]),
-                          "phi": float(r.phi[b]), "d_theta": float(r.d_theta[b]),
+                t = int(self.core.t[b])  # >= 1: an episode ends on a step
+                common = {"TimeLimit.truncated": trunc, "is_success": bool(r.reached[b]),
+                          "held": bool(r.in_target[b]), "first_hit": int(r.first_hit[b]),
+                          "phi": float(r.phi[b]), "phi_mean": float(self.core.phi_sum[b]) / t,
+                          "d_theta": float(r.d_theta[b]),
                           "log_path_prob": float(self.core.log_prob[b])}
                 base = b * self.n
                 term_obs = self._obs[base: base + self.n].copy()
