@@ -1,36 +1,59 @@
 """Train a policy on a vicsek env with stable-baselines3 (CleanRL-style: one file, one run).
 
+    python scripts/train_sb3.py --task order                  # the preset of a task (PPO)
+    python scripts/train_sb3.py --task order --max-minutes 6  # the preset, a wall-clock cap
     python scripts/train_sb3.py --env-id vicsek/order-II-v0 --n 20 --total-timesteps 2000000
-    python scripts/train_sb3.py --help                       # every argument, with its doc
-    vicsek evaluate --policy sb3:runs/<run>/model.zip        # the saved model as a policy
+    python scripts/train_sb3.py --help                        # every argument, with its doc
+    vicsek evaluate --policy sb3:runs/<run>/model.zip         # the saved model as a policy
+
+Presets: ``--task NAME`` loads the PPO preset of that task from ``agents/presets/ppo_sb3.toml``
+(``agents.presets.load_preset("sb3", NAME)``: env id, env overrides, hyperparameters,
+timesteps); every flag given on the command line wins over the preset, and ``--overrides``
+keys win over the preset's overrides.
+
+Env: the id's own defaults (n, eta, max_steps, ...); ``--n``, ``--eta``, ``--max-steps`` and
+``--overrides`` change them only when given. ``--action-scale normalized`` (default) trains on
+actions in [-1, 1] (mapped by the env onto +-(eta - delta_i), and delta_i onto
+[delta_min, eta) in adaptive mode), as Gymnasium's checker recommends; the sidecar records it
+with every other override and the training command, so ``vicsek evaluate`` replays the policy
+on the env it learned.
 
 Forms: ``--form shared`` (default) trains one policy shared by all agents on the
 array-native ``vicsek_env.envs.vec_env.VicsekVecEnv`` (B copies x n agents = B n slots; a
-timestep is one agent-step); ``--form central`` trains one centralised agent on
-``gymnasium.make("vicsek_env/<task>-v0")`` through SB3's ``make_vec_env`` (a timestep is one
-env step of all n agents).
+timestep is one agent-step), wrapped in SB3's ``VecMonitor``; ``--form central`` trains one
+centralised agent on ``gymnasium.make("vicsek_env/<task>-v0")`` through SB3's
+``make_vec_env`` (Monitor-wrapped; a timestep is one env step of all n agents).
 
 Output, under ``runs/{env}__{exp}__{seed}__{time}/`` (``env`` = the id with "/" as "_"):
-TensorBoard event files (SB3's ``train/*``, ``rollout/*`` and ``eval/*``: the learned
-policy's mean phi, mean d_theta, success rate and return, and each baseline's as a flat
-line), ``checkpoints/`` (every ``--checkpoint-every`` timesteps, with sidecars),
-``model.zip`` + ``model.vicsek.json`` (the final model; ``agents.sb3_policy.load`` and
-``vicsek evaluate --policy sb3:PATH`` read them), ``args.json``, ``eval.csv`` (the
-evaluations) and ``learning_curve.png``.
+TensorBoard event files and ``progress.csv`` (SB3's ``train/*``; ``rollout/ep_rew_mean`` and
+``rollout/ep_len_mean`` (per agent in the shared form); ``rollout/success_rate``: the finished
+episodes whose target set was reached at some step (the engine's ``reached``, the one
+definition of success, ``is_success`` in the VecEnv's terminal infos), ``rollout/held_rate``
+(in the target at the last step), ``rollout/phi_mean`` (mean phi over the episode's steps),
+``rollout/log10_bound`` (log10 of the episode's path-probability lower bound of Lemma
+`robust`); ``eval/*``: the learned policy's and, as flat lines, each baseline's evaluation),
+``checkpoints/`` (every ``--checkpoint-every`` timesteps, with sidecars), ``model.zip`` +
+``model.vicsek.json`` (the final model; ``agents.sb3_policy.load`` and ``vicsek evaluate
+--policy sb3:PATH`` read them), ``args.json``, ``eval.csv`` (the evaluations),
+``learning_curve.png`` and ``summary.json``.
 
 Evaluation: every ``--eval-every`` timesteps the current model (deterministic) and, once,
 each baseline of ``--baselines`` (names for ``agents.make``, plus "zero" and "random"
-always available) run ``--eval-episodes`` episodes of ``--eval-steps`` steps on the training
-env's params from the same seeded initial states, under uniform uncertainty b ~ U[-delta_i,
-delta_i], each policy choosing its own delta_i (the learned one: the training delta).
+always available) run ``--eval-episodes`` episodes of ``--eval-steps`` steps (default: the
+env's max_steps) on the training env's params from the same seeded initial states, under
+uniform uncertainty b ~ U[-delta_i, delta_i], each policy choosing its own delta_i (the
+learned one: the training delta). ``eval/success`` is the same definition as
+``rollout/success_rate``: the target reached at some step t in [0, T].
 """
 
 from __future__ import annotations
 
+import collections
 import csv
 import dataclasses
 import json
 import math
+import shlex
 import sys
 import time
 from dataclasses import dataclass
@@ -41,7 +64,7 @@ import numpy as np
 
 import agents
 from agents.sb3_policy import ALGOS
-from vicsek_env.cli import parse
+from vicsek_env.cli import fail, parse
 
 #: The choices of --algo: the SB3 algorithms agents.sb3_policy can load back.
 Algo = Literal[tuple(ALGOS)]  # type: ignore[valid-type]
@@ -53,18 +76,24 @@ class EnvArgs:
 
     env_id: str = "vicsek/order-II-v0"
     """registered PettingZoo id (`vicsek envs` lists them); the central form: its task's Gym id"""
+    task: str | None = None
+    """a task preset (agents/presets: order, disorder, spread, turn, disconnect): its env id, overrides and hyperparameters; flags given on the command line win"""
     exp_name: str = "ppo"
     """experiment name, part of the run directory"""
     seed: int = 1
     """seed of the env, the policy's initialisation and the evaluation episodes"""
-    n: int = 20
-    """number of agents"""
+    n: int | None = None
+    """number of agents (None: the env id's own n)"""
     eta: float | None = None
     """uniform noise half-width eta (None: the env id's default)"""
-    max_steps: int = 200
-    """episode length (truncation)"""
+    max_steps: int | None = None
+    """episode length (truncation; None: the env id's own max_steps)"""
+    action_scale: Literal["absolute", "normalized"] = "normalized"
+    """normalized: actions in [-1, 1], mapped by the env onto +-(eta - delta_i) (and delta_i onto [delta_min, eta)); absolute: u_i (and delta_i) themselves"""
     overrides: str = "{}"
     """further env overrides as JSON, e.g. '{"K": 4, "egocentric": true}'"""
+    max_minutes: float | None = None
+    """stop training after this many minutes of wall time (None: only --total-timesteps / --iterations)"""
 
 
 @dataclass
@@ -93,8 +122,10 @@ class Args(EnvArgs):
     """PPO/A2C: GAE lambda"""
     ent_coef: float = 0.0
     """PPO/A2C: entropy bonus"""
-    log_std_init: float = -1.5
-    """initial log std of the Gaussian policy (the action range is +-(eta - delta))"""
+    clip_range: float = 0.2
+    """PPO: clipping parameter of the surrogate objective"""
+    log_std_init: float | None = None
+    """initial log std of the Gaussian policy (None: -0.5 with normalized actions, std 0.6 of the range [-1, 1]; -1.5 with absolute ones)"""
     net_arch: str = "64,64"
     """hidden layer sizes of the policy and value networks"""
     torch_threads: int = 1
@@ -104,7 +135,7 @@ class Args(EnvArgs):
     eval_episodes: int = 8
     """episodes per evaluation (all run as one batch)"""
     eval_steps: int | None = None
-    """steps per evaluation episode (None: max_steps)"""
+    """steps per evaluation episode (None: the env's max_steps)"""
     baselines: str = "zero,random"
     """comma-separated baseline policies evaluated once, for comparison (agents.make names)"""
     checkpoint_every: int = 0
@@ -121,20 +152,77 @@ class Args(EnvArgs):
     """torch device"""
 
 
-# ---- arguments: the dataclass through vicsek_env.cli.parse (tyro) ------------------------
+# ---- arguments: the dataclass through vicsek_env.cli.parse (tyro), then the preset ---------
+
+def given_fields(argv: list[str], cls: type) -> set[str]:
+    """The fields of the dataclass ``cls`` that ``argv`` sets explicitly (``--field-name``,
+    ``--field-name=V``, ``--no-field-name``): the ones a preset must not change."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    out: set[str] = set()
+    for a in argv:
+        if not a.startswith("--"):
+            continue
+        name = a[2:].partition("=")[0].replace("-", "_")
+        if name not in names and name.startswith("no_") and name[3:] in names:
+            name = name[3:]
+        if name in names:
+            out.add(name)
+    return out
+
+
+def apply_preset(args: Any, preset: dict[str, Any], given: set[str]) -> Any:
+    """``args`` with the preset's values for every field not in ``given`` (the flags of the
+    command line win); the preset's env overrides go under ``--overrides`` (its keys win)."""
+    fields = {f.name for f in dataclasses.fields(args)}
+    changes: dict[str, Any] = {}
+    for k, v in preset.items():
+        if k in ("overrides", "description") or k not in fields or k in given:
+            continue
+        changes[k] = ",".join(map(str, v)) if k == "net_arch" else v
+    mine = json.loads(args.overrides)
+    if not isinstance(mine, dict):
+        raise ValueError(f"--overrides = {args.overrides!r} is invalid: must be a JSON object")
+    changes["overrides"] = json.dumps({**preset.get("overrides", {}), **mine})
+    return dataclasses.replace(args, **changes)
+
+
+def resolve_args(args: Any, argv: list[str], framework: str, prog: str) -> Any:
+    """Apply ``--task``'s preset of ``framework`` to the parsed ``args`` (a bad task or
+    preset: one line on stderr, exit 2)."""
+    if args.task is None:
+        return args
+    from agents.presets import load_preset
+
+    try:
+        return apply_preset(args, load_preset(framework, args.task), given_fields(argv, type(args)))
+    except ValueError as exc:
+        fail(prog, f"--task {args.task!r} is invalid: {exc}")
+
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring."""
-    return parse(Args, argv, prog="train_sb3.py", description=(__doc__ or "").split("\n\n")[0])
+    """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring;
+    with ``--task``, the task's preset under the flags given."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parse(Args, argv, prog="train_sb3.py", description=(__doc__ or "").split("\n\n")[0])
+    return resolve_args(args, argv, "sb3", "train_sb3.py")
+
+
+def command_line(script: str, argv: list[str] | None) -> str:
+    """The shell command that reproduces this run (``python scripts/<script> ARGS``)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return " ".join(["python", f"scripts/{script}", *map(shlex.quote, argv)])
 
 
 # ---- env and policy pieces -----------------------------------------------------------------
 
-def env_overrides(args: Args) -> dict[str, Any]:
-    """The env keyword overrides the run trains (and evaluates) with."""
-    kw: dict[str, Any] = {"n": args.n, "max_steps": args.max_steps}
-    if args.eta is not None:
-        kw["eta"] = args.eta
+def env_overrides(args: EnvArgs) -> dict[str, Any]:
+    """The env keyword overrides the run trains (and evaluates) with: only what was given
+    (the id's own n, eta and max_steps otherwise), plus the action scale."""
+    kw: dict[str, Any] = {}
+    for name in ("n", "eta", "max_steps"):
+        if getattr(args, name) is not None:
+            kw[name] = getattr(args, name)
+    kw["action_scale"] = args.action_scale
     extra = json.loads(args.overrides)
     if not isinstance(extra, dict):
         raise ValueError(f"--overrides = {args.overrides!r} is invalid: must be a JSON object")
@@ -143,12 +231,15 @@ def env_overrides(args: Args) -> dict[str, Any]:
 
 
 def build_env(args: Args, overrides: dict[str, Any]):
-    """(SB3 VecEnv, VicsekParams, ControlConfig) of the run."""
+    """(SB3 VecEnv with episode statistics, VicsekParams, ControlConfig) of the run: the
+    shared form in ``VecMonitor``, the central form Monitor-wrapped by ``make_vec_env``."""
     if args.form == "shared":
+        from stable_baselines3.common.vec_env import VecMonitor
+
         from vicsek_env.envs.vec_env import VicsekVecEnv
 
         venv = VicsekVecEnv(args.env_id, args.num_copies, seed=args.seed, **overrides)
-        return venv, venv.params, venv.config
+        return VecMonitor(venv), venv.params, venv.config
     if args.form == "central":
         from stable_baselines3.common.env_util import make_vec_env
 
@@ -163,21 +254,27 @@ def build_env(args: Args, overrides: dict[str, Any]):
     raise ValueError(f"--form = {args.form!r} is invalid: must be 'shared' or 'central'")
 
 
-def build_model(args: Args, venv, run_dir: Path):
+def build_model(args: Args, venv, run_dir: Path, n_agents: int = 1):
     import stable_baselines3 as sb3
     from stable_baselines3.common.logger import configure
 
     if args.algo not in ALGOS:
         raise ValueError(f"--algo = {args.algo!r} is invalid: must be one of {list(ALGOS)}")
     arch = [int(x) for x in args.net_arch.split(",") if x.strip()]
+    log_std = args.log_std_init if args.log_std_init is not None else (
+        -0.5 if args.action_scale == "normalized" else -1.5)
+    # The shared form's VecMonitor reports one episode per slot (n per copy): a window of
+    # 100 n slot-episodes is the last 100 episodes, as SB3's default is for one agent.
     common: dict[str, Any] = {"learning_rate": args.learning_rate, "gamma": args.gamma,
-                              "seed": args.seed, "device": args.device, "verbose": 0}
+                              "seed": args.seed, "device": args.device, "verbose": 0,
+                              "stats_window_size": 100 * max(n_agents, 1)}
     if args.algo in ("ppo", "a2c"):
         kw = {"n_steps": args.n_steps, "gae_lambda": args.gae_lambda,
               "ent_coef": args.ent_coef,
-              "policy_kwargs": {"net_arch": arch, "log_std_init": args.log_std_init}}
+              "policy_kwargs": {"net_arch": arch, "log_std_init": log_std}}
         if args.algo == "ppo":
-            kw.update(batch_size=args.batch_size, n_epochs=args.n_epochs)
+            kw.update(batch_size=args.batch_size, n_epochs=args.n_epochs,
+                      clip_range=args.clip_range)
     else:
         kw = {"batch_size": args.batch_size, "policy_kwargs": {"net_arch": arch},
               "learning_starts": 1000, "buffer_size": 200_000}
@@ -186,34 +283,84 @@ def build_model(args: Args, venv, run_dir: Path):
     return model
 
 
+#: ln 10: log10 of a natural-log probability.
+LN10 = math.log(10.0)
+
+
+class EpisodeStats:
+    """The finished episodes' success figures, from the env's terminal infos: one entry per
+    episode (the shared form's n slots of a copy end together with the same copy figures,
+    so only its first slot, index % n == 0, is read). Keys: ``is_success`` (reached at some
+    step: the one definition), ``held``, ``phi_mean``, ``log_path_prob`` (-> log10_bound)."""
+
+    KEYS = {"success_rate": "is_success", "held_rate": "held", "phi_mean": "phi_mean",
+            "log10_bound": "log_path_prob"}
+
+    def __init__(self, slots_per_episode: int = 1, window: int = 100) -> None:
+        self.every = max(int(slots_per_episode), 1)
+        self.buf = {k: collections.deque(maxlen=window) for k in self.KEYS}
+        self.episodes = 0
+
+    def add(self, dones: np.ndarray, infos: list[dict]) -> None:
+        """Record the episodes that ended in this step (``dones`` (N,), ``infos`` N dicts)."""
+        for idx in np.flatnonzero(dones):
+            if idx % self.every:
+                continue
+            info = infos[idx]
+            self.episodes += 1
+            for name, key in self.KEYS.items():
+                v = info.get(key, info.get("success") if key == "is_success" else None)
+                if v is None:
+                    continue
+                v = float(v)
+                if name == "log10_bound":
+                    v /= LN10
+                self.buf[name].append(v)
+
+    def means(self) -> dict[str, float]:
+        """The mean of each figure over the window (those seen at least once)."""
+        return {k: float(np.mean(b)) for k, b in self.buf.items() if len(b)}
+
+
 def rollout_metrics(policy, params, config, episodes: int, steps: int, seed: int) -> dict:
     """Run ``policy`` on ``episodes`` copies for ``steps`` steps through the control engine
-    (``agents.rollout.policy_engine``: adaptive, uniform b, each policy its own delta_i): mean
-    phi and d_theta over steps 1..T and copies, success rate (target reached at some step),
-    mean return per agent (the env's reward), final phi."""
+    (``agents.rollout.policy_engine``: adaptive, uniform b, each policy its own delta_i).
+    ``success``: the fraction whose target set was reached at some step t in [0, steps]
+    (the engine's ``reached``, the one definition); ``held``: in the target at the last step;
+    ``mean_phi``, ``mean_d_theta``: over steps 1..T and copies; ``return``: mean return per
+    agent (the env's reward); ``final_phi``; ``steps_to_target``: mean first hit over the
+    successes (NaN if none); ``log10_bound``: log10 of the path-probability lower bound at
+    the first hit, mean over the successes (NaN if none)."""
     from agents.rollout import drive, policy_engine
 
-    engine = policy_engine(policy, params, episodes, "uniform", config=config, observe=True,
+    # Policies act in absolute (u, delta): the engine must not read them as normalised.
+    cfg = config.replace(action_scale="absolute") if hasattr(config, "action_scale") else config
+    engine = policy_engine(policy, params, episodes, "uniform", config=cfg, observe=True,
                            max_steps=steps)
     rng = np.random.default_rng(seed)
     engine.reset(rng)
     phi = np.zeros(episodes)
     arc = np.zeros(episodes)
     ret = np.zeros(episodes)
-    hit = np.zeros(episodes, bool)
+    log_p_hit = np.where(engine.reached, 0.0, math.nan)  # (B,) at the first hit
     last: dict[str, Any] = {}
 
     def on_step(t: int, u: np.ndarray, delta: np.ndarray, r) -> None:
         phi[:] += r.phi
         arc[:] += r.d_theta
         ret[:] += r.rewards.mean(axis=1)
-        hit[:] |= r.in_target
-        last["phi"] = r.phi
+        new = r.first_hit == t + 1
+        log_p_hit[new] = engine.log_prob[new]
+        last["r"] = r
 
     drive(policy, engine, rng, steps, on_step, strict=False)
+    r = last["r"]
+    ok = engine.reached
     return {"mean_phi": float(phi.mean() / steps), "mean_d_theta": float(arc.mean() / steps),
-            "success": float(hit.mean()), "return": float(ret.mean()),
-            "final_phi": float(last["phi"].mean())}
+            "success": float(ok.mean()), "held": float(r.in_target.mean()),
+            "return": float(ret.mean()), "final_phi": float(r.phi.mean()),
+            "steps_to_target": float(engine.first_hit[ok].mean()) if ok.any() else math.nan,
+            "log10_bound": float(np.nanmean(log_p_hit[ok]) / LN10) if ok.any() else math.nan}
 
 
 def evaluate(policies: dict[str, Any], params, config, episodes: int, steps: int,
@@ -234,30 +381,37 @@ def vicsek_evaluate_table(model_path: Path, baselines: list[str], env_id: str,
                           path: Path) -> list[dict] | str:
     """The final table of ``vicsek evaluate`` (``agents.evaluate``: success, steps to target
     against the lemma's bound, return, log path-probability) for ``sb3:model_path`` and the
-    baselines on ``env_id``, written to ``path``. Its episodes run each lemma for its own
-    time bound, so they complement (not replace) the equal-horizon metrics above."""
+    baselines on ``env_id``, written to ``path``. Its episodes run the evaluation's own
+    horizon rules, so they complement (not replace) the equal-horizon metrics above. The
+    policies act in absolute (u, delta) (the learned one is denormalised by its loader), so
+    the env runs without the training's action scale."""
     try:
         from agents.evaluate import evaluate as vicsek_evaluate
         from agents.evaluate import summarise, write_csv
     except ImportError as exc:
         return f"agents.evaluate not available: {exc}"
+    env_kw = {k: v for k, v in overrides.items() if k != "action_scale"}
     eps, skipped = vicsek_evaluate([f"sb3:{model_path}", *baselines], [env_id],
-                                   [seed + k for k in range(episodes)], overrides,
+                                   [seed + k for k in range(episodes)], env_kw,
                                    pairing="all", log=lambda *a: None)
     rows = summarise(eps)
     for spec, _, reason in skipped:
         rows.append({"policy": spec, "env_id": env_id, "note": f"skipped: {reason[:200]}"})
-    write_csv(rows, path)
+    write_csv(rows, path, columns=list(dict.fromkeys(k for r in rows for k in r)))
     return rows
 
 
-def save_model(model, path: Path, args: Args, overrides, params, config) -> Path:
+def save_model(model, path: Path, args: Args, overrides, params, config,
+               command: str | None = None) -> Path:
     from agents.sb3_policy import write_sidecar
 
     model.save(str(path))
+    extra = {"timesteps": int(model.num_timesteps), "task": args.task, "seed": args.seed}
+    if command is not None:
+        extra["command"] = command
     write_sidecar(path, algo=args.algo, form=args.form, env_id=args.env_id,
                   overrides=overrides, params=params, config=config,
-                  observation=args.observation, extra={"timesteps": int(model.num_timesteps)})
+                  observation=args.observation, extra=extra)
     return path
 
 
@@ -286,30 +440,36 @@ def plot_curve(rows: list[dict], baselines: dict[str, dict], path: Path, title: 
 
 # ---- the run -------------------------------------------------------------------------------
 
-def train(args: Args) -> dict:
-    """Train, evaluate, save. Returns a summary dict (also written as summary.json)."""
+def train(args: Args, command: str | None = None) -> dict:
+    """Train, evaluate, save. Returns a summary dict (also written as summary.json).
+    ``command``: the command line recorded in the sidecar (default: this process's)."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     from agents.sb3_policy import SB3Policy
 
+    command = command or command_line("train_sb3.py", None)
     torch.set_num_threads(max(1, args.torch_threads))
     overrides = env_overrides(args)
     run_name = f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.runs_dir) / run_name
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2))
+    (run_dir / "args.json").write_text(json.dumps({**dataclasses.asdict(args),
+                                                   "command": command}, indent=2))
     venv, params, config = build_env(args, overrides)
-    model = build_model(args, venv, run_dir)
-    steps = args.eval_steps or args.max_steps
+    n_slots = params.n if args.form == "shared" else 1
+    model = build_model(args, venv, run_dir, n_slots)
+    steps = args.eval_steps or config.max_steps
     eval_seed = args.seed + 10_000
     names = [b.strip() for b in args.baselines.split(",") if b.strip()]
     base = evaluate({b: agents.make(b) for b in names}, params, config,
                     args.eval_episodes, steps, eval_seed)
     meta = {"algo": args.algo, "form": args.form, "observation": args.observation,
+            "env_id": args.env_id, "overrides": overrides,
             "params": params.to_dict(), "config": config.to_dict()}
     rows: list[dict] = []
     csv_path = run_dir / "eval.csv"
+    stats = EpisodeStats(n_slots)
 
     def do_eval() -> dict:
         pol = SB3Policy(model, meta)
@@ -334,6 +494,9 @@ def train(args: Args) -> dict:
             super().__init__()
             self.next_eval = args.eval_every or math.inf
             self.next_ckpt = args.checkpoint_every or math.inf
+            self.deadline = (t_start + 60.0 * args.max_minutes if args.max_minutes
+                             else math.inf)
+            self.stopped_by_clock = False
             self.bar = None
 
         def _on_training_start(self) -> None:
@@ -347,52 +510,66 @@ def train(args: Args) -> dict:
                                 disable=not sys.stderr.isatty())
 
         def _on_step(self) -> bool:
+            stats.add(self.locals["dones"], self.locals["infos"])
             t = self.model.num_timesteps
             if self.bar is not None:
                 self.bar.update(t - self.bar.n)
             if t >= self.next_eval:
                 row = do_eval()
                 if self.bar is not None:
-                    self.bar.set_postfix(mean_phi=f"{row['mean_phi']:.3f}")
+                    self.bar.set_postfix(success=f"{row['success']:.2f}")
                 self.next_eval += args.eval_every
             if t >= self.next_ckpt:
                 save_model(self.model, run_dir / "checkpoints" / f"model_{t}.zip", args,
-                           overrides, params, config)
+                           overrides, params, config, command)
                 self.next_ckpt += args.checkpoint_every
+            if time.time() >= self.deadline:
+                self.stopped_by_clock = True
+                return False  # --max-minutes: stop here, keep what was learned
             return True
+
+        def _on_rollout_end(self) -> None:
+            # recorded here, dumped by SB3 with its rollout/* at the end of the iteration;
+            # SB3 records its own rollout/success_rate from the same is_success after this
+            for k, v in stats.means().items():
+                self.logger.record(f"rollout/{k}", v)
 
         def _on_training_end(self) -> None:
             if self.bar is not None:
                 self.bar.close()
 
     t_start = time.time()
-    model.learn(total_timesteps=args.total_timesteps, callback=Periodic())
+    periodic = Periodic()
+    model.learn(total_timesteps=args.total_timesteps, callback=periodic)
     train_s = time.time() - t_start
     final = do_eval()
-    model_path = save_model(model, run_dir / "model.zip", args, overrides, params, config)
+    model_path = save_model(model, run_dir / "model.zip", args, overrides, params, config,
+                            command)
     title = f"{args.env_id} n={params.n} eta={params.eta:g} ({args.algo}, {args.form})"
-    metric = "mean_phi" if config.task == "order" else (
-        "mean_d_theta" if config.task == "spread" else "mean_phi")
+    metric = "mean_d_theta" if config.task == "spread" else "mean_phi"
     plot_curve(rows, base, run_dir / "learning_curve.png", title, metric)
     if args.figure:
         plot_curve(rows, base, Path(args.figure), title, metric)
     summary = {"run_dir": str(run_dir), "model": str(model_path), "train_s": train_s,
-               "timesteps": int(model.num_timesteps), "final": final, "baselines": base}
+               "timesteps": int(model.num_timesteps), "stopped_by_clock": periodic.stopped_by_clock,
+               "command": command, "env_id": args.env_id, "overrides": overrides,
+               "episodes": stats.episodes, "rollout": stats.means(), "final": final,
+               "baselines": base}
     if args.vicsek_evaluate:
         summary["vicsek_evaluate"] = vicsek_evaluate_table(
             model_path, names, args.env_id, overrides, args.eval_episodes, eval_seed,
             run_dir / "vicsek_evaluate.csv")
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     venv.close()
     return summary
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    summary = train(args)
+    summary = train(args, command_line("train_sb3.py", argv))
     print(json.dumps({"run_dir": summary["run_dir"], "train_s": round(summary["train_s"], 1),
                       "learned": summary["final"], "baselines": summary["baselines"]},
-                     indent=2))
+                     indent=2, default=str))
     return 0
 
 

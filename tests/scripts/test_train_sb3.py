@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -91,7 +92,8 @@ def test_shared_form_end_to_end(tmp_path):
     obs = pol.observation(core.state, core.aligned, 5)
     direct, _ = pol.model.predict(obs, deterministic=True)
     u, _ = pol.act(core.state, core.aligned, 5)
-    np.testing.assert_allclose(u.reshape(-1), np.clip(direct.reshape(-1), -0.375, 0.375),
+    # normalised actions (the default): u = clip(a, -1, 1) (eta - delta), delta = eta / 4
+    np.testing.assert_allclose(u.reshape(-1), np.clip(direct.reshape(-1), -1, 1) * 0.375,
                                atol=1e-6)
 
 
@@ -100,7 +102,7 @@ def test_central_form_end_to_end(tmp_path):
     from vicsek_env.core.dynamics import initial_state
     from vicsek_env.core.params import VicsekParams
 
-    _, summary = _run(tmp_path, "--form", "central", "--env-id", "vicsek/order-v0",
+    _, summary = _run(tmp_path, "--form", "central", "--env-id", "vicsek/order-v1",
                       "--baselines", "zero", "--checkpoint-every", "0")
     pol = load(summary["model"])
     assert pol.form == "central"
@@ -122,3 +124,72 @@ def test_load_errors(tmp_path):
     (tmp_path / "m.zip").write_bytes(b"")
     with pytest.raises(ValueError, match="sidecar"):
         load(f"sb3:{tmp_path / 'm.zip'}")
+
+
+def _progress(run: Path) -> list[dict]:
+    import csv
+
+    with (run / "progress.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def _last(rows: list[dict], key: str) -> float:
+    vals = [float(r[key]) for r in rows if r.get(key) not in (None, "")]
+    assert vals, f"{key} was never logged"
+    return vals[-1]
+
+
+def test_episode_curves_and_one_success(tmp_path):
+    """VecMonitor's ep_rew_mean / ep_len_mean are logged; success is `reached`: headings
+    uniform at the start (d_theta >= pi: in the spread target at t = 0), then the flock
+    orders under small noise and leaves it, so success 1 and held 0."""
+    ov = {"start": "params", "eta": 0.1, "L": 3.0, "boundary": "periodic"}
+    _, summary = _run(tmp_path, "--env-id", "vicsek/spread-v1", "--n", "10", "--max-steps",
+                      "40", "--total-timesteps", "1280", "--eval-every", "0",
+                      "--checkpoint-every", "0", "--vicsek-evaluate", "false",
+                      "--overrides", json.dumps(ov))
+    rows = _progress(Path(summary["run_dir"]))
+    assert _last(rows, "rollout/ep_len_mean") == 40
+    assert math.isfinite(_last(rows, "rollout/ep_rew_mean"))
+    assert _last(rows, "rollout/success_rate") == 1.0
+    assert _last(rows, "rollout/held_rate") == 0.0
+    assert 0.5 < _last(rows, "rollout/phi_mean") <= 1.0
+    assert _last(rows, "rollout/log10_bound") < 0
+    # the evaluation: the same definition
+    assert summary["final"]["success"] == 1.0 and summary["final"]["held"] == 0.0
+    assert summary["final"]["steps_to_target"] == 0
+    assert summary["episodes"] == 2  # 64 steps of 2 copies: one 40-step episode each
+
+
+def test_episode_stats_one_entry_per_copy():
+    """A copy hit the target mid-episode and left it: success 1, held 0; its n slots count
+    once; the central form (one slot per episode) counts every done."""
+    mod = _script()
+    st = mod.EpisodeStats(slots_per_episode=3)
+    dones = np.array([True] * 3 + [False] * 3)
+    info = {"is_success": True, "held": False, "first_hit": 17, "phi_mean": 0.5,
+            "log_path_prob": -math.log(10) * 4}
+    st.add(dones, [dict(info) for _ in range(3)] + [{} for _ in range(3)])
+    assert st.episodes == 1
+    assert st.means() == pytest.approx({"success_rate": 1.0, "held_rate": 0.0,
+                                        "phi_mean": 0.5, "log10_bound": -4.0})
+    central = mod.EpisodeStats(1)
+    central.add(np.array([True, True]), [{"success": False}, {"is_success": True}])
+    assert central.episodes == 2 and central.means() == {"success_rate": 0.5}
+
+
+def test_env_defaults_and_the_clock(tmp_path):
+    """No --n / --max-steps: the id's own (nothing overridden but the action scale); the
+    wall-clock cap stops a long budget early."""
+    mod = _script()
+    assert mod.env_overrides(mod.parse_args([])) == {"action_scale": "normalized"}
+    assert mod.env_overrides(mod.parse_args(["--action-scale", "absolute", "--n", "5"])) == \
+        {"n": 5, "action_scale": "absolute"}
+    _, summary = _run(tmp_path, "--total-timesteps", "10000000", "--max-minutes", "0.002",
+                      "--eval-every", "0", "--checkpoint-every", "0", "--baselines", "",
+                      "--vicsek-evaluate", "false")
+    assert summary["stopped_by_clock"] and summary["timesteps"] < 10_000_000
+    side = json.loads((Path(summary["run_dir"]) / "model.vicsek.json").read_text())
+    assert side["overrides"]["action_scale"] == "normalized"
+    assert side["config"]["action_scale"] == "normalized"
+    assert side["command"].startswith("python scripts/train_sb3.py")
