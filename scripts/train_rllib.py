@@ -1,21 +1,34 @@
 """Train one policy shared by all agents with Ray RLlib (PPO), beyond one machine if needed.
 
+    python scripts/train_rllib.py --task order                          # the task's preset
     python scripts/train_rllib.py --env-id vicsek/order-II-v0 --n 20 --iterations 50
     python scripts/train_rllib.py --address auto --num-env-runners 8     # an existing cluster
     python scripts/train_rllib.py --help
+    vicsek evaluate --policy rllib:runs/<run>/checkpoint                # the trained policy
+
+Presets: ``--task NAME`` loads the PPO preset of that task from ``agents/presets/ppo_rllib.toml``
+(``agents.presets.load_preset("rllib", NAME)``); flags given on the command line win. The env
+is the id's own (``--n``, ``--eta``, ``--max-steps``, ``--overrides`` change it only when
+given), with ``--action-scale normalized`` (default: actions in [-1, 1]).
 
 The env is the PettingZoo parallel env of the registry, wrapped by RLlib's own
-``ParallelPettingZooEnv``; every agent maps to the one policy "shared" (parameter sharing,
+``ParallelPettingZooEnv``; every agent maps to the one RLModule "shared" (parameter sharing,
 the RLlib counterpart of ``vicsek_env.envs.vec_env``). Ray runs locally by default
 (``ray.init()`` with ``--num-cpus``), or joins the cluster at ``--address`` ("auto" or
 "ray://host:10001"); ``--num-env-runners 0`` samples in the driver process.
 
-Output, under ``runs/{env}__{exp}__{seed}__{time}/``: ``args.json``, TensorBoard scalars
-(``rllib/*``: episode return mean, episode length, env steps, learner losses), the RLlib
-checkpoint of the algorithm in ``checkpoint/`` (every ``--checkpoint-every`` iterations and at
-the end; ``ray.rllib.algorithms.Algorithm.from_checkpoint`` restores it), ``summary.json`` and,
-unless ``--eval-episodes 0``, an evaluation of the learned policy (deterministic, the mean
-action) against ``--baselines`` with the same metrics as ``scripts/train_sb3.py``.
+Output, under ``runs/{env}__{exp}__{seed}__{time}/``: ``args.json``; TensorBoard scalars with
+the names of ``scripts/train_sb3.py`` (x = env steps): ``rollout/ep_rew_mean`` (RLlib's
+episode return, summed over agents), ``rollout/ep_len_mean``, ``rollout/success_rate`` (the
+finished episodes whose target set was reached at some step: the env's ``success`` info, the
+engine's ``reached``), ``rollout/held_rate``, ``rollout/phi_mean``, ``rollout/log10_bound``
+(from a custom-metrics callback), and ``rllib/*`` (env steps, learner losses); the RLlib
+checkpoint of the algorithm in ``checkpoint/`` (every ``--checkpoint-every`` iterations and
+at the end; ``Algorithm.from_checkpoint`` restores it) with the sidecar
+``checkpoint/policy.vicsek.json`` (env id, overrides, params, config, module id and the
+command; ``vicsek evaluate --policy rllib:PATH`` reads it), ``summary.json`` and, unless
+``--eval-episodes 0``, an evaluation of the learned policy (deterministic, the mean action)
+against ``--baselines`` with the metrics of ``scripts/train_sb3.py``.
 
 Needs the ``ray`` extra: ``pip install "vicsek-env[ray]"``.
 """
@@ -24,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -31,12 +45,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from train_sb3 import EnvArgs, env_overrides, evaluate  # shared with the sibling script
+from train_sb3 import (  # shared with the sibling script
+    LN10,
+    EnvArgs,
+    command_line,
+    env_overrides,
+    evaluate,
+    resolve_args,
+)
 
 import agents
 from vicsek_env.cli import parse
 
 POLICY_ID = "shared"
+#: The per-episode figures of the metrics callback: (RLlib metric name, TensorBoard name).
+EPISODE_METRICS = {"vicsek_success": "rollout/success_rate", "vicsek_held": "rollout/held_rate",
+                   "vicsek_phi_mean": "rollout/phi_mean",
+                   "vicsek_log10_bound": "rollout/log10_bound"}
 
 
 @dataclass
@@ -55,6 +80,12 @@ class Args(EnvArgs):
     """learning rate"""
     gamma: float = 0.95
     """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda (RLlib's lambda_)"""
+    ent_coef: float = 0.0
+    """entropy bonus (RLlib's entropy_coeff)"""
+    clip_range: float = 0.2
+    """PPO clipping parameter (RLlib's clip_param)"""
     net_arch: str = "64,64"
     """hidden layer sizes"""
     num_env_runners: int = 0
@@ -68,7 +99,7 @@ class Args(EnvArgs):
     eval_episodes: int = 8
     """episodes of the final evaluation (0: none)"""
     eval_steps: int | None = None
-    """steps per evaluation episode (None: max_steps)"""
+    """steps per evaluation episode (None: the env's max_steps)"""
     baselines: str = "zero,random"
     """comma-separated baselines of the final evaluation (agents.make names)"""
     runs_dir: str = "runs"
@@ -85,6 +116,23 @@ def _ray():
     return ray, PPOConfig
 
 
+def with_episode_figures(env):
+    """The parallel env with ``phi_mean`` (mean phi over the episode's steps 1..t, from the
+    engine's ``phi_sum``) added to every agent's infos, for the metrics callback."""
+    core = env.unwrapped.core
+    step = env.step
+
+    def stepped(actions):
+        obs, rew, term, trunc, infos = step(actions)
+        m = float(core.phi_sum[0] / max(int(core.t[0]), 1))
+        for d in infos.values():
+            d["phi_mean"] = m
+        return obs, rew, term, trunc, infos
+
+    env.step = stepped  # an instance attribute: the wrapped env is ours alone
+    return env
+
+
 def make_env_creator(env_id: str, overrides: dict[str, Any]):
     """RLlib's env creator: the registry's parallel env in ``ParallelPettingZooEnv``."""
 
@@ -93,9 +141,44 @@ def make_env_creator(env_id: str, overrides: dict[str, Any]):
 
         from vicsek_env.registry import make
 
-        return ParallelPettingZooEnv(make(env_id, **overrides))
+        return ParallelPettingZooEnv(with_episode_figures(make(env_id, **overrides)))
 
     return creator
+
+
+def episode_figures(infos: dict[str, dict]) -> dict[str, float]:
+    """The callback's figures of one finished episode from its last infos (agent -> dict;
+    every agent holds the same copy-level values): success (reached at some step), held (in
+    the target at the last step), phi_mean, log10_bound."""
+    info = next((d for d in infos.values() if isinstance(d, dict) and "success" in d), None)
+    if info is None:
+        return {}
+    out = {"vicsek_success": float(info["success"]),
+           "vicsek_held": float(info.get("in_target", math.nan))}
+    if "phi_mean" in info:
+        out["vicsek_phi_mean"] = float(info["phi_mean"])
+    if "log_path_prob" in info:
+        out["vicsek_log10_bound"] = float(info["log_path_prob"]) / LN10
+    return out
+
+
+def _callback_class():
+    from ray.rllib.callbacks.callbacks import RLlibCallback
+
+    class VicsekMetrics(RLlibCallback):
+        """Logs ``episode_figures`` of every finished episode (windowed means)."""
+
+        def on_episode_end(self, *, episode, metrics_logger=None, **kwargs) -> None:
+            if metrics_logger is None:
+                return
+            try:
+                infos = episode.get_infos(-1)
+            except (IndexError, KeyError, ValueError):
+                return
+            for k, v in episode_figures(infos).items():
+                metrics_logger.log_value(k, v, reduce="mean", window=100)
+
+    return VicsekMetrics
 
 
 def build_config(args: Args, overrides: dict[str, Any]):
@@ -112,20 +195,33 @@ def build_config(args: Args, overrides: dict[str, Any]):
         PPOConfig()
         .environment(name)
         .env_runners(num_env_runners=args.num_env_runners)
+        .callbacks(_callback_class())
         .multi_agent(policies={POLICY_ID},
                      policy_mapping_fn=lambda agent_id, *a, **k: POLICY_ID)
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
             POLICY_ID: RLModuleSpec(model_config={"fcnet_hiddens": arch})}))
         .training(train_batch_size_per_learner=args.train_batch_size,
                   minibatch_size=args.minibatch_size, num_epochs=args.num_epochs,
-                  lr=args.lr, gamma=args.gamma)
+                  lr=args.lr, gamma=args.gamma, lambda_=args.gae_lambda,
+                  entropy_coeff=args.ent_coef, clip_param=args.clip_range)
         .debugging(seed=args.seed)
     )
 
 
-class RLlibPolicy:
+def _policy_class():
+    """``agents.rllib_policy.RLlibPolicy`` (the ``rllib:`` loader's policy), else the local
+    fallback below."""
+    try:
+        from agents.rllib_policy import RLlibPolicy
+    except ImportError:
+        return LocalRLlibPolicy
+    return RLlibPolicy
+
+
+class LocalRLlibPolicy:
     """The trained RLModule as an ``agents`` policy (reset / act), deterministic: the mean of
-    its Gaussian, clipped into the admissible set like ``agents.sb3_policy.SB3Policy``."""
+    its Gaussian, clipped into the admissible set like ``agents.sb3_policy.SB3Policy``
+    (normalised actions are mapped back by the one clip, ``clip_actions``)."""
 
     name = "rllib"
 
@@ -156,17 +252,39 @@ class RLlibPolicy:
         return np.clip(u, -m, m), delta
 
 
-def train(args: Args) -> dict:
+def write_policy_sidecar(checkpoint_dir: Path, args: Args, overrides: dict[str, Any], params,
+                         config, command: str, iterations: int) -> Path:
+    """``<checkpoint_dir>/policy.vicsek.json``: the SB3 sidecar schema (``write_sidecar``)
+    plus the framework, the RLModule id and the command, for the ``rllib:`` loader."""
+    from agents.sb3_policy import write_sidecar
+
+    return write_sidecar(Path(checkpoint_dir) / "policy.zip", algo="ppo", form="shared",
+                         env_id=args.env_id, overrides=overrides, params=params, config=config,
+                         extra={"framework": "rllib", "module_id": POLICY_ID,
+                                "command": command, "task": args.task, "seed": args.seed,
+                                "iterations": iterations})
+
+
+def _scalar(d: dict, key: str):
+    v = d.get(key)
+    return v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+
+def train(args: Args, command: str | None = None) -> dict:
     ray, _ = _ray()
     from torch.utils.tensorboard import SummaryWriter
 
     from vicsek_env.registry import make
 
+    command = command or command_line("train_rllib.py", None)
     overrides = env_overrides(args)
     run_name = f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = (Path(args.runs_dir) / run_name).resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2))
+    (run_dir / "args.json").write_text(json.dumps({**dataclasses.asdict(args),
+                                                   "command": command}, indent=2))
+    env = make(args.env_id, **overrides)  # the params and config of the run
+    params, config = env.params, env.config
     started = not ray.is_initialized()
     if started:
         if args.address:
@@ -177,10 +295,13 @@ def train(args: Args) -> dict:
     algo = build_config(args, overrides).build_algo()
     history = []
     t0 = time.time()
+    deadline = t0 + 60.0 * args.max_minutes if args.max_minutes else math.inf
+    ckpt = run_dir / "checkpoint"
     from tqdm import tqdm
 
     bar = tqdm(total=args.iterations, unit="iter", desc="train_rllib", file=sys.stderr,
                disable=not sys.stderr.isatty())  # quiet when stderr is not a terminal
+    it = 0
     try:
         for it in range(1, args.iterations + 1):
             res = algo.train()
@@ -188,35 +309,50 @@ def train(args: Args) -> dict:
             row = {"iteration": it,
                    "env_steps": int(res.get("num_env_steps_sampled_lifetime",
                                             er.get("num_env_steps_sampled_lifetime", 0)) or 0),
-                   "episode_return_mean": er.get("episode_return_mean"),
-                   "episode_len_mean": er.get("episode_len_mean"),
+                   "episode_return_mean": _scalar(er, "episode_return_mean"),
+                   "episode_len_mean": _scalar(er, "episode_len_mean"),
                    "wall_s": time.time() - t0}
+            for k in EPISODE_METRICS:
+                row[k] = _scalar(er, k)
             history.append(row)
-            for k, v in row.items():
-                if isinstance(v, (int, float)) and k != "iteration":
-                    writer.add_scalar(f"rllib/{k}", v, it)
+            x = row["env_steps"]
+            named = {"rollout/ep_rew_mean": row["episode_return_mean"],
+                     "rollout/ep_len_mean": row["episode_len_mean"],
+                     **{tb: row[k] for k, tb in EPISODE_METRICS.items()},
+                     "rllib/env_steps": x, "rllib/wall_s": row["wall_s"]}
+            for k, v in named.items():
+                if v is not None:
+                    writer.add_scalar(k, v, x)
             learner = res.get("learners", {}).get(POLICY_ID, {})
             for k in ("total_loss", "policy_loss", "vf_loss", "entropy"):
-                if isinstance(learner.get(k), (int, float)):
-                    writer.add_scalar(f"rllib/learner/{k}", learner[k], it)
+                if _scalar(learner, k) is not None:
+                    writer.add_scalar(f"rllib/learner/{k}", learner[k], x)
             bar.update(1)
-            if isinstance(row["episode_return_mean"], (int, float)):
+            if row["episode_return_mean"] is not None:
                 bar.set_postfix(ret=f"{row['episode_return_mean']:.3g}")
             print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v)
                               for k, v in row.items()}), flush=True)
             if args.checkpoint_every and it % args.checkpoint_every == 0:
-                algo.save_to_path(str(run_dir / "checkpoint"))
+                algo.save_to_path(str(ckpt))
+                write_policy_sidecar(ckpt, args, overrides, params, config, command, it)
+            if time.time() >= deadline:
+                break  # --max-minutes
         train_s = time.time() - t0
-        algo.save_to_path(str(run_dir / "checkpoint"))
-        result: dict[str, Any] = {"run_dir": str(run_dir), "train_s": train_s,
-                                  "history": history}
+        algo.save_to_path(str(ckpt))
+        side = write_policy_sidecar(ckpt, args, overrides, params, config, command, it)
+        result: dict[str, Any] = {"run_dir": str(run_dir), "checkpoint": str(ckpt),
+                                  "sidecar": str(side), "train_s": train_s,
+                                  "iterations": it, "command": command, "history": history}
         if args.eval_episodes:
-            env = make(args.env_id, **overrides)
-            pols = {"learned": RLlibPolicy(algo.get_module(POLICY_ID), env.params, env.config)}
+            pol_cls = _policy_class()
+            module = algo.get_module(POLICY_ID)
+            learned = (LocalRLlibPolicy(module, params, config) if pol_cls is LocalRLlibPolicy
+                       else _from_module(pol_cls, module, side, params, config))
+            pols = {"learned": learned}
             pols.update({b.strip(): agents.make(b.strip())
                          for b in args.baselines.split(",") if b.strip()})
-            result["eval"] = evaluate(pols, env.params, env.config, args.eval_episodes,
-                                      args.eval_steps or args.max_steps, args.seed + 10_000)
+            result["eval"] = evaluate(pols, params, config, args.eval_episodes,
+                                      args.eval_steps or config.max_steps, args.seed + 10_000)
         (run_dir / "summary.json").write_text(json.dumps(result, indent=2, default=str))
         return result
     finally:
@@ -227,16 +363,30 @@ def train(args: Args) -> dict:
             ray.shutdown()
 
 
+def _from_module(pol_cls, module, sidecar: Path, params, config):
+    """The shared ``RLlibPolicy`` around the in-memory module when it offers a constructor
+    for that, else the local fallback (same actions)."""
+    make_from = getattr(pol_cls, "from_module", None)
+    if callable(make_from):
+        from agents.sb3_policy import read_sidecar
+
+        return make_from(module, read_sidecar(sidecar))
+    return LocalRLlibPolicy(module, params, config)
+
+
 def parse_args(argv: list[str] | None = None) -> Args:
-    """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring."""
-    return parse(Args, argv, prog="train_rllib.py", description=(__doc__ or "").split("\n\n")[0])
+    """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring;
+    with ``--task``, the task's RLlib preset under the flags given."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parse(Args, argv, prog="train_rllib.py", description=(__doc__ or "").split("\n\n")[0])
+    return resolve_args(args, argv, "rllib", "train_rllib.py")
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    result = train(args)
-    print(json.dumps({k: result[k] for k in ("run_dir", "train_s", "eval") if k in result},
-                     indent=2))
+    result = train(args, command_line("train_rllib.py", argv))
+    print(json.dumps({k: result[k] for k in ("run_dir", "checkpoint", "train_s", "eval")
+                      if k in result}, indent=2, default=str))
     return 0
 
 

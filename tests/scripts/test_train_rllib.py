@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
 from extras import require  # noqa: E402
 
 require("ray.rllib", "ray")
@@ -45,13 +46,42 @@ def test_one_iteration_shared_policy(tmp_path):
     ev = result["eval"]
     assert set(ev) == {"learned", "zero"} and 0.0 <= ev["learned"]["mean_phi"] <= 1.0
     assert json.loads((run / "summary.json").read_text())["history"][0]["iteration"] == 1
+    # success from the env's `success` info (reached at some step), logged per episode
+    assert row["vicsek_success"] is not None and 0.0 <= row["vicsek_success"] <= 1.0
+    assert row["vicsek_held"] is not None and row["vicsek_held"] <= row["vicsek_success"] + 1e-12
+    assert 0.0 <= row["vicsek_phi_mean"] <= 1.0 and row["vicsek_log10_bound"] < 0
+    tags = set(_tags(run))
+    assert {"rollout/ep_rew_mean", "rollout/ep_len_mean", "rollout/success_rate",
+            "rollout/held_rate", "rollout/phi_mean", "rollout/log10_bound"} <= tags
+    # the sidecar of the rllib: loader
+    from agents.sb3_policy import read_sidecar
+
+    side = read_sidecar(run / "checkpoint" / "policy.vicsek.json")
+    assert (side["framework"], side["module_id"], side["env_id"]) == \
+        ("rllib", "shared", "vicsek/order-II-v0")
+    assert side["overrides"] == {"n": 4, "max_steps": 20, "action_scale": "normalized"}
+    assert side["config"]["action_scale"] == "normalized"
+    assert side["command"].startswith("python scripts/train_rllib.py")
+
+
+def _tags(run: Path) -> list[str]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run))
+    acc.Reload()
+    return acc.Tags()["scalars"]
 
 
 def test_env_creator_wraps_the_registry_env():
     mod = _script()
-    env = mod.make_env_creator("vicsek/order-v0", {"n": 3, "max_steps": 5})()
+    env = mod.make_env_creator("vicsek/order-v1", {"n": 3, "max_steps": 5})()
     obs, _ = env.reset(seed=0)
     assert sorted(obs) == ["agent_0", "agent_1", "agent_2"]
     for _ in range(5):
-        obs, rew, term, trunc, _ = env.step({a: env.action_space[a].sample() for a in obs})
+        obs, rew, term, trunc, infos = env.step({a: env.action_space[a].sample() for a in obs})
     assert trunc["__all__"] and not term["__all__"]
+    figs = mod.episode_figures({"agent_0": {"success": True, "in_target": False,
+                                            "phi_mean": 0.25, "log_path_prob": -2.302585093}})
+    assert figs == pytest.approx({"vicsek_success": 1.0, "vicsek_held": 0.0,
+                                  "vicsek_phi_mean": 0.25, "vicsek_log10_bound": -1.0})
+    assert 0.0 <= infos["agent_0"]["phi_mean"] <= 1.0  # the episode's mean phi, for the callback
