@@ -103,8 +103,8 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     dtype, a missing or an extra agent key raise ``ValueError`` and leave the state as it
     was. delta = eta forces u = 0.
 
-    Normalised actions (``action_scale="normalized"``, the scale Gymnasium's checker
-    recommends and the training scripts' default): every component a lies in [-1, 1] and
+    Normalised actions (``action_scale="normalized"``, the scale Gymnasium's checker and
+    SB3 recommend for training): every component a lies in [-1, 1] and
     maps affinely onto the same admissible set: fixed u_i = a_i0 (eta - delta); adaptive
     delta_i = delta_min + (a_i1 + 1) / 2 (eta - delta_min), then u_i = a_i0 (eta - delta_i).
     Components outside [-1, 1] are clipped and counted as above (beyond 1e-6 of the unit
