@@ -1,11 +1,11 @@
 """Train a vicsek task with BenchMARL (MAPPO, IPPO, MASAC, ... on the batched TorchRL env).
 
-    python scripts/train_benchmarl.py --algorithm mappo --task order
+    python scripts/train_benchmarl.py --algorithm mappo --task order_v1
     python scripts/train_benchmarl.py --algorithm ippo --task order_ii --n 20 --max-n-frames 2000000
     python scripts/train_benchmarl.py --help                 # every argument, with its doc
 
 ``--task`` is a BenchMARL task name (``vicsek_env.envs.benchmarl_tasks``: an env id without
-``/``, e.g. ``order``, ``order_ii``, ``disorder_periodic``) or a registered id; its config is
+``/``, e.g. ``order_v1``, ``order_ii``, ``disorder_periodic_v1``) or a registered id; its config is
 the task's YAML (``vicsek_env/envs/benchmarl_conf/<task>.yaml``), with ``--n``,
 ``--max-steps``, ``--backend`` and ``--overrides`` on top. The algorithm, model and experiment
 configs are BenchMARL's own YAML defaults with the budget flags below applied (CPU by default).
@@ -48,8 +48,8 @@ Algorithm = Literal["mappo", "ippo", "masac", "isac", "maddpg", "iddpg"]
 class Args:
     algorithm: Algorithm = "mappo"
     """BenchMARL algorithm: mappo, ippo (on-policy) or masac, isac, maddpg, iddpg"""
-    task: str = "order"
-    """BenchMARL task name (an env id without '/', e.g. order, order_ii) or an env id"""
+    task: str = "order_v1"
+    """BenchMARL task name (an env id without '/', e.g. order_v1, order_ii) or an env id"""
     seed: int = 0
     """seed of the env, the policy and the evaluation"""
     n: int | None = None

@@ -33,12 +33,12 @@ def test_every_id_has_a_task_and_its_yaml():
         assert get_task(name).config["env_id"] == env_id
     assert len(VicsekTask) == len(ENV_IDS) and get_task("vicsek/order-II-v0").name == "order_ii"
     with pytest.raises(ValueError, match="unknown config keys"):
-        get_task("order", {"bogus": 1})
+        get_task("order_v1", {"bogus": 1})
 
 
 @pytest.mark.parametrize("algorithm", ["mappo", "ippo"])
 def test_train_tiny(algorithm, tmp_path):
-    out = _script().main(["--algorithm", algorithm, "--task", "order", "--n", "4",
+    out = _script().main(["--algorithm", algorithm, "--task", "order_v1", "--n", "4",
                           "--max-steps", "5", "--num-envs", "2", "--frames-per-batch", "20",
                           "--max-n-frames", "40", "--minibatch-size", "10",
                           "--minibatch-iters", "1", "--eval-episodes", "1",

@@ -13,10 +13,13 @@ from vicsek_env.control.actions import (
     action_bounds,
     check_actions,
     clip_actions,
+    denormalize_actions,
+    normalize_actions,
     stack_agent_actions,
 )
 from vicsek_env.control.config import (
     ACTION_MODES,
+    ACTION_SCALES,
     STARTS,
     ControlConfig,
     split_overrides,
@@ -40,7 +43,7 @@ from vicsek_env.control.uncertainty import (
 )
 
 __all__ = [
-    "ACTION_MODES", "STARTS", "UNCERTAINTIES", "CLIP_TOL", "ControlConfig", "split_overrides",
+    "ACTION_MODES", "ACTION_SCALES", "STARTS", "normalize_actions", "denormalize_actions", "UNCERTAINTIES", "CLIP_TOL", "ControlConfig", "split_overrides",
     "task_names", "action_bounds", "check_actions", "clip_actions", "stack_agent_actions",
     "sample_uncertainty", "log_prob_agents", "log_path_prob", "ObsField", "observation_layout",
     "observation_bounds", "obs_dim", "observe", "k_nearest", "local_order",

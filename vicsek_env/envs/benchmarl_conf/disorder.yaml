@@ -1,9 +1,0 @@
-# BenchMARL task `disorder`: vicsek/disorder-v1, disorder: reach S2_eps (phi <= eps) from S1_eta, System I, open plane
-# Keys: env_id, backend (numba | torch), dtype (float64 | float32; torch backend),
-# max_steps (episode length and evaluation horizon), overrides (VicsekParams /
-# ControlConfig fields, e.g. n: 20).
-env_id: vicsek/disorder-v1
-backend: numba
-dtype: float64
-max_steps: 500
-overrides: {}

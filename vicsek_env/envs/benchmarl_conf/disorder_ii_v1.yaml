@@ -1,0 +1,9 @@
+# BenchMARL task `disorder_ii_v1`: vicsek/disorder-II-v1, disorder: reach S2_eps from a flock, System II, open plane
+# Keys: env_id, backend (numba | torch), dtype (float64 | float32; torch backend),
+# max_steps (episode length and evaluation horizon: the id's own), overrides (VicsekParams /
+# ControlConfig fields, e.g. n: 20).
+env_id: vicsek/disorder-II-v1
+backend: numba
+dtype: float64
+max_steps: 200
+overrides: {}

@@ -1,0 +1,9 @@
+# BenchMARL task `order_open_v1`: vicsek/order-open-v1, order: reach S1_alpha, System I, open plane, eta=1.6
+# Keys: env_id, backend (numba | torch), dtype (float64 | float32; torch backend),
+# max_steps (episode length and evaluation horizon: the id's own), overrides (VicsekParams /
+# ControlConfig fields, e.g. n: 20).
+env_id: vicsek/order-open-v1
+backend: numba
+dtype: float64
+max_steps: 100
+overrides: {}
