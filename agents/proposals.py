@@ -96,8 +96,17 @@ class RareEventConfig(ModelOptions):
     """disorder: the threshold of phi"""
     T: int = 30
     """the horizon: P(the target is reached at some t in 1..T)"""
+    method: Literal["is", "splitting"] = "is"
+    """is: importance sampling with the controller as proposal; splitting: interacting
+    particles resampled by exp(lam dV) (no controller; unbiased for any lam)"""
     samples: int = 10_000
-    """importance samples"""
+    """importance samples (method is)"""
+    particles: int = 2000
+    """splitting: particles per run"""
+    replicates: int = 20
+    """splitting: independent runs (the interval comes from their spread)"""
+    lam: float | None = None
+    """splitting: the tilt lambda (None: chosen by a pilot run)"""
     w: float = 0.5
     """weight of the controller's conditioned noise in the mixture, in (0, 1)"""
     mixture: Literal["agent", "path"] = "agent"
@@ -118,9 +127,6 @@ class RareEventConfig(ModelOptions):
     """print one JSON object {estimate, ci_low, ci_high, ess, bound, samples, ...}"""
 
     def validate(self) -> RareEventConfig:
-        if self.noise == "gaussian" and self.sigma is None and self.variance is None:
-            raise UsageError("--noise gaussian needs --sigma (the standard deviation) or "
-                             "--variance")
         for name in ("sigma", "variance"):
             if self.noise == "uniform" and getattr(self, name) is not None:
                 raise UsageError(f"--{name} does not apply to --noise uniform (its width is "
@@ -130,7 +136,7 @@ class RareEventConfig(ModelOptions):
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         for name, lo in (("T", 1), ("samples", 1), ("batch", 1), ("plain", 0),
-                         ("start_seed", 0), ("seed", 0)):
+                         ("start_seed", 0), ("seed", 0), ("particles", 2), ("replicates", 2)):
             v = getattr(self, name)
             if v < lo:
                 raise UsageError(f"--{name.replace('_', '-')} {v} is invalid: must be an "
@@ -139,6 +145,8 @@ class RareEventConfig(ModelOptions):
             raise UsageError(f"--w {self.w!r} is invalid: must lie in (0, 1)")
         if self.widen is not None and not (0.0 < self.widen < 1.0):
             raise UsageError(f"--widen {self.widen!r} is invalid: must lie in (0, 1)")
+        if self.lam is not None and not (math.isfinite(self.lam) and self.lam >= 0):
+            raise UsageError(f"--lam {self.lam!r} is invalid: must be a finite number >= 0")
         if not (0.0 < self.eps < 1.0):
             raise UsageError(f"--eps {self.eps!r} is invalid: must lie in (0, 1)")
         if self.proposal is not None:
@@ -151,6 +159,10 @@ class RareEventConfig(ModelOptions):
 
 
 def _fmt(r) -> str:
+    if r.method == "splitting":
+        return (f"{r.estimate:.3e} [{r.ci_low:.3e}, {r.ci_high:.3e}], {r.replicates} runs x "
+                f"{r.samples // max(r.replicates, 1)} particles, lam = {r.lam:g}, ESS {r.ess:.0f}"
+                f" (hits), smallest resampling ESS {r.resample_ess:.0f}, {r.seconds:.1f} s")
     return (f"{r.estimate:.3e} [{r.ci_low:.3e}, {r.ci_high:.3e}], ESS {r.ess:.0f}, "
             f"hits {r.hits}/{r.samples}, {r.seconds:.1f} s")
 
@@ -160,6 +172,7 @@ def run_cli(cfg: RareEventConfig) -> int:
         importance_sample,
         ordered_start,
         plain_monte_carlo,
+        splitting,
     )
 
     prog = "vicsek rare-event"
@@ -169,17 +182,29 @@ def run_cli(cfg: RareEventConfig) -> int:
     try:
         pol = proposal(cfg.target, params, name=cfg.proposal, eps=cfg.eps, widen=cfg.widen,
                        T=cfg.T)
-        res = importance_sample(params, start, cfg.target, cfg.T, pol, samples=cfg.samples,
-                                w=cfg.w, mixture=cfg.mixture, eps=cfg.eps, batch=cfg.batch,
-                                seed=cfg.seed)
+        if cfg.method == "splitting":
+            res = splitting(params, start, cfg.target, cfg.T, particles=cfg.particles,
+                            replicates=cfg.replicates, lam=cfg.lam, eps=cfg.eps, seed=cfg.seed)
+            # the Lemma bound comes from the controller's paths, as for importance sampling
+            b = importance_sample(params, start, cfg.target, cfg.T, pol, samples=1, w=cfg.w,
+                                  eps=cfg.eps, seed=cfg.seed)
+            res.bound, res.log10_bound = b.bound, b.log10_bound
+            name = "splitting"
+        else:
+            res = importance_sample(params, start, cfg.target, cfg.T, pol, samples=cfg.samples,
+                                    w=cfg.w, mixture=cfg.mixture, eps=cfg.eps, batch=cfg.batch,
+                                    seed=cfg.seed)
+            name = pol.name
         mc = (plain_monte_carlo(params, start, cfg.target, cfg.T, samples=cfg.plain,
                                 eps=cfg.eps, batch=cfg.batch, seed=cfg.seed + 1)
               if cfg.plain else None)
     except ValueError as exc:
         fail(prog, str(exc), 2)
+    if res.warning:
+        print(f"{prog}: warning: {res.warning}", file=sys.stderr)
     if cfg.json:
         d = res.to_json_dict()
-        d["proposal"] = pol.name
+        d["proposal"] = name
         if mc is not None:
             d["plain"] = {k: mc.to_dict()[k] for k in ("estimate", "ci_low", "ci_high",
                                                        "samples", "hits")}
@@ -188,10 +213,16 @@ def run_cli(cfg: RareEventConfig) -> int:
         return 0
     print(f"P(tau <= {cfg.T}) for target {cfg.target!r}, n = {cfg.n}, System {cfg.system}, "
           f"{cfg.boundary}, {params.noise.to_dict()}", file=sys.stdout)
-    print(f"  importance sampling ({pol.name}, w = {cfg.w:g}, {cfg.mixture}): {_fmt(res)}")
-    if math.isfinite(res.speedup):
+    if cfg.method == "splitting":
+        print(f"  splitting: {_fmt(res)}")
+    else:
+        print(f"  importance sampling ({pol.name}, w = {cfg.w:g}, {cfg.mixture}): {_fmt(res)}")
+    if res.warning:
+        print(f"  warning: {res.warning} (no speed-up reported)")
+    elif math.isfinite(res.speedup):
+        unit = "path-steps of work" if cfg.method == "splitting" else "samples"
         print(f"  speed-up over plain Monte Carlo at the same relative error: {res.speedup:.3g}x"
-              f" (relative variance per sample {res.rel_var:.3g} vs (1-p)/p = "
+              f" in {unit} (relative variance {res.rel_var:.3g} vs (1-p)/p = "
               f"{(1 - res.estimate) / res.estimate:.3g})")
     if mc is not None:
         print(f"  plain Monte Carlo: {_fmt(mc)}")
@@ -203,4 +234,5 @@ COMMAND = Command("rare-event", RareEventConfig, run_cli,
                   "P(the noisy model reaches a target within T) by importance sampling",
                   "Estimate the probability that the uncontrolled noisy model reaches a target "
                   "set (disorder, spread, disconnection) within T steps, by importance sampling "
-                  "with the paper's controllers as proposals.")
+                  "with the paper's controllers as proposals, or by splitting (interacting "
+                  "particles); both unbiased.")
