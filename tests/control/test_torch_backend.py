@@ -121,3 +121,15 @@ def test_torch_array_protocol():
     assert (x <= 0.0).astype(float).t.tolist() == [[0.0, 1.0]]
     w = wrap_angle(torch.tensor([np.pi, -np.pi, 3 * np.pi + 0.1], dtype=torch.float64))
     assert ((w >= -np.pi) & (w < np.pi)).all()
+
+
+@pytest.mark.parametrize("change", [{"action_scale": "normalized"}, {"reward_weight": 0.5},
+                                    {"target_bonus": 1.0}, {"bound_weight": 0.1}])
+def test_torch_backend_refuses_what_it_does_not_implement(change):
+    from vicsek_env.control.config import ControlConfig
+    from vicsek_env.control.torch_backend import TorchControlledVicsek
+    from vicsek_env.core.params import VicsekParams
+
+    name = next(iter(change))
+    with pytest.raises(ValueError, match=f"ControlConfig.{name}"):
+        TorchControlledVicsek(VicsekParams(n=5), ControlConfig(**change), batch=2)

@@ -274,6 +274,14 @@ class TorchControlledVicsek:
         # The host engine validates params / config / batch and owns the start distribution
         # and the bounds: one definition of each.
         self.host = ControlledVicsek(params, config, batch, observe=False)
+        # Its clip and reward are the absolute, uncomposed ones: refuse what it would get wrong.
+        cfg = self.host.config
+        for name, default in (("action_scale", "absolute"), ("reward_weight", 1.0),
+                              ("target_bonus", 0.0), ("bound_weight", 0.0)):
+            if getattr(cfg, name) != default:
+                raise ValueError(f"ControlConfig.{name} = {getattr(cfg, name)!r} is not "
+                                 f"supported by the torch backend (only {default!r}); use "
+                                 "the numba engine (backend='numba')")
         self.params, self.config = params, self.host.config
         self.B, self.n = self.host.B, self.host.n
         cfg, p = self.config, params

@@ -104,15 +104,7 @@ class VicsekTorchRLEnv(EnvBase):
         else:
             from vicsek_env.control.torch_backend import TorchControlledVicsek
 
-            # Its clip and reward are the absolute, uncomposed ones (control.torch_backend).
-            for name, value, default in (("action_scale", config.action_scale, "absolute"),
-                                         ("reward_weight", config.reward_weight, 1.0),
-                                         ("target_bonus", config.target_bonus, 0.0),
-                                         ("bound_weight", config.bound_weight, 0.0)):
-                if value != default:
-                    raise ValueError(f"ControlConfig.{name} = {value!r} is not supported by "
-                                     f"backend='torch' (only {default!r}); use "
-                                     "backend='numba'")
+            # It refuses the options it does not implement (normalised actions, composed rewards).
             self.core = TorchControlledVicsek(params, config, batch=B, device=self.device,
                                               dtype=dt, seed=seed)
         self.config = self.core.config
