@@ -99,3 +99,33 @@ def test_sweep_on_a_local_ray(tmp_path):
     assert info["executor"] == "ray local"
     local = sw.run_sweep(small(tmp_path, eta=(1.0, 2.0), seeds=1, out_dir=str(tmp_path / "l")))
     assert [r["phi_mean"] for r in rep.rows] == [r["phi_mean"] for r in local.rows]
+
+
+def test_sweep_writes_parquet(tmp_path):
+    require("pyarrow", "ray")  # pyarrow comes with the ray extra's dependencies
+    import pyarrow.parquet as pq
+
+    cfg = small(tmp_path, format="parquet", eta=(1.0,), seeds=2, plots=False)
+    rep = sw.run_sweep(cfg)
+    t = pq.read_table(tmp_path / "sw" / "results.parquet")
+    assert t.column_names == sw.RESULT_COLUMNS and t.num_rows == 2
+    assert t.column("phi_mean").to_pylist() == [r["phi_mean"] for r in rep.rows]
+    assert t.column("seed").to_pylist() == [0, 1] and not (tmp_path / "sw" / "results.csv").exists()
+
+
+def test_parquet_without_pyarrow_is_one_line(tmp_path, monkeypatch, capsys):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_pyarrow(name, *a, **k):
+        if name.startswith("pyarrow"):
+            raise ImportError("No module named 'pyarrow'", name="pyarrow")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_pyarrow)
+    with pytest.raises(SystemExit) as info:
+        main(["sweep", "--format", "parquet", "--out-dir", str(tmp_path / "x")])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pyarrow" in err[0] and not (tmp_path / "x").exists()

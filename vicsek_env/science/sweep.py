@@ -17,7 +17,8 @@ Execution: a local spawned process pool (``jobs``) by default; with ``--address`
 are ``ray.remote`` tasks on a Ray cluster (``auto``, ``ray://host:10001``, or ``local`` for a
 local Ray with ``jobs`` CPUs); Ray does the scheduling. Ray is the optional extra ``ray``.
 
-Output: ``results.csv``, one tidy row per (point, seed): every parameter, the seed, the
+Output: ``results.csv`` (or ``results.parquet`` with ``--format parquet``, pyarrow imported
+only then), one tidy row per (point, seed): every parameter, the seed, the
 steps and burn-in, mean and std of phi, <phi^2>, <phi^4>, the susceptibility
 chi = n (<phi^2> - <phi>^2), the Binder cumulant G = 1 - <phi^4> / (3 <phi^2>^2), the number of
 switches of `result_1` at ``eps`` and the mean cycle, the d_theta >= pi fraction and the
@@ -104,6 +105,8 @@ class SweepConfig:
     """discard finished points and checkpoints under out_dir/points and start afresh"""
     plots: bool = True
     """write phase.png (--no-plots: none)"""
+    format: Literal["csv", "parquet"] = "csv"
+    """results table: results.csv, or results.parquet (needs pyarrow)"""
     quiet: bool = False
     """no progress bar, no table"""
 
@@ -152,6 +155,11 @@ class SweepConfig:
             raise UsageError(str(exc)) from None
         if len(pts) > 100_000:
             raise UsageError(f"the grid has {len(pts)} runs: more than 100000")
+        if c.format == "parquet":
+            try:
+                _pyarrow()
+            except ImportError as exc:
+                raise UsageError(str(exc)) from None
         check_output_dir("--out-dir", c.out_dir)
         return self
 
@@ -356,7 +364,8 @@ class SweepReport:
 
 
 def run_sweep(cfg: SweepConfig) -> SweepReport:
-    """Run (or resume) the sweep; write results.csv, phase.png, sweep_info.json."""
+    """Run (or resume) the sweep; write results.csv (or .parquet), phase.png,
+    sweep_info.json."""
     cfg.validate()
     cfg = resolved(cfg)
     t0 = time.perf_counter()
@@ -382,7 +391,7 @@ def run_sweep(cfg: SweepConfig) -> SweepReport:
     by_id = {r["id"]: r for r in rows}
     rows = [by_id[p.id] for p in points]  # grid order
     skipped = sum(bool(r.pop("skipped", False)) for r in rows)
-    files = [str(_write_results(out / "results.csv", rows))]
+    files = [str(_write_results(out / f"results.{cfg.format}", rows, cfg.format))]
     if cfg.plots:
         files.append(str(plot_phase(rows, out / "phase.png")))
     wall = time.perf_counter() - t0
@@ -394,7 +403,31 @@ def run_sweep(cfg: SweepConfig) -> SweepReport:
     return SweepReport(rows, len(rows) - skipped, skipped, wall, files)
 
 
-def _write_results(path: Path, rows: list[dict]) -> Path:
+def _pyarrow():
+    """pyarrow and pyarrow.parquet, imported only for ``--format parquet``."""
+    try:
+        import pyarrow
+        import pyarrow.parquet as pq
+    except ImportError as exc:
+        from vicsek_env.extras import EXTRAS, missing_extra
+
+        if "parquet" in EXTRAS:
+            raise missing_extra("--format parquet", "parquet", exc) from None
+        raise ImportError("--format parquet needs pyarrow: pip install pyarrow (or use "
+                          "--format csv)") from None
+    return pyarrow, pq
+
+
+def _write_results(path: Path, rows: list[dict], fmt: str = "csv") -> Path:
+    if fmt == "parquet":
+        pa, pq = _pyarrow()
+        cols = {k: [r.get(k) for r in rows] for k in RESULT_COLUMNS}
+        # radius_max is null without a radius distribution: give the column its type anyway
+        types = {"radius_max": pa.float64()}
+        table = pa.table({k: pa.array(v, type=types.get(k)) for k, v in cols.items()})
+        buf = pa.BufferOutputStream()
+        pq.write_table(table, buf)
+        return atomic_write_bytes(path, buf.getvalue().to_pybytes())
     f = io.StringIO(newline="")
     w = csv.DictWriter(f, fieldnames=RESULT_COLUMNS, extrasaction="ignore")
     w.writeheader()
