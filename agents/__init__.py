@@ -9,9 +9,15 @@
 ``make("a+b")`` chains policies (``Sequence``: a for its time bound, then b; keyword arguments
 go to the last one), e.g. ``"order+lem3"`` to start lem3 from any state. ``load_policy(spec)``
 (and ``make``) also understand ``"prefix:rest"`` specs through ``POLICY_LOADERS``, the hook for
-learned policies: ``register_loader("sb3", fn)`` with ``fn(rest: str, **kwargs) -> Policy``;
-an unregistered prefix p is looked up by importing ``agents.<p>_policy`` once (which is how
-``agents.sb3_policy`` registers "sb3:PATH").
+learned policies: ``register_loader("sb3", fn, meta=..., check=...)`` with
+``fn(rest: str, **kwargs) -> Policy``; an unregistered prefix p is looked up by importing its
+module once: ``LOADER_MODULES[p]`` ("zoo": ``agents.zoo``) or ``agents.<p>_policy`` (which is
+how ``agents.sb3_policy`` registers "sb3:PATH" and ``agents.rllib_policy`` "rllib:DIR").
+
+A loader may also register ``meta(rest) -> dict | None``: the policy's training metadata (its
+sidecar: env id, overrides, params, config) read without unpickling anything, None when it has
+none (``policy_meta``); and ``check(rest, env_given: bool) -> None``: a ValueError when the
+spec cannot be evaluated, again without unpickling (``check_policy``; default: build it).
 """
 
 from __future__ import annotations
@@ -29,8 +35,9 @@ from agents.spread import Lem3New, Lem4New
 from agents.turn import BifurcateMerge, Turn, Vortex
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["make", "available", "Policy", "Sequence", "POLICY_LOADERS", "register_loader",
-           "load_policy", "describe"]
+__all__ = ["make", "available", "Policy", "Sequence", "POLICY_LOADERS", "POLICY_META",
+           "POLICY_CHECKS", "LOADER_MODULES", "register_loader", "load_policy", "policy_meta",
+           "check_policy", "describe"]
 
 
 class _ByBoundary(Planned):
@@ -104,33 +111,79 @@ def make(name: str, **kwargs: Any) -> Policy:
 #: prefix -> loader(rest, **kwargs) -> Policy, for ``load_policy("prefix:rest")``. The training
 #: code registers "sb3" here (a saved Stable-Baselines3 model as a Policy).
 POLICY_LOADERS: dict[str, Callable[..., Policy]] = {}
+#: prefix -> meta(rest) -> dict | None: the training metadata (sidecar), no unpickling.
+POLICY_META: dict[str, Callable[[str], dict | None]] = {}
+#: prefix -> check(rest, env_given) -> None (ValueError when unusable), no unpickling.
+POLICY_CHECKS: dict[str, Callable[[str, bool], None]] = {}
+#: The module that registers a prefix, where it is not ``agents.<prefix>_policy``.
+LOADER_MODULES: dict[str, str] = {"zoo": "agents.zoo"}
 
 
-def register_loader(prefix: str, loader: Callable[..., Policy]) -> None:
-    """Register ``loader(rest, **kwargs) -> Policy`` for specs "prefix:rest"."""
+def register_loader(prefix: str, loader: Callable[..., Policy],
+                    meta: Callable[[str], dict | None] | None = None,
+                    check: Callable[[str, bool], None] | None = None) -> None:
+    """Register ``loader(rest, **kwargs) -> Policy`` for specs "prefix:rest" (and optionally
+    its ``meta`` and ``check``, see the module docstring)."""
     if not prefix or ":" in prefix or "+" in prefix:
         raise ValueError(f"prefix = {prefix!r} is invalid: a non-empty name without ':' or '+'")
     POLICY_LOADERS[prefix] = loader
+    for table, fn in ((POLICY_META, meta), (POLICY_CHECKS, check)):
+        if fn is None:
+            table.pop(prefix, None)
+        else:
+            table[prefix] = fn
+
+
+def _prefix(spec: str) -> tuple[str, str]:
+    """("prefix", "rest") of "prefix:rest", its loader module imported once; ValueError when
+    no loader is registered for the prefix."""
+    prefix, rest = spec.split(":", 1)
+    if prefix not in POLICY_LOADERS and prefix.isidentifier():
+        # Convention: agents/<prefix>_policy.py (or LOADER_MODULES) registers it on import.
+        import importlib
+
+        module = LOADER_MODULES.get(prefix, f"agents.{prefix}_policy")
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as e:
+            if e.name != module:
+                raise
+    if prefix not in POLICY_LOADERS:
+        raise ValueError(f"policy {spec!r}: no loader for prefix {prefix!r}; registered: "
+                         f"{sorted(POLICY_LOADERS)} (agents.register_loader adds one)")
+    return prefix, rest
 
 
 def load_policy(spec: str, **kwargs: Any) -> Policy:
     """``make(spec)`` for names and chains, a registered loader for "prefix:rest"."""
     if ":" in spec:
-        prefix, rest = spec.split(":", 1)
-        if prefix not in POLICY_LOADERS and prefix.isidentifier():
-            # Convention: agents/<prefix>_policy.py registers its loader on import (sb3).
-            import importlib
-
-            try:
-                importlib.import_module(f"agents.{prefix}_policy")
-            except ModuleNotFoundError as e:
-                if e.name != f"agents.{prefix}_policy":
-                    raise
-        if prefix not in POLICY_LOADERS:
-            raise ValueError(f"policy {spec!r}: no loader for prefix {prefix!r}; registered: "
-                             f"{sorted(POLICY_LOADERS)} (agents.register_loader adds one)")
+        prefix, rest = _prefix(spec)
         return POLICY_LOADERS[prefix](rest, **kwargs)
     return make(spec, **kwargs)
+
+
+def policy_meta(spec: str) -> dict | None:
+    """The training metadata of a learned spec ("prefix:rest" whose loader registered
+    ``meta``): its sidecar as a dict (env_id, overrides, params, config, ...), read without
+    unpickling; None for names, chains, loaders without metadata and models without one."""
+    if ":" not in spec:
+        return None
+    prefix, rest = _prefix(spec)
+    fn = POLICY_META.get(prefix)
+    return fn(rest) if fn is not None else None
+
+
+def check_policy(spec: str, env_given: bool = True) -> None:
+    """ValueError when ``spec`` cannot be evaluated: the loader's ``check`` (no unpickling;
+    ``env_given``: an env id is given, so a model without a sidecar is usable), else by
+    building it."""
+    if ":" in spec:
+        prefix, rest = _prefix(spec)
+        fn = POLICY_CHECKS.get(prefix)
+        if fn is not None:
+            fn(rest, env_given)
+            return
+    load_policy(spec)
 
 
 def describe(name: str) -> str:

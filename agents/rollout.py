@@ -50,11 +50,14 @@ def policy_engine(policy: Policy, params: VicsekParams, batch: int,
                   config: ControlConfig | None = None, observe: bool = False,
                   max_steps: int | None = None) -> ControlledVicsek:
     """The engine a policy acts through: ``config`` (default ``ControlConfig()``) in adaptive
-    mode with delta_min = DELTA_MIN eta, no termination, the per-copy ``uncertainty``;
-    ``observe``: also compute observations and rewards (for evaluations that report them)."""
+    mode with absolute actions (a policy hands over (u_i, delta_i) themselves, whatever
+    ``action_scale`` the env's config has), delta_min = DELTA_MIN eta, no termination, the
+    per-copy ``uncertainty``; ``observe``: also compute observations and rewards (for
+    evaluations that report them)."""
+    absolute = {"action_scale": "absolute"} if hasattr(ControlConfig, "action_scale") else {}
     cfg = (config or ControlConfig()).replace(
         action_mode="adaptive", delta_min=params.eta * DELTA_MIN, terminate_on_target=False,
-        uncertainty=_modes(uncertainty, batch),
+        uncertainty=_modes(uncertainty, batch), **absolute,
         **({} if max_steps is None else {"max_steps": max(int(max_steps), 1)}))
     holder: dict[str, ControlledVicsek] = {}
 
