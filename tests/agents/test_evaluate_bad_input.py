@@ -54,10 +54,14 @@ CASES = [  # argv, what the one line must say
     (["--policy", "sb3:/nonexistent/model.zip"], "does not exist"),
     (["--env", "vicsek/nosuch-v0"], "--env 'vicsek/nosuch-v0' is invalid: not a registered"),
     (["--env", "order"], "--env 'order' is invalid"),
+    (["--env", "vicsek/disorder-v0"], "--env 'vicsek/disorder-v0' is invalid"),
+    (["--policy", "zoo:nosuch"], "--policy 'zoo:nosuch' is invalid: zoo:nosuch is not in the zoo"),
+    (["--policy", "rllib:/nonexistent/ckpt"], "is not a directory"),
     (["--gif", "lem3"], "--gif 'lem3' is invalid: expected POLICY@ENV"),
-    (["--gif", "@vicsek/order-v0"], "expected POLICY@ENV"),
+    (["--gif", "lem3@vicsek/disorder-v0"], "--gif 'vicsek/disorder-v0' is invalid"),
+    (["--gif", "@vicsek/order-v1"], "expected POLICY@ENV"),
     (["--gif", "lem3@vicsek/nosuch-v0"], "--gif 'vicsek/nosuch-v0' is invalid"),
-    (["--gif", "nosuch@vicsek/order-v0"], "--gif 'nosuch' is invalid"),
+    (["--gif", "nosuch@vicsek/order-v1"], "--gif 'nosuch' is invalid"),
     (["--uncertainty", "bogus"], "--uncertainty 'bogus' is invalid"),
     (["--pairing", "bogus"], "--pairing 'bogus' is invalid"),
     (["--no-such-flag"], "--no-such-flag"),
@@ -77,6 +81,24 @@ def test_bad_input_is_one_line_exit_2_and_nothing_changes(argv, says, earlier, c
     assert sorted(p.name for p in (earlier / "out").iterdir()) == ["evaluation.csv"]
 
 
+def test_a_plain_sb3_zip_without_sidecar_needs_env(earlier, capsys, tmp_path):
+    """No sidecar and no --env: one line saying what the sidecar is and to give --env; the
+    zip is never unpickled (it is not even a real model)."""
+    import zipfile
+
+    model = tmp_path / "plain.zip"
+    with zipfile.ZipFile(model, "w") as zf:
+        zf.writestr("data", "{}")
+    rc, err = _run(["--out", str(earlier / "out"), "--policy", f"sb3:{model}", *SMALL], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "no sidecar" in err and "--env" in err and "trained with" in err
+
+
+def test_the_retired_id_names_its_successor(earlier, capsys):
+    rc, err = _run(["--out", str(earlier / "out"), "--env", "vicsek/disorder-v0", *SMALL], capsys)
+    assert rc == 2 and "disorder-v1" in err and len(err.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize("out", ["afile", "afile/sub"])
 def test_a_file_shaped_out_is_refused_before_the_run(out, earlier, capsys):
     rc, err = _run(["--out", str(earlier / out), "--policy", "zero",
@@ -89,16 +111,16 @@ def test_a_pair_that_cannot_run_exits_1_and_keeps_the_earlier_results(earlier, c
     # lem1 is System II only: on a System I id it cannot run, so nothing ran.
     before = sha(earlier / "out" / "evaluation.csv")
     rc, err = _run(["--out", str(earlier / "out"), "--policy", "lem1", "--env",
-                    "vicsek/disorder-v0", "--pairing", "all", *SMALL], capsys)
+                    "vicsek/disorder-v1", "--pairing", "all", *SMALL], capsys)
     assert rc == 1
-    assert "lem1 on vicsek/disorder-v0 did not run" in err and "System II" in err
+    assert "lem1 on vicsek/disorder-v1 did not run" in err and "System II" in err
     assert "nothing ran" in err
     assert sha(earlier / "out" / "evaluation.csv") == before
 
 
 def test_some_pairs_ran_exit_1_and_their_results_are_written(earlier, capsys):
     rc, err = _run(["--out", str(earlier / "out"), "--policy", "lem1", "--env",
-                    "vicsek/disorder-v0", "--env", "vicsek/order-II-v0", "--pairing", "all",
+                    "vicsek/disorder-v1", "--env", "vicsek/order-II-v0", "--pairing", "all",
                     *SMALL], capsys)
     assert rc == 1 and err.count("did not run") == 1
     text = (earlier / "out" / "evaluation.csv").read_text()
