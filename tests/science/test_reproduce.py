@@ -122,7 +122,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "claims of the paper" in text and "wall time" in text
-    for f in ("fig1.png", "fig2.png", "fig3.png", "fig4.png", "survival.png"):
+    for f in ("fig1.png", "fig2.png", "fig3.png", "fig4.png", "survival.png", "tail_qq.png"):
         assert (out / f).stat().st_size > 1000
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))

@@ -116,3 +116,30 @@ def test_count_excursions():
     assert count_excursions(np.array([0.1, 0.6, 0.2, 0.2, 0.7, 0.1]), 0.5) == 3
     assert count_excursions(np.array([0.9, 0.9]), 0.5) == 0
     assert count_excursions(np.array([0.1, 0.1]), 0.5) == 1
+
+
+def test_tail_qq_lies_on_the_diagonal_for_a_geometric_tail_and_off_it_for_a_mixture(tmp_path):
+    from vicsek_env.science.switching import plot_tail_qq, tail_fit, tail_qq
+
+    rng = np.random.default_rng(0)
+    d = rng.geometric(0.02, 20_000).astype(float)
+    fit = tail_fit(d)
+    theo, emp = tail_qq(d, fit)
+    assert theo.shape == emp.shape == (fit.n_tail,) and np.all(np.diff(theo) >= 0)
+    mid = slice(fit.n_tail // 10, 9 * fit.n_tail // 10)
+    assert np.median(np.abs(emp[mid] / theo[mid] - 1)) < 0.05
+    # a fit forced at t0 = 0 on a mixture (most durations 1, a slow tail) is visibly off
+    mix = np.concatenate([np.ones(9000), rng.geometric(0.001, 1000)]).astype(float)
+    forced = tail_fit(mix, t0=0)
+    theo, emp = tail_qq(mix, forced)
+    assert np.max(emp / theo) > 3
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    assert plot_tail_qq(ax, d, fit, label="geometric") is not None
+    fig.savefig(tmp_path / "qq.png")
+    plt.close(fig)
+    assert (tmp_path / "qq.png").stat().st_size > 1000

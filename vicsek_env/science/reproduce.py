@@ -17,6 +17,7 @@ the run ``--seed seed+k`` would make). ``seeds`` defaults to 5 with ``full``, el
 processes). Outputs in ``out_dir``: ``fig1.png`` ... ``fig4.png`` (one panel per setting:
 phi(t) as its per-bin min-max band and mean), ``survival.png`` (the survival functions of the
 switching cycles and of the d_theta >= pi gaps, log scale, with the fitted geometric tails),
+``tail_qq.png`` (their goodness of fit: Q-Q plots of the excesses against the fits),
 ``summary.csv`` (one row per run), ``summary_ci.csv`` (per setting: every statistic's mean
 over the replicates and its 95% t-interval), ``claims.json`` and ``run_info.json``.
 
@@ -64,6 +65,7 @@ from vicsek_env.science.checkpoint import atomic_write_bytes
 from vicsek_env.science.switching import (
     count_excursions,
     plot_tail_fit,
+    plot_tail_qq,
     recurrence_stats,
     survival,
     switching_stats,
@@ -219,7 +221,8 @@ class ReproduceOptions:
     jobs: int | None = None
     """worker processes running the settings in parallel (None: all cores)"""
     out_dir: str = "runs/reproduce"
-    """where fig1-4.png, survival.png, summary.csv, claims.json, run_info.json go"""
+    """where fig1-4.png, survival.png, tail_qq.png, summary.csv, claims.json, run_info.json
+    go"""
     fig4_n: int = 40
     """n of Fig 4, which the paper does not state (40: where it compares Figs 1 and 3)"""
     fig4_noise: Literal["variance", "std"] = "variance"
@@ -880,7 +883,41 @@ def _plot_all(settings, series, opts: ReproduceOptions, out: Path) -> list[str]:
     _savefig(fig, p)
     plt.close(fig)
     files.append(str(p))
+    files.append(str(_plot_qq(pooled, opts, out)))
     return files
+
+
+def _plot_qq(pooled: dict, opts: ReproduceOptions, out: Path) -> Path:
+    """tail_qq.png: the goodness of fit of each tail of survival.png, as a Q-Q plot of the
+    excesses over t0 against the fitted geometric law (on the diagonal: the fit holds)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for key, (cycs, gapss) in pooled.items():
+        for ax, parts, q in zip(axes, (cycs, gapss),
+                                (opts.tail_quantile, opts.spread_tail_quantile)):
+            dur = np.concatenate(parts)
+            if dur.size < 2:
+                continue
+            fit = tail_fit(dur) if q is None else tail_fit(
+                dur, t0=float(np.floor(np.quantile(dur, q))) if q > 0 else 0.0)
+            plot_tail_qq(ax, dur, fit, label=key)
+    axes[0].set_title(rf"switching cycles ($\epsilon$ = {opts.eps:g}): excesses over $t_0$",
+                      fontsize=9)
+    axes[1].set_title(r"gaps between $d_\theta \geq \pi$ recurrences: excesses over $t_0$",
+                      fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("fitted geometric quantile (steps)")
+        ax.set_ylabel("observed excess (steps)")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=5)
+    fig.suptitle("Goodness of fit of the maximum-likelihood geometric tails (pooled over "
+                 "seeds): Q-Q plot, dashed the diagonal", fontsize=8)
+    fig.tight_layout()
+    p = out / "tail_qq.png"
+    _savefig(fig, p)
+    plt.close(fig)
+    return p
 
 
 # ---- CLI ---------------------------------------------------------------------------------

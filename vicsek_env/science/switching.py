@@ -22,7 +22,8 @@ thresholds t0 = floor of the quantiles ``TAIL_QUANTILES`` of the durations that 
 ``min_tail`` excesses, take the one whose maximum-likelihood geometric fit of the excesses
 D - t0 has the smallest Kolmogorov-Smirnov distance to their empirical law. The rate comes
 with its 95% profile-likelihood interval and the KS distance (the goodness of fit);
-``plot_tail_fit`` draws the empirical survival function on log axes with the fit and its band.
+``plot_tail_fit`` draws the empirical survival function on log axes with the fit and its band;
+``plot_tail_qq`` the goodness-of-fit figure, a Q-Q plot of the excesses against the fit.
 """
 
 from __future__ import annotations
@@ -47,6 +48,8 @@ __all__ = [
     "TailFit",
     "tail_fit",
     "plot_tail_fit",
+    "tail_qq",
+    "plot_tail_qq",
     "TAIL_QUANTILES",
 ]
 
@@ -350,6 +353,39 @@ def plot_tail_fit(ax, durations: np.ndarray, fit: TailFit | None = None, *, labe
             ax.fill_between(tt[keep], np.maximum(lo[keep], floor), hi[keep],
                             color=line.get_color(), alpha=0.15, lw=0)
         ax.axvline(fit.t0, color=line.get_color(), ls=":", lw=0.6)
+    ax.set_yscale("log")
+    return line
+
+
+def tail_qq(durations: np.ndarray, fit: TailFit) -> tuple[np.ndarray, np.ndarray]:
+    """The Q-Q pairs of a tail fit: the sorted excesses E = D - t0 of the durations D > t0
+    (m,) against the fitted geometric's quantiles at the plotting positions u_k = (k - 1/2)/m,
+    Q(u) = ceil(log(1 - u) / log q) (the smallest k >= 1 with P(E <= k) >= u): ((m,), (m,)),
+    (fitted, empirical). A fit that describes the tail puts them on the diagonal."""
+    d = np.asarray(durations, dtype=float)
+    if not math.isfinite(fit.q) or not (0 < fit.q < 1):
+        return np.zeros(0), np.zeros(0)
+    e = np.sort(d[d > fit.t0] - fit.t0)
+    m = e.size
+    u = (np.arange(1, m + 1) - 0.5) / m
+    theo = np.maximum(np.ceil(np.log1p(-u) / math.log(fit.q) - 1e-12), 1.0)
+    return theo, e
+
+
+def plot_tail_qq(ax, durations: np.ndarray, fit: TailFit | None = None, *, label: str = "",
+                 color=None):
+    """Goodness-of-fit figure: the Q-Q plot of ``tail_qq`` (fitted geometric quantiles of the
+    excesses on x, the observed excesses on y, log-log) with the diagonal. Returns the line."""
+    d = np.asarray(durations, dtype=float)
+    fit = fit if fit is not None else tail_fit(d)
+    theo, emp = tail_qq(d, fit)
+    if theo.size == 0:
+        return None
+    line, = ax.plot(theo, emp, ".", ms=2.5, color=color,
+                    label=label + f" (n = {theo.size}, KS {fit.ks:.2f})")
+    lo, hi = 1.0, float(max(theo.max(), emp.max()))
+    ax.plot([lo, hi], [lo, hi], color="grey", lw=0.7, ls="--")
+    ax.set_xscale("log")
     ax.set_yscale("log")
     return line
 
