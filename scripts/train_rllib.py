@@ -253,14 +253,18 @@ class LocalRLlibPolicy:
 
 
 def write_policy_sidecar(checkpoint_dir: Path, args: Args, overrides: dict[str, Any], params,
-                         config, command: str, iterations: int) -> Path:
+                         config, command: str, iterations: int,
+                         normalize_actions: bool = True) -> Path:
     """``<checkpoint_dir>/policy.vicsek.json``: the SB3 sidecar schema (``write_sidecar``)
-    plus the framework, the RLModule id and the command, for the ``rllib:`` loader."""
+    plus the framework, the RLModule id, RLlib's ``normalize_actions`` (its env runners map
+    the module's output from [-1, 1] onto the env's box) and the command, for the ``rllib:``
+    loader."""
     from agents.sb3_policy import write_sidecar
 
     return write_sidecar(Path(checkpoint_dir) / "policy.zip", algo="ppo", form="shared",
                          env_id=args.env_id, overrides=overrides, params=params, config=config,
                          extra={"framework": "rllib", "module_id": POLICY_ID,
+                                "normalize_actions": bool(normalize_actions),
                                 "command": command, "task": args.task, "seed": args.seed,
                                 "iterations": iterations})
 
@@ -334,12 +338,14 @@ def train(args: Args, command: str | None = None) -> dict:
                               for k, v in row.items()}), flush=True)
             if args.checkpoint_every and it % args.checkpoint_every == 0:
                 algo.save_to_path(str(ckpt))
-                write_policy_sidecar(ckpt, args, overrides, params, config, command, it)
+                write_policy_sidecar(ckpt, args, overrides, params, config, command, it,
+                                     algo.config.normalize_actions)
             if time.time() >= deadline:
                 break  # --max-minutes
         train_s = time.time() - t0
         algo.save_to_path(str(ckpt))
-        side = write_policy_sidecar(ckpt, args, overrides, params, config, command, it)
+        side = write_policy_sidecar(ckpt, args, overrides, params, config, command, it,
+                                    algo.config.normalize_actions)
         result: dict[str, Any] = {"run_dir": str(run_dir), "checkpoint": str(ckpt),
                                   "sidecar": str(side), "train_s": train_s,
                                   "iterations": it, "command": command, "history": history}
