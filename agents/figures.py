@@ -1,7 +1,7 @@
 """The figures of ``vicsek evaluate``: what each task is about, on matplotlib's Agg backend.
 
     plot_env(env_id, episodes, path)    one env, every evaluated policy on the same axes
-    plot_summary(rows, path)            success and steps-to-target against the bound, all pairs
+    plot_summary(rows, path)            success (95 % interval) and steps to target vs the bound
     plot_policy(name, episodes, path)   one policy's phi(t) and d_theta(t) on every env (legacy)
 
 ``plot_env`` plots the env task's own quantity (``Task.plot``, a ``Plotted`` in the task file:
@@ -234,9 +234,10 @@ def _save(fig, path: Path, dpi: int = 100) -> Path:
 
 
 def build_summary_figure(rows: list[dict[str, Any]], episodes=None):
-    """Every (policy, env id) row of the table in one chart: left its success rate, right
+    """Every (policy, env id) row of the table in one chart: left its success rate (the
+    engine's reached within the horizon) with its 95 % Wilson interval as a whisker, right
     the steps to the target (mean; min-max over the seeds when ``episodes`` are given)
-    against the lemma's bound T, or the episode length for a policy without one."""
+    against the lemma's bound T, or the horizon for a policy without one."""
     plt = _pyplot()
     if not rows:
         raise ValueError("rows is empty: nothing to plot")
@@ -257,8 +258,12 @@ def build_summary_figure(rows: list[dict[str, Any]], episodes=None):
     for yi, r in zip(y, order):
         c = colour[r["policy"]]
         a1.barh(yi, r["success"], color=c, height=0.7)
-        a1.text(min(r["success"], 1.0) + 0.02, yi, f"{r['success']:.2f}", va="center",
-                fontsize=7)
+        lo, hi = r.get("success_ci_low"), r.get("success_ci_high")
+        right = r["success"]
+        if isinstance(lo, float) and isinstance(hi, float) and not math.isnan(lo):
+            a1.plot([lo, hi], [yi, yi], color="0.2", lw=1.0, solid_capstyle="butt")
+            right = max(right, hi)
+        a1.text(min(right, 1.0) + 0.02, yi, f"{r['success']:.2f}", va="center", fontsize=7)
         key = (r["policy"], r["env_id"])
         bound = r["bound"] if r["bound"] != "" else None
         hits = steps_of.get(key, [])
@@ -283,7 +288,7 @@ def build_summary_figure(rows: list[dict[str, Any]], episodes=None):
         a2.plot([], [], "-", color="0.3", lw=2, alpha=0.5, label="min-max over the seeds")
     a2.plot([], [], "|", color="k", ms=12, mew=2, label="the lemma's bound T (+1)")
     a2.plot([], [], "|", color="0.6", ms=12, mew=2,
-            label="episode length, no bound (+1)")
+            label="horizon, no bound (+1)")
     a2.set_xscale("log")
     a2.set_xlim(0.8, xmax * 1.8)
     a2.set_xlabel("steps to the target + 1 (log scale)")
@@ -291,7 +296,7 @@ def build_summary_figure(rows: list[dict[str, Any]], episodes=None):
                frameon=False)
     a2.grid(alpha=0.3, axis="x", which="both")
     a1.set_xlim(0, 1.18)
-    a1.set_xlabel("success rate (fraction of seeds in the target within T)")
+    a1.set_xlabel("success rate (target reached within the horizon; 95 % interval)")
     a1.set_yticks(y)
     a1.set_yticklabels([f"{r['env_id'].removeprefix('vicsek/')}  {r['policy']}" for r in order],
                        fontsize=8)
