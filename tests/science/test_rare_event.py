@@ -186,3 +186,16 @@ def test_the_rare_event_command_runs_splitting(capsys):
     exact = re_.exact_two_walkers(0.25, 0.5, 10)
     assert d["ci_low"] <= exact <= d["ci_high"] and d["samples"] == 3000
     assert d["method"] == "splitting" and d["speedup"] > 1 and d["warning"] == ""
+
+
+def test_an_importance_sample_stuck_in_the_controllers_tube_is_warned_about():
+    """The per-path mixture at p ~ 4e-9: a high ESS, but the estimate is the Lemma bound's
+    ~4e-68 (only the controller's tube): the warning points to splitting."""
+    from agents.proposals import proposal
+
+    p, s = flock(0.37)
+    pol = proposal("disorder", p, eps=0.1, T=12)
+    r = re_.importance_sample(p, s, "disorder", 12, pol, samples=1000, w=0.5, mixture="path",
+                              eps=0.1, batch=1000, bound_samples=16)
+    assert r.ess > 100 and r.estimate < 1e-50
+    assert "tube" in r.warning and math.isnan(r.speedup)

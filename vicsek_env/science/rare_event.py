@@ -29,6 +29,21 @@ controlled system with the noise as its uncertainty) reaches S on the sampled pa
 P(tau <= T) >= E[prod_{t < tau} P(xi in I_t)] over those paths, a lower bound (with uniform
 noise and the lemmas' fixed delta = eta/8 etc. it is prod (delta/eta), the Lemma's own).
 
+Splitting (``splitting``, ``vicsek rare-event --method splitting``): no controller. N
+particles start at the start and move with the model's own noise; after each step t < T they
+are resampled (systematic resampling) in proportion to G_t = exp(lam (V(X_t) - V(X_{t-1}))),
+V = ``score`` an importance function (disorder arccos(phi) / arccos(eps), spread d_theta / pi,
+disconnect the spanning tree's bottleneck); a particle that hit the target is frozen. The
+estimate prod_t mean(G_t) x mean(1[hit] / prod G along the ancestry) (Del Moral and Garnier
+2005) is unbiased for every lam and V: they only change its variance. lam is chosen by a
+pilot run on its own random stream (``choose_lambda``); ``replicates`` independent runs give
+the 95% t-interval. The warnings (``RareEventResult.warning``, printed instead of a speed-up):
+a low ESS of the importance weights (``MIN_ESS``), an importance-sampling estimate at the
+Lemma bound (``TUBE_FACTOR``: the controller's tube only, however high its ESS), replicates
+without a hit, and a resampling step that collapsed onto a few particles
+(``MIN_RESAMPLE_FRAC``: lam too large, the estimate then heavy-tailed). ``exact_two_walkers``
+is a case with a known answer (two agents that do not interact), to 1e-9 and below.
+
 The controller is passed in (any object with the ``agents.base.Policy`` interface: ``reset``,
 ``act``): ``vicsek_env`` does not import ``agents``; ``vicsek rare-event`` lives in
 ``agents.proposals``, which builds the proposals.
@@ -52,7 +67,7 @@ from vicsek_env.tasks import Snapshot, get_task
 
 __all__ = ["TARGETS", "in_target", "ordered_start", "RareEventResult", "importance_sample",
            "splitting", "choose_lambda", "score", "exact_two_walkers", "MIN_ESS", "LAM_GRID",
-           "MIN_RESAMPLE_FRAC", "Pilot",
+           "MIN_RESAMPLE_FRAC", "Pilot", "TUBE_FACTOR", "plot_exact_check",
            "plain_monte_carlo", "relative_variance"]
 
 TARGETS = ("disorder", "spread", "disconnect")
@@ -149,6 +164,9 @@ def relative_variance(z: np.ndarray) -> float:
         return math.nan
     return float(z.var(ddof=1) / m**2) if z.size > 1 else math.nan
 
+
+#: An importance-sampling estimate within this factor of the Lemma bound is warned about.
+TUBE_FACTOR = 1e3
 
 #: Below this effective sample size the normal interval of an importance-sampling estimate is
 #: not trusted (nor the speed-up from its variance): a warning replaces the speed-up.
@@ -289,9 +307,18 @@ def importance_sample(params: VicsekParams, start: VicsekState, target: Target, 
             c = float(np.max(lp[np.isfinite(lp)]))
             log_bound = c + math.log(float(np.mean(np.where(np.isfinite(lp),
                                                             np.exp(lp - c), 0.0))))
-    return _summary(logz, hits, samples, w=0.0 if policy is None else w, mixture=mixture,
-                    target=target, T=T, log_bound=log_bound,
-                    seconds=time.perf_counter() - t0, cost=cost)
+    res = _summary(logz, hits, samples, w=0.0 if policy is None else w, mixture=mixture,
+                   target=target, T=T, log_bound=log_bound,
+                   seconds=time.perf_counter() - t0, cost=cost)
+    if (res.method == "is" and not res.warning and res.estimate > 0
+            and res.estimate <= TUBE_FACTOR * res.bound):
+        # a high ESS does not show a missed route: an estimate at the Lemma bound is the
+        # controller's tube alone (measured: 4e-68 with ESS 8800 where splitting finds 4e-9)
+        res.warning = (f"the estimate is within {TUBE_FACTOR:g}x of the Lemma bound: the "
+                       "proposal only finds the controller's tube and likely misses the likely "
+                       "routes (cross-check with --method splitting)")
+        res.speedup = math.nan
+    return res
 
 
 def plain_monte_carlo(params: VicsekParams, start: VicsekState, target: Target, T: int, *,
@@ -595,3 +622,68 @@ def exact_two_walkers(eta: float, eps: float, T: int, grid: int = 40001) -> floa
         f = fftconvolve(f * wts, kern, mode="same")
         f = np.clip(f, 0.0, None)
     return p
+
+
+def plot_exact_check(path, *, eta: float = 0.15, eps: float = 0.5,
+                     Ts=(6, 8, 10, 12, 16, 20, 30), particles: int = 1000,
+                     replicates: int = 20, plain: int = 100_000, seed: int = 0) -> dict:
+    """The figure of docs/long_runs.md: for the two non-interacting agents of
+    ``exact_two_walkers``, P(tau <= T) exactly (line), by splitting (points, 95% intervals)
+    and by plain Monte Carlo with ``plain`` paths (where it sees a hit; else its
+    rule-of-three upper bound, a triangle), on log axes. Returns the numbers drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    from vicsek_env.core.noise import UniformNoise
+    from vicsek_env.science.reproduce import _savefig
+
+    p = VicsekParams(n=2, system="I", boundary="open", L=1.0, v=0.01, radius=0.0,
+                     noise=UniformNoise(eta))
+    s = ordered_start(p, 0)
+    tt = np.arange(1, max(Ts) + 1)
+    exact = np.array([exact_two_walkers(eta, eps, int(t)) for t in tt])
+    rows = []
+    for T in Ts:
+        r = splitting(p, s, "disorder", int(T), particles=particles, replicates=replicates,
+                      eps=eps, seed=seed)
+        mc = plain_monte_carlo(p, s, "disorder", int(T), samples=plain, eps=eps, seed=seed + 1)
+        rows.append({"T": int(T), "exact": float(exact[T - 1]), "estimate": r.estimate,
+                     "ci_low": r.ci_low, "ci_high": r.ci_high, "speedup": r.speedup,
+                     "warning": r.warning, "plain": mc.estimate, "plain_hi": mc.ci_high,
+                     "plain_lo": mc.ci_low})
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    keep = exact > 1e-15
+    ax.plot(tt[keep], exact[keep], "k-", lw=1, label="exact (grid, n = 2, radius 0)")
+    Tv = np.array([r["T"] for r in rows])
+    est = np.array([r["estimate"] for r in rows])
+    lo = np.array([r["ci_low"] for r in rows])
+    hi = np.array([r["ci_high"] for r in rows])
+    ax.errorbar(Tv, est, yerr=np.vstack((est - np.maximum(lo, est * 1e-3), hi - est)),
+                fmt="o", color="tab:blue", ms=4, capsize=3,
+                label=f"splitting, {replicates} x {particles} particles, 95% interval")
+    seen = np.array([r["plain"] > 0 for r in rows])
+    if seen.any():
+        ax.errorbar(Tv[seen], [r["plain"] for r, k in zip(rows, seen) if k],
+                    yerr=np.vstack(([r["plain"] - max(r["plain_lo"], r["plain"] * 1e-3)
+                                     for r, k in zip(rows, seen) if k],
+                                    [r["plain_hi"] - r["plain"] for r, k in zip(rows, seen)
+                                     if k])),
+                    fmt="s", color="tab:orange", ms=4, capsize=3,
+                    label=f"plain Monte Carlo, {plain} paths")
+    if (~seen).any():
+        ax.plot(Tv[~seen], [r["plain_hi"] for r, k in zip(rows, seen) if not k], "v",
+                color="tab:orange", ms=5, label="plain Monte Carlo: no hit (3/N bound)")
+    ax.set_yscale("log")
+    ax.set_xlabel("horizon T (steps)")
+    ax.set_ylabel(r"P($\tau \leq T$)")
+    ax.set_title(rf"disorder $\varphi \leq {eps:g}$, two free agents, uniform noise "
+                 rf"$\eta$ = {eta:g}", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _savefig(fig, Path(path))
+    plt.close(fig)
+    return {"eta": eta, "eps": eps, "rows": rows}
