@@ -44,7 +44,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from train_sb3 import (  # shared with the sibling script
     LN10,
     EnvArgs,
@@ -208,50 +207,6 @@ def build_config(args: Args, overrides: dict[str, Any]):
     )
 
 
-def _policy_class():
-    """``agents.rllib_policy.RLlibPolicy`` (the ``rllib:`` loader's policy), else the local
-    fallback below."""
-    try:
-        from agents.rllib_policy import RLlibPolicy
-    except ImportError:
-        return LocalRLlibPolicy
-    return RLlibPolicy
-
-
-class LocalRLlibPolicy:
-    """The trained RLModule as an ``agents`` policy (reset / act), deterministic: the mean of
-    its Gaussian, clipped into the admissible set like ``agents.sb3_policy.SB3Policy``
-    (normalised actions are mapped back by the one clip, ``clip_actions``)."""
-
-    name = "rllib"
-
-    def __init__(self, module, params, config) -> None:
-        self.module, self.train_params, self.train_config = module, params, config
-
-    def reset(self, params, state, strict: bool = False) -> None:
-        self.params = params
-        self.cfg = self.train_config.replace(delta=None, delta_min=None, alpha=None
-                                             ).resolved(params)
-
-    def act(self, state, aligned, t):
-        import torch
-
-        from vicsek_env.control import clip_actions, observe
-        from vicsek_env.core.neighbors import neighbor_lists
-
-        B, n = aligned.shape
-        nb = neighbor_lists(state.positions, state.radii, self.params.box)
-        obs = observe(state, aligned, nb, self.cfg, self.params, np.full(B, t, np.int64))
-        with torch.no_grad():
-            out = self.module.forward_inference({"obs": torch.as_tensor(obs.reshape(B * n, -1))})
-        a_dim = self.cfg.action_dim
-        mean = out["action_dist_inputs"][:, :a_dim].numpy().astype(float).reshape(B, n, a_dim)
-        u, delta, _ = clip_actions(mean, self.cfg, self.params)
-        delta = np.minimum(delta, self.params.eta * (1 - 1e-9))
-        m = self.params.eta - delta
-        return np.clip(u, -m, m), delta
-
-
 def write_policy_sidecar(checkpoint_dir: Path, args: Args, overrides: dict[str, Any], params,
                          config, command: str, iterations: int,
                          normalize_actions: bool = True) -> Path:
@@ -350,11 +305,12 @@ def train(args: Args, command: str | None = None) -> dict:
                                   "sidecar": str(side), "train_s": train_s,
                                   "iterations": it, "command": command, "history": history}
         if args.eval_episodes:
-            pol_cls = _policy_class()
-            module = algo.get_module(POLICY_ID)
-            learned = (LocalRLlibPolicy(module, params, config) if pol_cls is LocalRLlibPolicy
-                       else _from_module(pol_cls, module, side, params, config))
-            pols = {"learned": learned}
+            from agents.rllib_policy import RLlibPolicy
+            from agents.sb3_policy import read_sidecar
+
+            # the rllib: loader's policy, on the module in memory and the sidecar just written
+            pols = {"learned": RLlibPolicy(algo.get_module(POLICY_ID), read_sidecar(side),
+                                           name="learned")}
             pols.update({b.strip(): agents.make(b.strip())
                          for b in args.baselines.split(",") if b.strip()})
             result["eval"] = evaluate(pols, params, config, args.eval_episodes,
@@ -367,17 +323,6 @@ def train(args: Args, command: str | None = None) -> dict:
         algo.stop()
         if started:
             ray.shutdown()
-
-
-def _from_module(pol_cls, module, sidecar: Path, params, config):
-    """The shared ``RLlibPolicy`` around the in-memory module when it offers a constructor
-    for that, else the local fallback (same actions)."""
-    make_from = getattr(pol_cls, "from_module", None)
-    if callable(make_from):
-        from agents.sb3_policy import read_sidecar
-
-        return make_from(module, read_sidecar(sidecar))
-    return LocalRLlibPolicy(module, params, config)
 
 
 def parse_args(argv: list[str] | None = None) -> Args:

@@ -62,6 +62,21 @@ def test_one_iteration_shared_policy(tmp_path):
     assert side["overrides"] == {"n": 4, "max_steps": 20, "action_scale": "normalized"}
     assert side["config"]["action_scale"] == "normalized"
     assert side["command"].startswith("python scripts/train_rllib.py")
+    # ... which the rllib: loader reads: the checkpoint acts as an admissible policy
+    import numpy as np
+
+    import agents
+    from vicsek_env.registry import resolve
+
+    pol = agents.load_policy(f"rllib:{run / 'checkpoint'}")
+    params, _ = resolve("vicsek/order-II-v0", n=4)
+    from vicsek_env.core.dynamics import initial_state
+
+    state = initial_state(params, np.random.default_rng(0), 2)
+    pol.reset(params, state)
+    u, delta = pol.act(state, state.headings, 0)
+    assert u.shape == delta.shape == (2, 4)
+    assert np.all(np.abs(u) <= params.eta - delta + 1e-12)
 
 
 def _tags(run: Path) -> list[str]:
