@@ -68,6 +68,10 @@ def test_one_task_table_png_zoo_and_resume(tmp_path, monkeypatch):
     assert card["eval_success"] == rows["PPO (learned)"]["success"] and card["seed"] == 1
     side = json.loads((zoo / "model.vicsek.json").read_text())
     assert side["env_id"] == "vicsek/order-v1" and side["overrides"]["action_scale"] == "normalized"
+    import agents  # the entry loads as zoo:order (agents.zoo, pointed at this zoo)
+
+    monkeypatch.setenv("VICSEK_ZOO", str(tmp_path / "zoo"))
+    assert agents.load_policy("zoo:order").form == "shared"
 
     # a rerun keeps the finished task (no training)
     def boom(*a, **k):
