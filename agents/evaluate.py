@@ -45,12 +45,14 @@ prelude ("order+NAME", with its longer bound) when one applies.
 
 Success has one definition, the engine's (``ControlledVicsek.reached``, the same in the env's
 infos and the training logs): the env task's target set (its task file, 1e-9 tolerance) is
-hit at some step t in [0, horizon]. The lemmas' own target sets are the task's for every
-baseline (the task aliases get the task's eps and alpha), except: ``order+NAME`` preludes and
-``switch`` (its cycle ends back in disorder), ``bifurcate_merge`` on order ids (its own target
-is the merged S1_alpha, the same set) and ``disconnect``'s controllers (their lemma asks for a
-whole window of disconnected graphs; the task, and so this table, for one disconnected
-step): their rows count the task's target, not the lemma's.
+hit at some step t in [0, horizon]. A lemma's own target test (``Policy.in_target``) is not
+used. For the baselines on their task's ids, with the task's eps and alpha, it first holds at
+the same step as the task's (measured on the default ids, n = 10: order, lem1, lem1_2,
+bifurcate_merge, disorder, lem3, lem4, spread, lem3_new, lem4_new, turn, vortex, disconnect,
+result_4); they differ where the lemma says more than the task: ``vortex`` turns on past the
+task's heading, ``switch`` leaves disorder again, ``result_2`` / ``result_4`` promise a whole
+window of disconnected graphs. The table counts the task's set (for disconnect: one
+disconnected step) and compares the first hit with the lemma's bound in ``within_bound``.
 
 Table columns (``evaluation.csv`` and the printed table):
 
