@@ -911,6 +911,9 @@ def _plot_qq(pooled: dict, opts: ReproduceOptions, out: Path) -> Path:
         ax.set_ylabel("observed excess (steps)")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=5)
+        else:  # say why the panel is empty
+            ax.text(0.5, 0.5, "no fit: fewer than 50 excesses in every setting\n(run longer)",
+                    ha="center", va="center", transform=ax.transAxes, fontsize=8)
     fig.suptitle("Goodness of fit of the maximum-likelihood geometric tails (pooled over "
                  "seeds): Q-Q plot, dashed the diagonal", fontsize=8)
     fig.tight_layout()
