@@ -14,6 +14,7 @@ EXTRAS = {
     "train": 'pip install torch==2.13.0 && pip install "vicsek-env[train]"',
     "torchrl": 'pip install torch==2.13.0 && pip install "vicsek-env[torchrl]"',
     "ray": 'pip install torch==2.13.0 && pip install "vicsek-env[ray]"',
+    "parquet": 'pip install "vicsek-env[parquet]"',
 }
 
 
