@@ -47,16 +47,16 @@ def _vlines(ax):
 
 @pytest.fixture(scope="module")
 def disorder():
-    return _episodes("vicsek/disorder-v0", ["lem3", "zero"])
+    return _episodes("vicsek/disorder-v1", ["lem3", "zero"])
 
 
 def test_env_figure_compares_policies_with_bands_target_and_bound(disorder):
     import matplotlib.pyplot as plt
 
-    fig = build_env_figure("vicsek/disorder-v0", disorder, KW)
+    fig = build_env_figure("vicsek/disorder-v1", disorder, KW)
     try:
         title = fig._suptitle.get_text()
-        assert "vicsek/disorder-v0" in title and "n = 6" in title and "eta = 0.5" in title
+        assert "vicsek/disorder-v1" in title and "n = 6" in title and "eta = 0.5" in title
         assert "System I" in title and "open plane" in title
         texts = _legend_texts(fig)
         # one entry per policy (mean + band stated), the bound and the target line
@@ -84,7 +84,7 @@ def test_env_figure_compares_policies_with_bands_target_and_bound(disorder):
 
 @pytest.mark.parametrize("env_id, policy, target, unit", [
     ("vicsek/order-II-v0", "order", None, "max_i |theta_i(t)| (rad)"),
-    ("vicsek/spread-v0", "spread", math.pi, "d_theta(t)"),
+    ("vicsek/spread-v1", "spread", math.pi, "d_theta(t)"),
     ("vicsek/turn-v0", "turn", math.pi / 2, "mean heading (rad, unwrapped)"),
 ])
 def test_each_task_plots_its_own_quantity_then_phi(env_id, policy, target, unit):
@@ -109,8 +109,8 @@ def test_each_task_plots_its_own_quantity_then_phi(env_id, policy, target, unit)
 def test_disconnect_figure_shows_components_and_joint_connectivity():
     import matplotlib.pyplot as plt
 
-    eps = _episodes("vicsek/disconnect-v0", ["zero"], seeds=(0, 1), kw={**KW, "max_steps": 80})
-    fig = build_env_figure("vicsek/disconnect-v0", eps, {**KW, "max_steps": 80})
+    eps = _episodes("vicsek/disconnect-v1", ["zero"], seeds=(0, 1), kw={**KW, "max_steps": 80})
+    fig = build_env_figure("vicsek/disconnect-v1", eps, {**KW, "max_steps": 80})
     try:
         ylabels = [a.get_ylabel().replace("\n", " ") for a in fig.axes]
         assert ylabels[0] == "weakly connected components of G(t)"
@@ -145,14 +145,14 @@ def test_action_window():
 def test_summary_figure_has_every_pair(tmp_path):
     import matplotlib.pyplot as plt
 
-    eps = _episodes("vicsek/disorder-v0", ["lem3", "zero"], seeds=(0, 1))
+    eps = _episodes("vicsek/disorder-v1", ["lem3", "zero"], seeds=(0, 1))
     eps += _episodes("vicsek/turn-v0", ["turn"], seeds=(0, 1))
     rows = summarise(eps)
     fig = build_summary_figure(rows, eps)
     try:
         a1, a2 = fig.axes
         ticks = [t.get_text() for t in a1.get_yticklabels()]
-        assert ticks == ["disorder-v0  lem3", "disorder-v0  zero", "turn-v0  turn"]
+        assert ticks == ["disorder-v1  lem3", "disorder-v1  zero", "turn-v0  turn"]
         assert a1.get_xlabel().startswith("success rate")
         assert "steps to the target" in a2.get_xlabel() and a2.get_xscale() == "log"
         assert [p.get_width() for p in a1.patches] == [r["success"] for r in rows]
