@@ -7,9 +7,9 @@ dataclass (``agents.evaluate.EvaluateConfig``), so the flags, defaults and docs 
     python scripts/evaluate_baselines.py --policy sb3:runs/<run>/model.zip --env vicsek/order-II-v0
     python scripts/evaluate_baselines.py --help                # every argument, with its doc
 
-Writes ``evaluation.csv``, ``episodes.csv``, one ``<policy>.png`` (phi(t), d_theta(t)) per
-policy and ``episode.gif`` into ``--out`` and prints the table and the paths (see
-``agents.evaluate`` for the columns).
+Writes ``evaluation.csv``, ``episodes.csv``, one ``<env>.png`` per env id (the task's quantity
+and phi(t), every policy), ``summary.png`` and ``episode.gif`` (the first evaluated pair) into
+``--out`` and prints the table and the paths (see ``agents.evaluate`` for the columns).
 """
 
 from __future__ import annotations
