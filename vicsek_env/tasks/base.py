@@ -80,13 +80,17 @@ class Snapshot:
 
 
 #: The probability-bound objective of the ``-bound`` ids (disorder, spread): adaptive delta,
-#: normalised actions, the episode ends at the target, and the reward is a bonus on reaching
-#: it plus ``bound_weight`` times each step's mean log P(xi_i in [u_i - delta_i, u_i + delta_i])
-#: (the task's own reward dropped). A shared return is then ``target_bonus`` (if reached) +
-#: bound_weight / n * log_path_prob: the policy gains by reaching the target with the largest
-#: Lemma `robust` lower bound; never reaching (the uncontrolled delta = eta) returns about 0.
-BOUND_OBJECTIVE = {"action_mode": "adaptive", "action_scale": "normalized",
-                   "terminate_on_target": True, "reward_weight": 0.0, "target_bonus": 10.0,
+#: normalised actions, egocentric observations, the episode ends at the target, and the
+#: reward is a bonus of 10 on reaching it plus ``bound_weight`` = 0.01 times each step's mean
+#: log P(xi_i in [u_i - delta_i, u_i + delta_i]), plus the task's own reward at a small
+#: weight (0.02; an id with a longer horizon lowers it): a shaping term at most 1 per step
+#: before the weight, so over the whole horizon it stays below the bonus and never pays for
+#: delaying the target. A shared return is then about 10 (if
+#: reached) + 0.01 / n * log_path_prob: the policy gains by reaching the target with the
+#: largest Lemma `robust` lower bound; never reaching it (the uncontrolled delta = eta) returns
+#: at most the shaping.
+BOUND_OBJECTIVE = {"action_mode": "adaptive", "action_scale": "normalized", "egocentric": True,
+                   "terminate_on_target": True, "reward_weight": 0.02, "target_bonus": 10.0,
                    "bound_weight": 0.01}
 
 #: The difficulty ladder of every task: n = 10, 40 (the task's main id), 100, and small noise.

@@ -68,8 +68,8 @@ TASK = Task(
               {**_OPEN, "system": "II", "max_steps": 200}, version=1),
         EnvId("disorder-bound", "disorder with the probability bound as objective: adaptive "
               "delta, reward 10 on reaching S2_eps + 0.01 x mean_i log P(xi_i in [u_i +- "
-              "delta_i]) per step, open plane, n=40", {**_OPEN, **BOUND_OBJECTIVE,
-                                                       "max_steps": 400}, version=1),
+              "delta_i]) per step (+ 0.02 x 1 - phi), open plane, n=40",
+              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 400}, version=1),
         EnvId("disorder-periodic", "disorder: reach S2_eps from a flock, System I, periodic "
               "L=10", {"L": 10.0, "max_steps": 1500}, version=1, evaluate=True),
     ),

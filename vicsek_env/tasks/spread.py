@@ -75,8 +75,8 @@ TASK = Task(
               level="quiet"),
         EnvId("spread-bound", "spread with the probability bound as objective: adaptive "
               "delta, reward 10 on reaching d_theta >= pi + 0.01 x mean_i log P(xi_i in [u_i "
-              "+- delta_i]) per step, open plane, n=40", {**_OPEN, **BOUND_OBJECTIVE,
-                                                          "max_steps": 1000}, version=1),
+              "+- delta_i]) per step (+ 0.008 x the spread reward), open plane, n=40",
+              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 1000, "reward_weight": 0.008}, version=1),
         EnvId("spread-periodic", "spread: reach d_theta >= pi from a flock, System I, periodic "
               "L=5", {"max_steps": 900}, version=1, evaluate=True),
     ),

@@ -1,0 +1,181 @@
+"""The probability bound as the objective: PPO on the ``-bound`` ids against the paper's
+controllers, compared by the Lemma `robust` lower bound they reach, under every uncertainty.
+
+    python scripts/bound_objective.py                          # disorder and spread, 12 min each
+    python scripts/bound_objective.py --tasks disorder --minutes 3 --seeds 20
+
+For each task (``disorder``, ``spread``) it trains PPO with ``scripts/train_sb3.py`` on
+``vicsek/<task>-bound-v1`` (adaptive delta, normalised actions, reward 10 on reaching the target
++ 0.01 x each step's mean log P(xi_i in [u_i - delta_i, u_i + delta_i]), the episode ending at
+the target: ``vicsek_env.tasks.base.BOUND_OBJECTIVE``) for ``--minutes`` of wall time, then runs
+``agents.evaluate`` on the same id with the learned policy, the paper's controller for the
+setting (`lem3` for disorder, `lem3_new` for spread on the open plane; they fix delta = eta / 8)
+and ``zero``, over ``--seeds`` seeds, under each uncertainty mode (uniform, plus, minus,
+extreme, adversary: b = +-delta_i against the policy's goal). It writes ``--doc``
+(docs/bound_objective.md): per task and mode, success with its 95% interval, the steps to the
+target and log10 of the bound at the first hit, and the gap in orders of magnitude between
+the learned policy and the controller. A learned policy counts as better only where it
+succeeds in every episode under every mode; the table says so either way.
+
+Resumable: a task whose model exists under ``--out`` is not trained again (``--retrain``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import train_sb3
+
+from vicsek_env.cli import parse
+
+#: The paper's controller on each bound id's setting (the open plane).
+CONTROLLER = {"disorder": "lem3", "spread": "lem3_new"}
+MODES = ("uniform", "plus", "minus", "extreme", "adversary")
+
+
+@dataclass
+class Args:
+    """Options of ``bound_objective.py``."""
+
+    tasks: list[str] = field(default_factory=lambda: ["disorder", "spread"])
+    """tasks with a -bound id (disorder, spread)"""
+    minutes: float = 12.0
+    """wall-clock training budget per task (at most 15)"""
+    timesteps: int = 200_000_000
+    """training budget in agent-steps (the clock usually stops first)"""
+    seeds: int = 20
+    """evaluation episodes per (policy, mode), seeds 0..N-1 (at least 20)"""
+    seed: int = 1
+    """training seed"""
+    out: str = "runs/bound_objective"
+    """directory of the training runs and results.json"""
+    doc: str = "docs/bound_objective.md"
+    """the Markdown report"""
+    retrain: bool = False
+    """train again even when a finished model exists"""
+
+    def validate(self) -> None:
+        for t in self.tasks:
+            if t not in CONTROLLER:
+                raise ValueError(f"--tasks {t!r} is invalid: must be one of {tuple(CONTROLLER)}")
+        if not 0 < self.minutes <= 15:
+            raise ValueError(f"--minutes = {self.minutes} is invalid: must be in (0, 15]")
+        if self.seeds < 20:
+            raise ValueError(f"--seeds = {self.seeds} is invalid: must be >= 20")
+        if self.timesteps < 1:
+            raise ValueError(f"--timesteps = {self.timesteps} is invalid: must be >= 1")
+
+
+def train_argv(task: str, args: Args, runs: Path) -> list[str]:
+    """The train_sb3.py command line for ``task``'s bound id."""
+    return ["--env-id", f"vicsek/{task}-bound-v1", "--exp-name", "bound", "--seed",
+            str(args.seed), "--total-timesteps", str(args.timesteps), "--max-minutes",
+            str(args.minutes), "--num-copies", "16", "--n-steps", "64", "--batch-size", "4096",
+            "--n-epochs", "5", "--gamma", "0.99", "--learning-rate", "3e-4",
+            "--net-arch", "64,64", "--eval-every", "0", "--baselines", CONTROLLER[task],
+            "--runs-dir", str(runs), "--no-vicsek-evaluate", "--no-progress"]
+
+
+def train(task: str, args: Args, out: Path, log=print) -> dict:
+    """Train (or reuse) the model of ``task``; returns {"model", "train_s", "timesteps", "command"}."""
+    record = out / f"{task}.json"
+    if record.exists() and not args.retrain:
+        done = json.loads(record.read_text())
+        if Path(done["model"]).exists():
+            log(f"{task}: reusing {done['model']}")
+            return done
+    argv = train_argv(task, args, out / "runs")
+    command = train_sb3.command_line("train_sb3.py", argv)
+    log(f"{task}: training ({args.minutes:g} min): {command}")
+    summary = train_sb3.train(train_sb3.parse_args(argv), command)
+    done = {"model": summary["model"], "train_s": summary["train_s"],
+            "timesteps": summary["timesteps"], "command": command}
+    record.write_text(json.dumps(done, indent=2))
+    return done
+
+
+def evaluate(task: str, model: str, seeds: int, log=print) -> list[dict]:
+    """Rows (mode, policy, success, ci, steps, log10_bound) on ``task``'s bound id."""
+    import agents.sb3_policy  # noqa: F401  (registers the sb3: loader)
+    from agents.evaluate import evaluate as run
+    from agents.evaluate import summarise
+
+    env_id = f"vicsek/{task}-bound-v1"
+    policies = [f"sb3:{model}", CONTROLLER[task], "zero"]
+    rows = []
+    for mode in MODES:
+        episodes, skipped = run(policies, [env_id], list(range(seeds)), uncertainty=mode,
+                                pairing="all", log=lambda *a, **k: None)
+        for name, _env, why in skipped:
+            log(f"{task} {mode}: {name} skipped ({why})")
+        for r in summarise(episodes):
+            rows.append({"task": task, "mode": mode, **r,
+                         "policy": "learned" if r["policy"].startswith("sb3:") else r["policy"]})
+    return rows
+
+
+def _f(v, fmt: str) -> str:
+    return "" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+
+def write_doc(path: Path, results: dict, args: Args, wall: float) -> None:
+    lines = ["# The probability bound as the objective", "",
+             "Written by `python scripts/bound_objective.py "
+             f"--minutes {args.minutes:g} --seeds {args.seeds}` on a 2-core machine "
+             f"({wall / 60:.0f} min in all; the machine was shared with other jobs).", "",
+             "PPO (SB3, shared policy, normalised actions) trained on `vicsek/<task>-bound-v1`: "
+             "adaptive delta, reward 10 on reaching the target + 0.01 x each step's mean over "
+             "agents of log P(xi_i in [u_i - delta_i, u_i + delta_i]), the episode ending at the "
+             "target. `log10_bound` is log10 of the Lemma `robust` lower bound on the probability "
+             "that the uncontrolled noisy model follows the controlled path up to the first hit "
+             "(mean over successful episodes; more is better). Uncertainty modes: b uniform, "
+             "+delta, -delta, +-delta at random, and the adversary's sign against the policy's "
+             "goal.", ""]
+    for task, res in results.items():
+        rows = res["rows"]
+        lines += [f"## {task}", "", f"Training: `{res['command']}` "
+                  f"({res['timesteps']:,} agent-steps in {res['train_s'] / 60:.1f} min).", "",
+                  "| mode | policy | success [95%] | steps | log10 bound |", "|---|---|---|---|---|"]
+        for r in rows:
+            lines.append(f"| {r['mode']} | {r['policy']} | {_f(r['success'], '.2f')} "
+                         f"[{_f(r['success_ci_low'], '.2f')}, {_f(r['success_ci_high'], '.2f')}] "
+                         f"| {_f(r['steps'], '.1f')} | {_f(r['log10_bound'], '.1f')} |")
+        learned = [r for r in rows if r["policy"] == "learned"]
+        ctrl = [r for r in rows if r["policy"] == CONTROLLER[task]]
+        robust = all(r["success"] == 1.0 for r in learned)
+        gap = [lr["log10_bound"] - cr["log10_bound"] for lr, cr in zip(learned, ctrl)
+               if lr["success"] > 0 and cr["success"] > 0]
+        lines += ["", ("The learned policy succeeds in every episode under every mode."
+                       if robust else "The learned policy does NOT succeed in every episode "
+                       "under every mode, so its bound does not count as a robust result."),
+                  (f"Its bound minus {CONTROLLER[task]}'s, in orders of magnitude, per mode "
+                   f"where both succeed: {', '.join(f'{g:+.0f}' for g in gap)}." if gap else
+                   "No mode where both succeed."), ""]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(Args, argv, prog="bound_objective.py", validate=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    results = {}
+    for task in args.tasks:
+        done = train(task, args, out)
+        results[task] = {**done, "rows": evaluate(task, done["model"], args.seeds)}
+        (out / "results.json").write_text(json.dumps(results, indent=2, default=str))
+    write_doc(Path(args.doc), results, args, time.time() - t0)
+    print(f"wrote {args.doc} and {out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
