@@ -1,0 +1,54 @@
+"""scripts/bound_objective.py: refuses bad arguments before work; a tiny run trains, evaluates
+under every uncertainty mode and writes the report with the controller's bound."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from extras import require
+
+require("stable_baselines3", "train")
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _script():
+    sys.path.insert(0, str(ROOT / "scripts"))  # it imports train_sb3 as its sibling
+    spec = importlib.util.spec_from_file_location("bound_objective",
+                                                  ROOT / "scripts" / "bound_objective.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["bound_objective"] = mod  # dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("argv, what", [(["--tasks", "order"], "--tasks"),
+                                        (["--minutes", "20"], "--minutes"),
+                                        (["--seeds", "5"], "--seeds")])
+def test_refuses_bad_arguments(argv, what, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        _script().main([*argv, "--out", str(tmp_path / "o"), "--doc", str(tmp_path / "d.md")])
+    assert e.value.code == 2 and what in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "d.md").exists()
+
+
+def test_tiny_run_writes_the_report(tmp_path):
+    mod = _script()
+    doc, out = tmp_path / "bound.md", tmp_path / "out"
+    argv = ["--tasks", "disorder", "--minutes", "0.05", "--timesteps", "2000", "--seeds", "20",
+            "--out", str(out), "--doc", str(doc)]
+    assert mod.main(argv) == 0
+    res = json.loads((out / "results.json").read_text())["disorder"]
+    modes = {r["mode"] for r in res["rows"]}
+    assert modes == set(mod.MODES)
+    lem3 = [r for r in res["rows"] if r["policy"] == "lem3"]
+    assert all(r["success"] == 1.0 and r["log10_bound"] < -100 for r in lem3)
+    text = doc.read_text()
+    assert "| adversary | lem3 | 1.00" in text and "learned" in text
+    # a rerun reuses the model instead of training again
+    mtime = Path(res["model"]).stat().st_mtime
+    assert mod.main(argv) == 0 and Path(res["model"]).stat().st_mtime == mtime
