@@ -11,7 +11,11 @@ the admissible set, draw b (``uncertainty``), add the Lemma `robust` log-probabi
 the engine computes the new state's ``Neighbourhood`` once (thetã and the neighbour lists)
 and serves the observations, rewards and target test from it, so the thetã an agent observes
 is bitwise the thetã the next step applies. The cell plan depends on the radii and the box
-only, so it is built once per reset.
+only, so it is built once per reset. Where every copy takes the dense neighbour path, the
+weights are the default ones and the task reads no lists (probed once: the order, disorder,
+spread and turn tasks with shared rewards), one kernel does the update, thetã, the
+observations and the measures (``_dense_step_kernel``): no lists are built, and they are
+built on demand, the same ones, when something asks (``neighbors``, ``snapshot.nb``).
 
 Random stream (one ``np.random.Generator``, owned by the caller): ``reset`` draws
 ``initial_state(params, rng, B)`` exactly as ``VicsekModel.reset`` does (then, with
@@ -26,13 +30,24 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
 
 from vicsek_env.control.actions import CLIP_TOL, action_bounds, check_actions, clip_actions
 from vicsek_env.control.config import ControlConfig
-from vicsek_env.control.observations import obs_dim, observation_bounds, observe
+from vicsek_env.control.observations import (
+    _push_nearest,
+    _write_head,
+    _write_slot,
+    _zero_slots,
+    extra_columns,
+    obs_dim,
+    observation_bounds,
+    observe,
+)
 from vicsek_env.control.uncertainty import (
     Adversary,
     Rng,
@@ -40,7 +55,7 @@ from vicsek_env.control.uncertainty import (
     sample_uncertainty,
     uses_adversary,
 )
-from vicsek_env.core._kernels import _arc
+from vicsek_env.core._kernels import _aligned_from_sums, _arc, _min_image, _move
 from vicsek_env.core.dynamics import (
     Plan,
     VicsekState,
@@ -52,10 +67,11 @@ from vicsek_env.core.dynamics import (
     wrap_angle,
     wrap_position,
 )
-from vicsek_env.core.neighbors import Method
+from vicsek_env.core.neighbors import Method, Neighbors
 from vicsek_env.core.noise import UniformNoise
-from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.params import DefaultWeights, VicsekParams
 from vicsek_env.core.validation import check_int
+from vicsek_env.tasks.base import Snapshot
 
 __all__ = ["StepResult", "ControlledVicsek", "controlled_step", "flock_positions"]
 
@@ -152,6 +168,221 @@ def _measures_kernel_par(theta, cos_t, sin_t, phi, d_theta, max_abs):
                       np.empty(2 * theta.shape[1]))
 
 
+@njit(cache=True, inline="always")
+def _fill_copy(b, P, TH, w4):
+    """Copy b of a state into the scratch w4 (4, n): x, y, cos theta, sin theta."""
+    for i in range(TH.shape[1]):
+        w4[0, i] = P[b, i, 0]
+        w4[1, i] = P[b, i, 1]
+        w4[2, i] = np.cos(TH[b, i])
+        w4[3, i] = np.sin(TH[b, i])
+
+
+@njit(cache=True, inline="always")
+def _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4):
+    """Copy b of ``_kernels.update_state`` (its ``_move`` per agent) into P2[b], TH2[b],
+    keeping the new x, y, cos, sin in w4 (the cos and sin the move computed anyway)."""
+    for i in range(TILDE.shape[1]):
+        th, c, sn, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
+                                periodic)
+        TH2[b, i] = th
+        P2[b, i, 0] = x
+        P2[b, i, 1] = y
+        w4[0, i] = x
+        w4[1, i] = y
+        w4[2, i] = c
+        w4[3, i] = sn
+
+
+@njit(cache=True, inline="always")
+def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                  max_abs, w4, hj, hd, bd, be, buf):
+    """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: hj, hd (n + 1,),
+    bd, be (K,), buf (2 n)."""
+    n = TH.shape[1]
+    half = 0.5 * L
+    last = n
+    xs, ys, cs, ss = w4[0], w4[1], w4[2], w4[3]
+    ts = TH[b]
+    inv_n = 1.0 / max(n - 1, 1)
+    sums = np.zeros(4)
+    for i in range(n):
+        xi = xs[i]
+        yi = ys[i]
+        r2 = R[b, i] * R[b, i]
+        # The pair loop of ``_kernels._visit_dense`` (same operations, same order: the sums
+        # are bitwise the core's), recording the neighbours and their squared distances in
+        # a row scratch, branch-free (a rejected j is overwritten by the next).
+        sc = 0.0
+        sn = 0.0
+        st = 0.0
+        cnt = 0.0
+        kr = 0
+        for j in range(n):
+            dx = xs[j] - xi
+            dy = ys[j] - yi
+            if periodic:
+                dx = _min_image(dx, L, half)
+                dy = _min_image(dy, L, half)
+            d = dx * dx + dy * dy
+            hit = d <= r2
+            w = hit * 1.0
+            if system_one:
+                sc += w * cs[j]
+                sn += w * ss[j]
+            else:
+                st += w * ts[j]
+                cnt += w
+            kw = min(kr, last)
+            hj[kw] = j
+            hd[kw] = d
+            kr += hit
+        sums[0] = sc
+        sums[1] = sn
+        sums[2] = st
+        sums[3] = cnt
+        a = _aligned_from_sums(sums, system_one)
+        tilde[b, i] = a
+        # The K nearest others, as ``observations._obs_rows`` picks them from the lists
+        # (which the dense path writes in index order, as recorded here).
+        m = 0
+        for e in range(kr):
+            if hj[e] != i:
+                m = _push_nearest(bd, be, m, K, hd[e], hj[e])
+        r = b * n + i
+        ci = cs[i]
+        si = ss[i]
+        _write_head(obs, r, ci, si, a, kr, inv_n, ego)
+        inv = 1.0 / R[b, i] if R[b, i] > 0 else 0.0
+        for k in range(m):
+            j = be[k]
+            dx = xs[j] - xi
+            dy = ys[j] - yi
+            if periodic:
+                dx = _min_image(dx, L, half)
+                dy = _min_image(dy, L, half)
+            _write_slot(obs, r, k, dx * inv, dy * inv, cs[j], ss[j], ci, si, ego)
+        _zero_slots(obs, r, m, K)
+    # The measures, as ``_measure_copy``.
+    tc = 0.0
+    tsn = 0.0
+    mx = 0.0
+    for i in range(n):
+        tc += cs[i]
+        tsn += ss[i]
+        mx = max(mx, abs(ts[i]))
+    phi[b] = math.sqrt(tc * tc + tsn * tsn) / n
+    max_abs[b] = mx
+    d_theta[b] = _arc(ts, buf)
+
+
+@njit(cache=True)
+def _dense_kernel(P, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                  max_abs):
+    """A state's neighbourhood, observations and measures in one pass per copy, for batches
+    whose copies all take the dense neighbour path and default weights: thetã (B, n)
+    bitwise ``dynamics.neighbourhood``'s, obs rows (B n, obs_dim) columns [0, 5 + 5K)
+    bitwise ``observe``'s from the lists, phi, d_theta, max |theta| (B,) bitwise
+    ``_measures_kernel``'s. No neighbour lists are built."""
+    n = TH.shape[1]
+    w4 = np.empty((4, n))
+    hj = np.empty(n + 1, np.int64)
+    hd = np.empty(n + 1)
+    bd = np.empty(max(K, 1))
+    be = np.empty(max(K, 1), np.int64)
+    buf = np.empty(2 * n)
+    for b in range(TH.shape[0]):
+        _fill_copy(b, P, TH, w4)
+        _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                      max_abs, w4, hj, hd, bd, be, buf)
+
+
+@njit(cache=True, parallel=True)
+def _dense_kernel_par(P, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                      max_abs):
+    """``_dense_kernel`` with the copies spread over the threads (bitwise the same)."""
+    n = TH.shape[1]
+    for b in prange(TH.shape[0]):
+        w4 = np.empty((4, n))
+        _fill_copy(b, P, TH, w4)
+        _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                      max_abs, w4, np.empty(n + 1, np.int64), np.empty(n + 1),
+                      np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+
+
+@njit(cache=True)
+def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, K, ego, P2, TH2, obs,
+                       tilde, phi, d_theta, max_abs):
+    """``_kernels.update_state`` (into P2, TH2) then ``_dense_kernel`` of the new state, in
+    one pass per copy. Returns False, having changed nothing the caller keeps, when an
+    increment is not finite."""
+    if not np.isfinite(INC).all():
+        return False
+    n = TILDE.shape[1]
+    w4 = np.empty((4, n))
+    hj = np.empty(n + 1, np.int64)
+    hd = np.empty(n + 1)
+    bd = np.empty(max(K, 1))
+    be = np.empty(max(K, 1), np.int64)
+    buf = np.empty(2 * n)
+    for b in range(TILDE.shape[0]):
+        _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
+        _observe_copy(b, TH2, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                      max_abs, w4, hj, hd, bd, be, buf)
+    return True
+
+
+@njit(cache=True, parallel=True)
+def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, K, ego, P2, TH2,
+                           obs, tilde, phi, d_theta, max_abs):
+    """``_dense_step_kernel`` with the copies spread over the threads (bitwise the same)."""
+    if not np.isfinite(INC).all():
+        return False
+    n = TILDE.shape[1]
+    for b in prange(TILDE.shape[0]):
+        w4 = np.empty((4, n))
+        _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
+        _observe_copy(b, TH2, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                      max_abs, w4, np.empty(n + 1, np.int64), np.empty(n + 1),
+                      np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+    return True
+
+
+class _ListsHit(Exception):
+    """Raised by ``_ListsProbe.nb``: the probed task function reads the neighbour lists."""
+
+
+class _ListsProbe(Snapshot):
+    """A dummy snapshot whose neighbour lists raise ``_ListsHit`` (``_needs_lists``)."""
+
+    @property
+    def nb(self) -> Neighbors:
+        raise _ListsHit
+
+
+class _EngineSnapshot(Snapshot):
+    """The engine's snapshot: lists it was not given come, on first use, from ``build``
+    (the engine's own traversal of that state, ``_lists_of``), else as ``Snapshot``'s."""
+
+    def __init__(self, *args: Any, build: Callable[[], Neighbors] | None = None,
+                 **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._build = build
+
+    @property
+    def nb(self) -> Neighbors:
+        if self._nb is None and self._build is not None:
+            self._nb = self._build()
+        return Snapshot.nb.fget(self)
+
+
+def _lists_of(state: VicsekState, params: VicsekParams, plan: Plan, method: Method
+              ) -> Neighbors:
+    """The neighbour lists of ``state`` as a recording step builds them (module level, so a
+    snapshot that holds it pickles)."""
+    return neighbourhood(state, params, plan, lists=True, method=method).lists
+
+
 class ThreadChoice:
     """Serial or threaded kernels for one engine's steps, chosen by measured step time.
 
@@ -221,7 +452,8 @@ class ControlledVicsek:
     ``ThreadChoice``; the results are bitwise the same).
 
     Attributes after ``reset``: state (VicsekState), aligned (thetã of state, (B, n)),
-    neighbors (its Neighbors, or None when not observed), t (B,) int, clip_counts (B, n)
+    neighbors (its Neighbors, built on first use when the step needed none; None when not
+    observed), t (B,) int, clip_counts (B, n)
     int64 (episode totals), log_prob (B,) and log_prob_agents (B, n) (episode totals of the
     Lemma `robust` bound), obs (B, n, obs_dim), and success: hit (B,) bool (the current
     state is in the target set), reached (B,) bool (hit at some t in [0, now] of the
@@ -277,36 +509,117 @@ class ControlledVicsek:
         self.action_low, self.action_high = action_bounds(self.config, params)
         self.state: VicsekState | None = None
         self.obs: np.ndarray | None = None
+        self._lists_needed = self._needs_lists()
+        self._fused = False
+        self._pending: tuple[np.ndarray, ...] | None = None
         if threads not in (False, True, "auto"):
             raise ValueError(f"threads = {threads!r} is invalid: must be False, True or 'auto'")
         self.threads = ThreadChoice(B, n, threads)
 
     # -- state
-    def _refresh(self, threads: bool | None = None) -> None:
-        """The neighbourhood of the current state, once: thetã, lists, obs and measures."""
-        from vicsek_env.tasks import Snapshot
+    def _needs_lists(self) -> bool:
+        """Whether the task's target or reward reads the neighbour lists: probed once, on a
+        one-copy dummy state whose ``nb`` raises. Then every step records them in its
+        traversal; otherwise a step builds none, and the snapshot builds them on demand."""
+        probe = _ListsProbe(np.zeros((1, self.n)), self.config)
+        try:
+            self.task.target(probe)
+            if self.observing:
+                self.reward_task.reward(self.config.reward_scope, probe)
+        except Exception:  # noqa: BLE001 - _ListsHit, or a task that needs a real state
+            return True
+        return False
 
+    def _fuse(self) -> bool:
+        """The new state's neighbourhood, observations and measures in one pass
+        (``_dense_kernel``): observed, default weights, every copy on the dense path and a
+        task that needs no lists (bitwise the same as the list path)."""
+        return (self.observing and isinstance(self.params.weights, DefaultWeights)
+                and not self._plan.use_cells.any() and not self._lists_needed)
+
+    def _outputs(self) -> tuple[np.ndarray, ...]:
+        """Fresh arrays for one refresh: obs (B n, obs_dim) float32, thetã (B, n), phi,
+        d_theta, max |theta| (B,). Fresh each step: a caller may keep the last ones."""
+        B, n = self.B, self.n
+        return (np.empty((B * n, self.obs_dim), np.float32), np.empty((B, n)), np.empty(B),
+                np.empty(B), np.empty(B))
+
+    def _fused_update(self, inc: np.ndarray, threads: bool) -> VicsekState | None:
+        """The step's update and the new state's refresh in one kernel (``_fuse``): the new
+        state, its outputs pending for ``_refresh``; None when an increment is not finite or
+        not a (B, n) float64 array (then ``update`` validates and raises)."""
+        s = self.state
+        if not (type(inc) is np.ndarray and inc.dtype == np.float64
+                and inc.shape == (self.B, self.n)):
+            return None
+        p, cfg = self.params, self.config
+        P2 = np.empty((self.B, self.n, 2))
+        TH2 = np.empty((self.B, self.n))
+        out = self._outputs()
+        box = p.box
+        fn = _dense_step_kernel_par if threads else _dense_step_kernel
+        ok = fn(s.positions, self.aligned, inc, float(p.v), s.radii, float(box or 0.0),
+                box is not None, p.system == "I", cfg.K, bool(cfg.egocentric), P2, TH2, *out)
+        if not ok:
+            return None
+        self._pending = out
+        return VicsekState(P2, TH2, s.radii, s.t + 1)
+
+    def _refresh(self, threads: bool | None = None) -> None:
+        """The neighbourhood of the current state, once: thetã, obs and measures (and the
+        lists when the task or the observations read them). Pending outputs of
+        ``_fused_update`` are taken as they are."""
         s = self.state
         p, cfg = self.params, self.config
+        B, n = self.B, self.n
         if threads is None:
-            threads = self.threads.mode is not False and use_threads(self.B, self.B * self.n)
-        nbh = neighbourhood(s, p, self._plan, lists=self.observing, method=self.method,
-                            threads=threads)
-        self.aligned = nbh.aligned
-        self.neighbors = nbh.lists
-        headings = np.ascontiguousarray(s.headings, float)
-        cos_t, sin_t = np.cos(headings), np.sin(headings)
-        if self.observing:
-            self.obs = observe(s, self.aligned, self.neighbors, cfg, p, self.t, cos_t, sin_t,
-                               threads)
-        self._phi = np.empty(self.B)
-        self._d_theta = np.empty(self.B)
-        self._max_abs = np.empty(self.B)
-        fn = _measures_kernel_par if threads else _measures_kernel
-        fn(headings, cos_t, sin_t, self._phi, self._d_theta, self._max_abs)
-        self.snapshot = Snapshot(s.headings, cfg, self.neighbors, phi=self._phi,
-                                 d_theta=self._d_theta, max_abs=self._max_abs,
-                                 positions=s.positions, radii=s.radii, box=p.box)
+            threads = self.threads.mode is not False
+        threads = bool(threads) and use_threads(B, B * n)
+        lists = None
+        if self._fused:
+            out = self._pending
+            self._pending = None
+            if out is None:
+                out = self._outputs()
+                box = p.box
+                fn = _dense_kernel_par if threads else _dense_kernel
+                fn(np.ascontiguousarray(s.positions, float),
+                   np.ascontiguousarray(s.headings, float), np.ascontiguousarray(s.radii, float),
+                   float(box or 0.0), box is not None, p.system == "I", cfg.K,
+                   bool(cfg.egocentric), *out)
+            obs, self.aligned, self._phi, self._d_theta, self._max_abs = out
+            extra_columns(obs, s, cfg, p, self.t)
+            self.obs = obs.reshape(B, n, -1)
+        else:
+            self._phi = np.empty(B)
+            self._d_theta = np.empty(B)
+            self._max_abs = np.empty(B)
+            nbh = neighbourhood(s, p, self._plan, lists=self.observing, method=self.method,
+                                threads=threads)
+            self.aligned = nbh.aligned
+            lists = nbh.lists
+            headings = np.ascontiguousarray(s.headings, float)
+            cos_t, sin_t = np.cos(headings), np.sin(headings)
+            if self.observing:
+                self.obs = observe(s, self.aligned, lists, cfg, p, self.t, cos_t, sin_t,
+                                   threads)
+            fn = _measures_kernel_par if threads else _measures_kernel
+            fn(headings, cos_t, sin_t, self._phi, self._d_theta, self._max_abs)
+        build = (partial(_lists_of, s, p, self._plan, self.method)
+                 if self.observing and lists is None else None)
+        self.snapshot = _EngineSnapshot(s.headings, cfg, lists, phi=self._phi,
+                                        d_theta=self._d_theta, max_abs=self._max_abs,
+                                        positions=s.positions, radii=s.radii, box=p.box,
+                                        build=build)
+
+    @property
+    def neighbors(self) -> Neighbors | None:
+        """The current state's neighbour lists (None when not observed or before reset);
+        built on first use when the step did not need them (the same lists as a step that
+        records them)."""
+        if not self.observing or self.state is None:
+            return None
+        return self.snapshot.nb
 
     def draw_states(self, rng: np.random.Generator, k: int) -> VicsekState:
         """k initial states as ``reset`` draws them: the params' initial condition, then with
@@ -371,6 +684,7 @@ class ControlledVicsek:
             self.state = VicsekState(pos, hd, rad, 0)
             self._clear(which)
         self._plan = Plan.of(self.state.radii, self.params, self.method)
+        self._fused = self._fuse()
         self._refresh()
         self.hit = self._mark(slice(None) if which is None else which)
         return self.obs
@@ -384,6 +698,7 @@ class ControlledVicsek:
                                  np.array(state.radii, float), 0)
         self._clear()
         self._plan = Plan.of(self.state.radii, self.params, self.method)
+        self._fused = self._fuse()
         self._refresh()
         self.hit = self._mark()
         return self.obs
@@ -460,7 +775,10 @@ class ControlledVicsek:
         b = sample_uncertainty(cfg.uncertainty, p, rng, self.state, u, delta, self.adversary)
         threads = self.threads.pick()
         t0 = time.perf_counter()
-        new = update(self.state, self.aligned, u + b, p, threads)
+        inc = u + b
+        new = self._fused_update(inc, threads) if self._fused else None
+        if new is None:
+            new = update(self.state, self.aligned, inc, p, threads)
         # Commit only after everything that can raise.
         self.state = new
         self.t = self.t + 1

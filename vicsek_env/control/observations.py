@@ -141,6 +141,61 @@ def _obs_kernel_par(indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, ti
                   tilde, out)
 
 
+@njit(cache=True, inline="always")
+def _push_nearest(bd, be, m, K, d, e):
+    """Offer candidate e at squared distance d to the K nearest so far (bd, be sorted,
+    nearest first, m filled; ties keep the order offered). Returns the new fill m."""
+    if m < K:
+        pos = m
+        m += 1
+    elif d < bd[K - 1]:
+        pos = K - 1
+    else:
+        return m
+    while pos > 0 and bd[pos - 1] > d:
+        bd[pos] = bd[pos - 1]
+        be[pos] = be[pos - 1]
+        pos -= 1
+    bd[pos] = d
+    be[pos] = e
+    return m
+
+
+@njit(cache=True, inline="always")
+def _write_head(out, r, ci, si, tilde_r, deg, inv_n, ego):
+    """Columns 0-4 of row r: own heading, thetã (rotated when ego), (deg - 1) / (n - 1)."""
+    ct = math.cos(tilde_r)
+    sn = math.sin(tilde_r)
+    if ego:
+        ct, sn = ct * ci + sn * si, sn * ci - ct * si
+    out[r, 0] = ci
+    out[r, 1] = si
+    out[r, 2] = ct
+    out[r, 3] = sn
+    out[r, 4] = (deg - 1) * inv_n
+
+
+@njit(cache=True, inline="always")
+def _write_slot(out, r, k, dx, dy, cj, sj, ci, si, ego):
+    """Slot k of row r: offset (dx, dy) / r_i (clipped to [-1, 1]), heading, mask."""
+    c0 = 5 + 5 * k
+    if ego:
+        dx, dy = dx * ci + dy * si, dy * ci - dx * si
+        cj, sj = cj * ci + sj * si, sj * ci - cj * si
+    out[r, c0] = min(max(dx, -1.0), 1.0)
+    out[r, c0 + 1] = min(max(dy, -1.0), 1.0)
+    out[r, c0 + 2] = cj
+    out[r, c0 + 3] = sj
+    out[r, c0 + 4] = 1.0
+
+
+@njit(cache=True, inline="always")
+def _zero_slots(out, r, m, K):
+    """Empty slots m..K-1 of row r: all zero."""
+    for c in range(5 + 5 * m, 5 + 5 * K):
+        out[r, c] = 0.0
+
+
 @njit(cache=True, nogil=True)
 def _obs_rows(r0, r1, indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, tilde, out):
     bd = np.empty(max(K, 1))
@@ -155,52 +210,35 @@ def _obs_rows(r0, r1, indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, 
                 if indices[e] == i:
                     continue
                 d = offsets[e, 0] * offsets[e, 0] + offsets[e, 1] * offsets[e, 1]
-                if m < K:
-                    pos = m
-                    m += 1
-                elif d < bd[K - 1]:
-                    pos = K - 1
-                else:
-                    continue
-                while pos > 0 and bd[pos - 1] > d:
-                    bd[pos] = bd[pos - 1]
-                    be[pos] = be[pos - 1]
-                    pos -= 1
-                bd[pos] = d
-                be[pos] = e
-        deg = indptr[r + 1] - indptr[r]
+                m = _push_nearest(bd, be, m, K, d, e)
         ci = cos_t[r]
         si = sin_t[r]
-        ct = math.cos(tilde[r])
-        sn = math.sin(tilde[r])
-        if ego:
-            ct, sn = ct * ci + sn * si, sn * ci - ct * si
-        out[r, 0] = ci
-        out[r, 1] = si
-        out[r, 2] = ct
-        out[r, 3] = sn
-        out[r, 4] = (deg - 1) * inv_n
+        _write_head(out, r, ci, si, tilde[r], indptr[r + 1] - indptr[r], inv_n, ego)
         inv = 1.0 / radii[r] if radii[r] > 0 else 0.0
-        for k in range(K):
-            c0 = 5 + 5 * k
-            if k >= m:
-                for q in range(5):
-                    out[r, c0 + q] = 0.0
-                continue
+        for k in range(m):
             e = be[k]
             g = base + indices[e]
-            dx = offsets[e, 0] * inv
-            dy = offsets[e, 1] * inv
-            cj = cos_t[g]
-            sj = sin_t[g]
-            if ego:
-                dx, dy = dx * ci + dy * si, dy * ci - dx * si
-                cj, sj = cj * ci + sj * si, sj * ci - cj * si
-            out[r, c0] = min(max(dx, -1.0), 1.0)
-            out[r, c0 + 1] = min(max(dy, -1.0), 1.0)
-            out[r, c0 + 2] = cj
-            out[r, c0 + 3] = sj
-            out[r, c0 + 4] = 1.0
+            _write_slot(out, r, k, offsets[e, 0] * inv, offsets[e, 1] * inv, cos_t[g],
+                        sin_t[g], ci, si, ego)
+        _zero_slots(out, r, m, K)
+
+
+def extra_columns(out: np.ndarray, state: VicsekState, cfg: ControlConfig,
+                  params: VicsekParams, t: np.ndarray | None) -> None:
+    """Write the optional columns after the neighbour slots of ``out`` (B n, obs_dim):
+    the position X_i / L (``obs_position``) and the time t / max_steps (``obs_time``)."""
+    B, n = state.headings.shape
+    R = B * n
+    col = 5 + 5 * cfg.K
+    if cfg.obs_position:
+        p = state.positions.reshape(R, 2) / params.L
+        if params.periodic:
+            p = np.clip(p, 0.0, 1.0)
+        out[:, col: col + 2] = p
+        col += 2
+    if cfg.obs_time:
+        tt = np.zeros(B) if t is None else np.asarray(t, float)
+        out[:, col] = np.clip(np.repeat(tt / cfg.max_steps, n), 0.0, 1.0)
 
 
 def observe(
@@ -233,14 +271,5 @@ def observe(
                 np.ascontiguousarray(sin_t, float).reshape(R),
                 np.ascontiguousarray(state.radii, float).reshape(R), cfg.K,
                 bool(cfg.egocentric), np.ascontiguousarray(tilde, float).reshape(R), out)
-    col = 5 + 5 * cfg.K
-    if cfg.obs_position:
-        p = state.positions.reshape(R, 2) / params.L
-        if params.periodic:
-            p = np.clip(p, 0.0, 1.0)
-        out[:, col: col + 2] = p
-        col += 2
-    if cfg.obs_time:
-        tt = np.zeros(B) if t is None else np.asarray(t, float)
-        out[:, col] = np.clip(np.repeat(tt / cfg.max_steps, n), 0.0, 1.0)
+    extra_columns(out, state, cfg, params, t)
     return out.reshape(B, n, -1)

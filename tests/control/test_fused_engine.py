@@ -1,0 +1,115 @@
+"""The engine's fused dense step (update, neighbourhood, observations and measures in one
+kernel, no neighbour lists) is bitwise the list path it replaces, and is taken only where it
+applies (dense copies, default weights, a task that reads no lists)."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+from vicsek_env import VicsekParams
+from vicsek_env.control import ControlConfig, ControlledVicsek
+from vicsek_env.core.dynamics import neighbourhood
+from vicsek_env.core.params import LeaderFollowerWeights, UniformRadius
+
+CASES = [
+    (dict(n=30, L=4.0), dict()),
+    (dict(n=30, L=4.0, system="II"), dict(K=3)),
+    (dict(n=25, L=3.0, boundary="open"), dict(egocentric=True, obs_time=True)),
+    (dict(n=20, L=3.0, radius=UniformRadius(0.0, 2.0)), dict(K=0, obs_position=True)),
+    (dict(n=12, L=2.0), dict(K=20, action_mode="adaptive", egocentric=True)),
+]
+
+
+def _pair(params: VicsekParams, cfg: ControlConfig, B: int, threads=False):
+    """The same engine twice from the same draws: fused, and forced onto the list path."""
+    fused = ControlledVicsek(params, cfg, batch=B, threads=threads)
+    fused.reset(np.random.default_rng(4))
+    ref = copy.deepcopy(fused)
+    ref._fused = False
+    return fused, ref
+
+
+@pytest.mark.parametrize(("pkw", "ckw"), CASES)
+@pytest.mark.parametrize("B", [1, 5])
+def test_fused_step_is_the_list_path_bit_for_bit(pkw, ckw, B):
+    params, cfg = VicsekParams(**pkw), ControlConfig(**ckw)
+    fused, ref = _pair(params, cfg, B)
+    assert fused._fused and not ref._fused
+    ref._refresh()  # its reset outputs from the list path too
+    np.testing.assert_array_equal(fused.obs, ref.obs)
+    rng_a, rng_b = np.random.default_rng(9), np.random.default_rng(9)
+    for _ in range(25):
+        a = rng_a.uniform(-1.2, 1.2, (B, params.n, cfg.action_dim)) * fused.action_high
+        rng_b.uniform(size=a.shape)  # keep the streams in step
+        ra, rb = fused.step(a, rng_a), ref.step(a, rng_b)
+        for x, y in ((ra.obs, rb.obs), (ra.rewards, rb.rewards), (ra.phi, rb.phi),
+                     (ra.d_theta, rb.d_theta), (ra.in_target, rb.in_target),
+                     (fused.aligned, ref.aligned), (fused.state.positions, ref.state.positions),
+                     (fused.state.headings, ref.state.headings)):
+            assert x.dtype == y.dtype
+            np.testing.assert_array_equal(x, y)
+    # Lists built on demand are the ones the list path recorded.
+    assert fused.snapshot._nb is None
+    nf, nr = fused.neighbors, ref.neighbors
+    for f in ("indptr", "indices", "offsets"):
+        np.testing.assert_array_equal(getattr(nf, f), getattr(nr, f))
+
+
+def test_fused_threads_are_the_serial_kernel():
+    params, cfg = VicsekParams(n=40, L=5.0), ControlConfig()
+    serial, _ = _pair(params, cfg, 40)
+    threaded, _ = _pair(params, cfg, 40, threads=True)
+    rng_a, rng_b = np.random.default_rng(2), np.random.default_rng(2)
+    for _ in range(10):
+        a = np.full((40, 40, 1), 0.05)
+        ra, rb = serial.step(a, rng_a), threaded.step(a, rng_b)
+        np.testing.assert_array_equal(ra.obs, rb.obs)
+        np.testing.assert_array_equal(serial.state.positions, threaded.state.positions)
+
+
+@pytest.mark.parametrize(("pkw", "ckw", "fused"), [
+    (dict(n=20), dict(task="order"), True),
+    (dict(n=20), dict(task="disconnect"), False),          # its target reads the lists
+    (dict(n=20), dict(task="disorder", reward_scope="local"), False),  # local reward: lists
+    (dict(n=20, weights=LeaderFollowerWeights.single_leader(20, 0)), dict(), False),
+    (dict(n=400, L=40.0), dict(), False),                  # the cell list
+])
+def test_fused_only_where_it_applies(pkw, ckw, fused):
+    eng = ControlledVicsek(VicsekParams(**pkw), ControlConfig(**ckw), batch=2)
+    eng.reset(np.random.default_rng(0))
+    assert eng._fused is fused
+    # Either way the lists the task reads are the state's.
+    s = eng.state
+    ref = neighbourhood(s, eng.params, lists=True).lists
+    np.testing.assert_array_equal(eng.neighbors.indices, ref.indices)
+
+
+def test_not_observing_has_no_lists_and_no_fused_step():
+    eng = ControlledVicsek(VicsekParams(n=10), ControlConfig(), batch=2, observe=False)
+    eng.reset(np.random.default_rng(0))
+    assert not eng._fused and eng.neighbors is None
+
+
+def test_fused_update_refuses_non_finite_increments():
+    """A non-finite increment (which the action and adversary checks stop before) makes the
+    fused kernel decline, so ``update`` validates and raises; the state is untouched."""
+    eng = ControlledVicsek(VicsekParams(n=10), ControlConfig(), batch=2)
+    eng.reset(np.random.default_rng(0))
+    before = eng.state
+    inc = np.zeros((2, 10))
+    inc[1, 3] = np.nan
+    assert eng._fused_update(inc, False) is None
+    assert eng._fused_update(inc.astype(np.float32), False) is None  # not float64: declined
+    assert eng.state is before and eng._pending is None
+    assert eng._fused_update(np.zeros((2, 10)), False) is not None
+
+
+def test_engine_with_a_lazy_snapshot_pickles():
+    eng = ControlledVicsek(VicsekParams(n=10), ControlConfig(), batch=1)
+    eng.reset(np.random.default_rng(0))
+    clone = pickle.loads(pickle.dumps(eng))
+    np.testing.assert_array_equal(clone.neighbors.indices, eng.neighbors.indices)
