@@ -458,7 +458,11 @@ class ControlledVicsek:
     Lemma `robust` bound), obs (B, n, obs_dim), and success: hit (B,) bool (the current
     state is in the target set), reached (B,) bool (hit at some t in [0, now] of the
     episode: *the* success of every front-end), first_hit (B,) int64 (the first such t, -1
-    if none), phi_sum (B,) (sum of phi over steps 1..t). The caller owns the generator.
+    if none), phi_sum (B,) (sum of phi over steps 1..t). ``agent_totals_equal``: True while
+    every step since the last full reset took the fixed-delta path without clipping, so
+    within each copy every agent's clip count and log-probability total are the same (the
+    front-ends then build per-agent infos from one template). The caller owns the
+    generator.
 
     Actions are in the config's ``action_scale`` (absolute or normalised, see
     ``control.actions``); ``StepResult.u`` / ``delta`` are the applied absolute values.
@@ -643,6 +647,7 @@ class ControlledVicsek:
             self.reached = np.zeros(self.B, bool)
             self.first_hit = np.full(self.B, -1, np.int64)
             self.phi_sum = np.zeros(self.B)
+            self.agent_totals_equal = True
             return
         self.t[which] = 0
         self.clip_counts[which] = 0
@@ -784,6 +789,8 @@ class ControlledVicsek:
         self.t = self.t + 1
         if clipped is not self._no_clip:
             self.clip_counts += clipped
+        if clipped is not self._no_clip or lp_agents is not self._lp_fixed:
+            self.agent_totals_equal = False  # until the next full reset
         lp = self._lp_fixed_sum if lp_agents is self._lp_fixed else lp_agents.sum(axis=1)
         self.log_prob = self.log_prob + lp
         self.log_prob_agents = self.log_prob_agents + lp_agents

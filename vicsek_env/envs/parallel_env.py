@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import operator
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,8 @@ __all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "a
 
 _NDARRAY = {np.ndarray}
 _DTYPE = operator.attrgetter("dtype")
+_NDIM = operator.attrgetter("ndim")
+_ONE = {1}
 
 
 def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> VicsekState:
@@ -235,6 +238,10 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._agent_set = frozenset(self.possible_agents)
+        # Every agent acts every step and all end together, so a step's flag dicts are
+        # copies of these two (a C-level copy, no hashing).
+        self._false = dict.fromkeys(self.possible_agents, False)
+        self._true = dict.fromkeys(self.possible_agents, True)
         # One Box per agent, as PettingZoo envs do: each samples from its own generator.
         boxes = {a: agent_spaces(self.core) for a in self.possible_agents}
         self.observation_spaces = {a: b[0] for a, b in boxes.items()}
@@ -282,15 +289,23 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         return obs, infos
 
     def _infos(self, phi: float, d_theta: float, hit: bool) -> dict[str, dict]:
-        # One template dict copied per agent (a C-level copy), then its two own entries.
+        # One template dict copied per agent (a C-level copy), then its two own entries;
+        # when every agent's clip count and log-probability total are the same (no clipping,
+        # fixed delta, uniform noise), the copies alone, all in C.
+        core = self.core
         base = {"phi": phi, "d_theta": d_theta, "in_target": hit,
-                "success": bool(self.core.reached[0]),
-                "first_hit": int(self.core.first_hit[0]), "clipped": 0,
-                "log_path_prob": float(self.core.log_prob[0]), "log_path_prob_agent": 0.0}
+                "success": bool(core.reached[0]),
+                "first_hit": int(core.first_hit[0]), "clipped": 0,
+                "log_path_prob": float(core.log_prob[0]), "log_path_prob_agent": 0.0}
+        agents = self.agents
+        if core.agent_totals_equal:
+            base["clipped"] = int(core.clip_counts[0, 0])
+            base["log_path_prob_agent"] = float(core.log_prob_agents[0, 0])
+            return dict(zip(agents, map(dict.copy, repeat(base, len(agents)))))
         out = {}
         copy_ = base.copy
-        for a, c, la in zip(self.agents, self.core.clip_counts[0].tolist(),
-                            self.core.log_prob_agents[0].tolist()):
+        for a, c, la in zip(agents, core.clip_counts[0].tolist(),
+                            core.log_prob_agents[0].tolist()):
             d = out[a] = copy_()
             d["clipped"] = c
             d["log_path_prob_agent"] = la
@@ -301,26 +316,40 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         if not isinstance(actions, dict):
             raise ValueError(f"actions = {type(actions).__name__} is invalid: must be a dict "
                              "{agent: action}")
-        if actions.keys() != self._agent_set:
-            missing = [a for a in self.agents if a not in actions]
-            extra = [a for a in actions if a not in self._agent_set]
-            raise ValueError(
-                f"actions must have exactly one entry per agent: missing {missing[:5]}"
-                f"{' ...' if len(missing) > 5 else ''}, unknown {extra[:5]}"
-            )
         agents = self.agents
-        values = list(map(actions.__getitem__, agents))
-        # Fast path, C-level passes only: numpy arrays of one numeric dtype kind stacking to
-        # (n, a); anything else goes through the checks that name the bad agent.
+        if list(actions) == agents:  # the usual dict, in the agents' order: no lookups
+            values = list(actions.values())
+        else:
+            if actions.keys() != self._agent_set:
+                missing = [a for a in agents if a not in actions]
+                extra = [a for a in actions if a not in self._agent_set]
+                raise ValueError(
+                    f"actions must have exactly one entry per agent: missing {missing[:5]}"
+                    f"{' ...' if len(missing) > 5 else ''}, unknown {extra[:5]}"
+                )
+            values = list(map(actions.__getitem__, agents))
+        ad = self.core.action_dim
+        # Fast path, C-level passes only: arrays of one numeric dtype, each of shape (a,),
+        # joined byte for byte (a non-contiguous one makes the join raise TypeError).
+        # Anything else goes through the checks that name the bad agent.
+        try:
+            dts = set(map(_DTYPE, values))
+            if (len(dts) == 1 and next(iter(dts)).kind in "fiu"
+                    and set(map(_NDIM, values)) == _ONE and set(map(len, values)) == {ad}):
+                buf = bytearray().join(values)
+                return np.frombuffer(buf, next(iter(dts))).reshape(1, len(values), ad)
+        except (AttributeError, TypeError):
+            pass
+        # Mixed dtypes, array-likes: numpy arrays of numeric dtypes stacking to (n, a).
         if set(map(type, values)) == _NDARRAY and all(
                 d.kind in "fiu" for d in set(map(_DTYPE, values))):
             try:
                 arr = np.array(values)
             except ValueError:
                 arr = None
-            if arr is not None and arr.shape == (len(values), self.core.action_dim):
+            if arr is not None and arr.shape == (len(values), ad):
                 return arr[None]
-        return stack_agent_actions(values, agents, self.core.action_dim)[None]
+        return stack_agent_actions(values, agents, ad)[None]
 
     def _label(self, index: tuple[int, ...]) -> str:
         return f"actions[{self.agents[index[1]]!r}]"
@@ -332,12 +361,16 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
             raise ResetNeeded("step() called after the episode ended: call reset() first")
         r = self.core.step(self._actions_array(actions), self._rng, label=self._label)
         agents = self.agents
-        obs = dict(zip(agents, r.obs[0]))
-        rewards = dict(zip(agents, r.rewards[0].tolist()))
+        obs = self._false.copy()  # the agents' keys, then the rows (no rehashing)
+        obs.update(zip(agents, r.obs[0]))
+        if self.config.reward_scope == "shared":  # one value for every agent
+            rewards = dict.fromkeys(self._false, float(r.rewards[0, 0]))
+        else:
+            rewards = dict(zip(agents, r.rewards[0].tolist()))
         term = bool(r.terminated[0])
         trunc = bool(r.truncated[0])
-        terminations = dict.fromkeys(agents, term)
-        truncations = dict.fromkeys(agents, trunc)
+        terminations = (self._true if term else self._false).copy()
+        truncations = (self._true if trunc else self._false).copy()
         infos = self._infos(float(r.phi[0]), float(r.d_theta[0]), bool(r.in_target[0]))
         if term or trunc:
             self.agents = []
