@@ -4,8 +4,8 @@ Cases: ``vicsek/order-v1`` (System I, periodic, r = 1, v = 0.03, eta = 0.5, delt
 uniform b) with K = 8, observations, rewards and infos built every step, at n = 40 (L = 5, the
 id's default) and n = 1000 at the same density (L = 5 sqrt(n / 40)). Actions are fixed
 random dicts of float32 arrays (drawn once, cycled), so the policy costs nothing. Each figure
-is the median over ``--repeats`` timed runs (after a warm-up). Target (issue 4): at least
-5,000 env-steps/s at n = 40.
+is the median over ``--repeats`` timed runs (after a warm-up). Targets (issue 12): at least
+15,000 env-steps/s at n = 40 and 1,500 at n = 1000 (issue 4's first bar was 5,000 at n = 40).
 
     python scripts/bench_env.py           # a table
     python scripts/bench_env.py --json    # machine-readable
@@ -26,6 +26,8 @@ import vicsek_env.registry as registry
 from vicsek_env.cli import parse
 
 CASES = ((40, 2000), (1000, 40))  # (n, steps per timed run)
+#: env-steps/s to reach per n (issue 12).
+TARGETS = {40: 15000, 1000: 1500}
 
 
 @dataclass
@@ -64,9 +66,11 @@ def measure_case(n: int, steps: int, repeats: int = 5, K: int = 8) -> dict:
 def measure(repeats: int = 5) -> dict:
     """All cases, as a JSON-able dict (``scripts/benchmark.py`` folds this in)."""
     rows = [measure_case(n, steps, repeats) for n, steps in CASES]
+    targets = {40: TARGETS[40], 1000: TARGETS[1000]}
     return {"env": "vicsek/order-v1", "api": "pettingzoo parallel dict", "cases": rows,
-            "target_env_steps_per_s_n40": 5000,
-            "meets_target": rows[0]["env_steps_per_s"] >= 5000}
+            "target_env_steps_per_s_n40": TARGETS[40],
+            "target_env_steps_per_s_n1000": TARGETS[1000],
+            "meets_target": all(r["env_steps_per_s"] >= targets[r["n"]] for r in rows)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     for r in result["cases"]:
         print(f"{r['n']:>6} {r['L']:>7.2f} {r['env_steps_per_s']:>12.0f} "
               f"{r['us_per_step']:>9.1f} {r['agent_steps_per_s']:>14.3g}")
-    print(f"target >= 5000 env-steps/s at n = 40: {'met' if result['meets_target'] else 'NOT met'}")
+    print(f"targets >= {TARGETS[40]} env-steps/s at n = 40, >= {TARGETS[1000]} at n = 1000: "
+          f"{'met' if result['meets_target'] else 'NOT met'}")
     return 0
 
 

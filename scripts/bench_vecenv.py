@@ -6,7 +6,8 @@
 
 1. ``VicsekVecEnv("vicsek/order-v1", B=64, n=40)`` (2560 slots, K = 8): agent-steps per second
    of ``step`` (observations, rewards, dones, infos and auto-resets included; fixed random
-   actions), the median of ``repeats`` timings. Target: >= 1e6.
+   actions), the median of ``repeats`` timings. Target (issue 12): >= 3e6 (issue 7's first
+   bar was 1e6).
 2. A short PPO run (SB3 defaults but n_steps = 32, batch 1024, 2 epochs; B = 16, n = 40):
    the fraction of the wall time of ``model.learn`` spent inside the env's ``step_wait`` /
    ``reset``, measured by a timing wrapper. Target: < 20 %.
@@ -113,7 +114,7 @@ def measure(args: Args | None = None) -> dict:
             out["ppo"] = ppo_env_share(args.ppo_copies, args.n, args.timesteps)
         except ImportError as exc:  # pragma: no cover - SB3 is the `train` extra
             out["ppo"] = {"skipped": str(exc)}
-    out["targets"] = {"agent_steps_per_s": 1e6, "env_share": 0.20}
+    out["targets"] = {"agent_steps_per_s": 3e6, "env_share": 0.20}
     return out
 
 
