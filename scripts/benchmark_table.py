@@ -26,7 +26,8 @@ timesteps, one panel per task, from the run's ``progress.csv``).
 
 Resumable: each task's result is kept in ``--out-dir/<task>/result.json``; a finished task is
 skipped on a rerun (``--redo`` trains it again; a failed redo keeps the finished result and
-writes ``result.failed.json``), a failed one is retried. The doc is never
+writes ``result.failed.json``; ``--reevaluate`` evaluates its model again, without training,
+after a change of the ids or of the evaluation), a failed one is retried. The doc is never
 replaced by one with fewer finished tasks than it has (that run's doc and figure go to
 ``--out-dir`` instead), and nothing is written when no task finished.
 
@@ -92,6 +93,8 @@ class Args:
     """the zoo folder (agents.zoo reads it)"""
     redo: bool = False
     """train and evaluate again the tasks already finished in --out-dir"""
+    reevaluate: bool = False
+    """evaluate the finished tasks' models again (no training): after a change of the env ids or of the evaluation"""
     eval_max_steps: int = 5000
     """cap on a lemma policy's episode length in the evaluation (its bound otherwise)"""
     overrides: str = "{}"
@@ -212,7 +215,8 @@ def to_zoo(args: Args, task: str, env_id: str, summary: dict, ev: dict) -> dict[
     shutil.copyfile(side, dest / "model.vicsek.json")  # written by agents.sb3_policy.write_sidecar
     row = next((r for r in ev["rows"] if r["policy"] == LEARNED), {})
     card = {"task": task, "env_id": env_id, "algo": "ppo", "form": "shared",
-            "command": summary["command"], "benchmark_command": args_command(args),
+            "command": summary["command"],
+            "benchmark_command": summary.get("benchmark_command") or args_command(args),
             "total_timesteps": summary["timesteps"], "seed": args.seed,
             "wall_s": round(summary["train_s"], 1),
             "stopped_by_clock": summary.get("stopped_by_clock"),
@@ -224,7 +228,7 @@ def to_zoo(args: Args, task: str, env_id: str, summary: dict, ev: dict) -> dict[
     return {"zoo": str(dest), "bytes": size}
 
 
-def run_task(args: Args, task: str, log=print) -> dict[str, Any]:
+def run_task(args: Args, task: str, log=print, argv_text: str | None = None) -> dict[str, Any]:
     """Train, evaluate and (``--zoo``) ship ``task``; the result (also ``result.json``). A
     failure is recorded (status "failed", the error) rather than raised."""
     path = Path(args.out_dir) / task / "result.json"
@@ -239,6 +243,7 @@ def run_task(args: Args, task: str, log=print) -> dict[str, Any]:
         res["train"] = {k: summary.get(k) for k in ("run_dir", "model", "train_s", "timesteps",
                                                     "stopped_by_clock", "command", "rollout",
                                                     "final")}
+        res["train"]["benchmark_command"] = argv_text or args_command(args)
         res["curve"] = learning_curve(Path(summary["run_dir"]))
         log(f"[{task}] {summary['timesteps']} timesteps in {summary['train_s']:.0f} s; "
             f"evaluating over {args.seeds} seeds ...")
@@ -256,6 +261,22 @@ def run_task(args: Args, task: str, log=print) -> dict[str, Any]:
     if res["status"] == "failed" and prev is not None and prev.get("status") == "done":
         path = path.with_name("result.failed.json")  # a failed redo never loses a finished one
     path.write_text(json.dumps(res, indent=2, default=_json_default))
+    return res
+
+
+def reevaluate(args: Args, res: dict[str, Any], log=print) -> dict[str, Any]:
+    """``res`` with its model evaluated again on its main id (and, with ``--zoo``, its zoo
+    card renewed); saved in place."""
+    task, env_id = res["task"], main_id(res["task"])
+    log(f"[{task}] evaluating the kept model again on {env_id} over {args.seeds} seeds ...")
+    ev = evaluate_task(args, task, env_id, Path(res["train"]["model"]))
+    res = {**res, "env_id": env_id, "seeds": args.seeds, "eval": ev["rows"],
+           "skipped": ev["skipped"], "eval_s": ev["eval_s"],
+           "reevaluated": time.strftime("%Y-%m-%d %H:%M")}
+    if args.zoo:
+        res["zoo"] = to_zoo(args, task, env_id, res["train"], ev)
+    (Path(args.out_dir) / task / "result.json").write_text(
+        json.dumps(res, indent=2, default=_json_default))
     return res
 
 
@@ -389,9 +410,14 @@ def write_doc(args: Args, results: list[dict], figure: Path | None, path: Path,
     if quick:
         lines += ["**A quick check, not the benchmark**: run with env overrides or extra "
                   "training flags (see below).", ""]
+    made = list(dict.fromkeys(r["train"].get("benchmark_command") or argv_text for r in done))
+    again = [r["task"] for r in done if r.get("reevaluated")]
     lines += [
-        f"Made by `{argv_text}` ({time.strftime('%Y-%m-%d')}), one task at a time, on "
-        f"{machine()} (the cores were shared with other work).", "",
+        "Made by " + ", ".join(f"`{c}`" for c in made) + (
+            f" (the models of {', '.join(again)} evaluated again by `{argv_text}`)"
+            if again else "")
+        + f" ({time.strftime('%Y-%m-%d')}), one task at a time, on {machine()} (the cores "
+        "were shared with other work).", "",
         "Per task: PPO (stable-baselines3, one policy shared by every agent on `VicsekVecEnv`, "
         "normalised actions, MLP 64x64) trained from the task's preset "
         "(`agents/presets/ppo_sb3.toml`, `python scripts/train_sb3.py --task NAME`) with a "
@@ -421,6 +447,14 @@ def write_doc(args: Args, results: list[dict], figure: Path | None, path: Path,
         lines.append(f"| {r['task']} | `{r['env_id']}` | {t['timesteps']:,} | "
                      f"{t['train_s']:.0f} | {'clock' if t.get('stopped_by_clock') else 'timesteps'}"
                      f" | {r['eval_s']:.0f} |")
+    lines += ["", "Stopped by: *clock*, the wall-clock budget; *timesteps*, the preset's "
+              "`total_timesteps` (agent-steps) came first."]
+    zoo = [r["task"] for r in done if (r.get("zoo") or {}).get("zoo")]
+    if zoo:
+        lines += ["", "Zoo: the models of " + ", ".join(f"`zoo:{t}`" for t in zoo)
+                  + " are these (`agents/zoo/<task>/`: `model.zip`, its sidecar, `card.json` "
+                  "with the training command); `vicsek evaluate --policy zoo:TASK` replays one "
+                  "on the env it was trained on."]
     lines.append("")
     for r in done:
         t = r["train"]
@@ -508,9 +542,11 @@ def run(args: Args, argv_text: str | None = None, log=print) -> dict[str, Any]:
         old = load_result(args, task)
         if old is not None and old.get("status") == "done" and not args.redo:
             log(f"[{task}] finished before: kept ({Path(args.out_dir) / task / 'result.json'})")
+            if args.reevaluate:
+                old = reevaluate(args, old, log)
             results.append(old)
             continue
-        res = run_task(args, task, log)
+        res = run_task(args, task, log, argv_text)
         if res["status"] != "done" and old is not None and old.get("status") == "done":
             log(f"[{task}] the redo failed: the earlier finished result is kept")
             res = old
@@ -522,8 +558,9 @@ def run(args: Args, argv_text: str | None = None, log=print) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
-    out = run(args)
+    out = run(args, " ".join(["python", "scripts/benchmark_table.py", *map(shlex.quote, argv)]))
     return 0 if all(r.get("status") == "done" for r in out["results"]) else 1
 
 

@@ -80,6 +80,11 @@ def test_one_task_table_png_zoo_and_resume(tmp_path, monkeypatch):
     monkeypatch.setattr(mod, "train_task", boom)
     again = mod.run(mod.parse_args(_argv(tmp_path)), log=logs.append)
     assert again["results"][0]["status"] == "done" and any("kept" in m for m in logs)
+    # --reevaluate: the kept model evaluated again (no training), the doc says so
+    ree = mod.run(mod.parse_args(_argv(tmp_path, "--reevaluate")), "python x --reevaluate",
+                  log=logs.append)
+    assert ree["results"][0]["reevaluated"] and ree["results"][0]["eval"][0]["seeds"] == 20
+    assert "evaluated again by `python x --reevaluate`" in (tmp_path / "docs" / "bench.md").read_text()
     # --redo with a failing training: recorded beside, the finished result and the doc kept
     failed = mod.run(mod.parse_args(_argv(tmp_path, "--redo")), log=logs.append)
     assert "must not train again" in json.loads(
