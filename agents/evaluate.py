@@ -25,7 +25,10 @@ overrides (n, eta, max_steps, ...) with ``--override`` KEY=VALUE on top; every p
 env runs with the same parameters. When the evaluated env or a value differs from the
 trained one, one line ``warning: POLICY was trained with ...; evaluated with ...`` names both
 (the observation and action layout, K, egocentric, action_mode, action_scale, delta, ..., is
-not compared: the policy always acts with its own). A plain SB3 zip without a sidecar is
+not compared: the policy always acts with its own; the reward-shaping overrides of training,
+``TRAINING_ONLY`` = reward, reward_scope, reward_weight, target_bonus, bound_weight, are
+neither replayed nor compared: every policy is scored on the env id's own reward). A plain
+SB3 zip without a sidecar is
 evaluated only with ``--env`` (its form inferred from its observation space, with a warning
 that its training overrides are unknown), and refused otherwise with one line saying why.
 
@@ -143,6 +146,10 @@ LN10 = math.log(10.0)
 #: compared with the evaluated env's.
 POLICY_SIDE = ("K", "egocentric", "obs_position", "obs_time", "action_mode", "action_scale",
                "delta", "delta_min", "observation")
+#: Training overrides that only shape the training reward (the presets' shaping): not replayed
+#: and not compared, so every policy on an env id is scored on that id's own reward (they
+#: change neither the dynamics nor the target, so success is the same either way).
+TRAINING_ONLY = ("reward", "reward_scope", "reward_weight", "target_bonus", "bound_weight")
 
 
 @dataclass
@@ -619,7 +626,7 @@ def _differences(meta: dict, env_id: str, overrides: dict[str, Any]
     except (KeyError, TypeError, ValueError):
         return out
     for key in meta.get("overrides") or {}:
-        if key in POLICY_SIDE:
+        if key in POLICY_SIDE or key in TRAINING_ONLY:
             continue
         a, b = _value(key, tp, tc), _value(key, ep, ec)
         if a is not _MISSING and b is not _MISSING and not _same(a, b):
@@ -633,7 +640,8 @@ def plan_evaluation(policies, envs=None, overrides: dict[str, Any] | None = None
     learned policies' training env ids (else ``DEFAULT_ENVS``); per env id the training
     overrides of the first learned policy trained on it, then ``overrides`` on top; one
     warning per learned policy and env id whose evaluated env or values differ from the
-    trained ones, or whose training env is unknown (no sidecar). Reads sidecars only (no
+    trained ones, or whose training env is unknown (no sidecar). Reward-shaping overrides
+    (``TRAINING_ONLY``) are dropped: every policy is scored on the env id's own reward. Reads sidecars only (no
     unpickling); ValueError from a bad one."""
     policies = list(policies)
     user = dict(overrides or {})
@@ -651,8 +659,9 @@ def plan_evaluation(policies, envs=None, overrides: dict[str, Any] | None = None
         env_ids = env_ids or list(DEFAULT_ENVS)
     env_overrides: dict[str, dict[str, Any]] = {}
     for env_id in env_ids:
-        base = next((dict(m.get("overrides") or {}) for m in metas.values()
-                     if m and m.get("env_id") == env_id), {})
+        base = next(({k: v for k, v in (m.get("overrides") or {}).items()
+                      if k not in TRAINING_ONLY}
+                     for m in metas.values() if m and m.get("env_id") == env_id), {})
         env_overrides[env_id] = {**base, **user}
     warnings: list[str] = []
     for spec, m in metas.items():

@@ -271,3 +271,15 @@ def test_rllib_checkpoint_without_sidecar_needs_env(rllib_checkpoint, tmp_path):
     out = main([f"rllib:{bare}"], [ENV], seeds=1, out=str(tmp_path / "o"), overrides=TRAINED,
                gif=None, plots=False, **QUIET)
     assert out["rows"][0]["seeds"] == 1 and "no sidecar" in out["warnings"][0]
+
+
+def test_reward_shaping_of_training_is_not_replayed():
+    # the presets shape the training reward (order: the turn reward and a bonus); evaluate
+    # scores every policy on the id's own reward and does not warn about it
+    from agents.evaluate import TRAINING_ONLY, plan_evaluation
+
+    zoo_spec = "zoo:order"
+    env_ids, per_env, warnings = plan_evaluation([zoo_spec, "order"])
+    assert env_ids == ["vicsek/order-v1"]
+    assert not set(per_env["vicsek/order-v1"]) & set(TRAINING_ONLY)
+    assert not any("reward" in w or "target_bonus" in w for w in warnings)
