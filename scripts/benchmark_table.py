@@ -427,7 +427,8 @@ def write_doc(args: Args, results: list[dict], figure: Path | None, path: Path,
         "engine of `vicsek evaluate`; the `vicsek evaluate --policy zoo:TASK` model is the one "
         "trained here).", "",
         "Columns: **success**: fraction of episodes whose target set was reached at some step "
-        "within the horizon (for a lemma controller its lemma's target; 95% Wilson interval); "
+        "within the horizon (the env task's target set, the same for every policy; 95% "
+        "Wilson interval); "
         "**held**: in the target at the last step; **steps**: mean first step in the target "
         "(successes); **bound**: the lemma's time bound; **phi_mean**: mean order parameter "
         "over the episode; **return/step**: the task's own reward per step (the presets' "
