@@ -5,9 +5,9 @@ controllers, compared by the Lemma `robust` lower bound they reach, under every 
     python scripts/bound_objective.py --tasks disorder --minutes 3 --seeds 20
 
 For each task (``disorder``, ``spread``) it trains PPO with ``scripts/train_sb3.py`` on
-``vicsek/<task>-bound-v1`` (adaptive delta, normalised actions, reward 10 on reaching the target
-+ 0.01 x each step's mean log P(xi_i in [u_i - delta_i, u_i + delta_i]), the episode ending at
-the target: ``vicsek_env.tasks.base.BOUND_OBJECTIVE``) for ``--minutes`` of wall time, then runs
+``vicsek/<task>-bound-v1`` (adaptive delta, normalised actions, the task's reward + 0.1 x each
+step's mean log P(xi_i in [u_i - delta_i, u_i + delta_i]) + 5 on first reaching the target:
+``vicsek_env.tasks.base.BOUND_OBJECTIVE``) for ``--minutes`` of wall time, then runs
 ``agents.evaluate`` on the same id with the learned policy, the paper's controller for the
 setting (`lem3` for disorder, `lem3_new` for spread on the open plane; they fix delta = eta / 8)
 and ``zero``, over ``--seeds`` seeds, under each uncertainty mode (uniform, plus, minus,
@@ -76,7 +76,7 @@ def train_argv(task: str, args: Args, runs: Path) -> list[str]:
     return ["--env-id", f"vicsek/{task}-bound-v1", "--exp-name", "bound", "--seed",
             str(args.seed), "--total-timesteps", str(args.timesteps), "--max-minutes",
             str(args.minutes), "--num-copies", "16", "--n-steps", "64", "--batch-size", "4096",
-            "--n-epochs", "5", "--gamma", "0.99", "--learning-rate", "3e-4",
+            "--n-epochs", "5", "--gamma", "0.95", "--learning-rate", "3e-4",
             "--net-arch", "64,64", "--eval-every", "0", "--baselines", CONTROLLER[task],
             "--runs-dir", str(runs), "--no-vicsek-evaluate", "--no-progress"]
 
@@ -129,9 +129,9 @@ def write_doc(path: Path, results: dict, args: Args, wall: float) -> None:
              f"--minutes {args.minutes:g} --seeds {args.seeds}` on a 2-core machine "
              f"({wall / 60:.0f} min in all; the machine was shared with other jobs).", "",
              "PPO (SB3, shared policy, normalised actions) trained on `vicsek/<task>-bound-v1`: "
-             "adaptive delta, reward 10 on reaching the target + 0.01 x each step's mean over "
-             "agents of log P(xi_i in [u_i - delta_i, u_i + delta_i]), the episode ending at the "
-             "target. `log10_bound` is log10 of the Lemma `robust` lower bound on the probability "
+             "adaptive delta, the task's reward + 0.1 x each step's mean over agents of "
+             "log P(xi_i in [u_i - delta_i, u_i + delta_i]) + 5 on first reaching the target. "
+             "`log10_bound` is log10 of the Lemma `robust` lower bound on the probability "
              "that the uncontrolled noisy model follows the controlled path up to the first hit "
              "(mean over successful episodes; more is better). Uncertainty modes: b uniform, "
              "+delta, -delta, +-delta at random, and the adversary's sign against the policy's "

@@ -80,18 +80,15 @@ class Snapshot:
 
 
 #: The probability-bound objective of the ``-bound`` ids (disorder, spread): adaptive delta,
-#: normalised actions, egocentric observations, the episode ends at the target, and the
-#: reward is a bonus of 10 on reaching it plus ``bound_weight`` = 0.01 times each step's mean
-#: log P(xi_i in [u_i - delta_i, u_i + delta_i]), plus the task's own reward at a small
-#: weight (0.02; an id with a longer horizon lowers it): a shaping term at most 1 per step
-#: before the weight, so over the whole horizon it stays below the bonus and never pays for
-#: delaying the target. A shared return is then about 10 (if
-#: reached) + 0.01 / n * log_path_prob: the policy gains by reaching the target with the
-#: largest Lemma `robust` lower bound; never reaching it (the uncontrolled delta = eta) returns
-#: at most the shaping.
-BOUND_OBJECTIVE = {"action_mode": "adaptive", "action_scale": "normalized", "egocentric": True,
-                   "terminate_on_target": True, "reward_weight": 0.02, "target_bonus": 10.0,
-                   "bound_weight": 0.01}
+#: normalised actions, and the task's reward plus ``bound_weight`` = 0.1 times each step's mean
+#: over agents of log P(xi_i in [u_i - delta_i, u_i + delta_i]) (the Lemma `robust` factor of
+#: the step), plus a bonus of 5 on the step the target is first reached. Over an episode the
+#: return is the task's return + 5 (if reached) + 0.1 / n * log_path_prob: a policy gains by
+#: reaching the target while keeping every delta_i as large as it can. (A wider delta_i
+#: leaves less room for the control u_i, |u_i| <= eta - delta_i: delta_i = eta is the
+#: uncontrolled model, which never reaches these targets.)
+BOUND_OBJECTIVE = {"action_mode": "adaptive", "action_scale": "normalized",
+                   "reward_weight": 1.0, "target_bonus": 5.0, "bound_weight": 0.1}
 
 #: The difficulty ladder of every task: n = 10, 40 (the task's main id), 100, and small noise.
 LEVELS = ("small", "medium", "large", "quiet")

@@ -6,7 +6,7 @@ positions uniform in a disc of diameter r around a uniform centre, so G(0) is co
 uncontrolled flock then stays together and ordered: ``zero`` and ``random`` reach S2_eps in
 no episode of 50, while `lem3` / `lem4` reach it within their bound for every uncertainty.
 Horizon: ``max_steps`` is the controller's bound rounded up to the next 100.
-Rewards: shared 1 - phi(t+1); local 1 - the phi of N_i. ``disorder-bound-v1`` replaces them by
+Rewards: shared 1 - phi(t+1); local 1 - the phi of N_i. ``disorder-bound-v1`` adds
 the probability-bound objective (``base.BOUND_OBJECTIVE``): `lem3` fixes delta = eta / 8, a
 policy that reaches S2_eps with larger delta_i earns a larger Lemma `robust` bound.
 Versions: v1 starts from the cohesive flock; v0 (positions uniform on the box) let the
@@ -66,10 +66,10 @@ TASK = Task(
               level="quiet"),
         EnvId("disorder-II", "disorder: reach S2_eps from a flock, System II, open plane",
               {**_OPEN, "system": "II", "max_steps": 200}, version=1),
-        EnvId("disorder-bound", "disorder with the probability bound as objective: adaptive "
-              "delta, reward 10 on reaching S2_eps + 0.01 x mean_i log P(xi_i in [u_i +- "
-              "delta_i]) per step (+ 0.02 x 1 - phi), open plane, n=40",
-              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 400}, version=1),
+        EnvId("disorder-bound", "disorder with the probability bound in the reward: adaptive "
+              "delta, 1 - phi + 0.1 x mean_i log P(xi_i in [u_i +- delta_i]) per step, 5 on "
+              "reaching S2_eps, open plane, n=40",
+              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 200}, version=1),
         EnvId("disorder-periodic", "disorder: reach S2_eps from a flock, System I, periodic "
               "L=10", {"L": 10.0, "max_steps": 1500}, version=1, evaluate=True),
     ),

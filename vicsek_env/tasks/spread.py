@@ -6,8 +6,8 @@ positions uniform in a disc of diameter r, so G(0) is complete. Aligned, the flo
 its noise away and its covering arc stays near 2 delta: ``zero`` and ``random`` reach
 d_theta >= pi in at most 5% of episodes within ``max_steps``.
 Horizon: ``max_steps`` is the controller's bound rounded up to the next 100.
-Rewards: shared min(d_theta(t+1) / pi, 1); local the same on N_i. ``spread-bound-v1`` replaces
-them by the probability-bound objective (``base.BOUND_OBJECTIVE``; `lem3_new` fixes delta).
+Rewards: shared min(d_theta(t+1) / pi, 1); local the same on N_i. ``spread-bound-v1`` adds the
+probability-bound objective (``base.BOUND_OBJECTIVE``; `lem3_new` fixes delta).
 Versions: v1 starts from the cohesive flock; from v0's start (positions uniform on the box)
 the flock fell apart, each heading diffused on its own and ``zero`` reached the target in
 every episode, in ~78 steps against 546 for `lem3_new`.
@@ -73,10 +73,10 @@ TASK = Task(
         EnvId("spread-quiet", "spread: reach d_theta >= pi from a flock, System I, open, small "
               "noise eta=0.2", {**_OPEN, "eta": 0.2, "max_steps": 1400}, version=1,
               level="quiet"),
-        EnvId("spread-bound", "spread with the probability bound as objective: adaptive "
-              "delta, reward 10 on reaching d_theta >= pi + 0.01 x mean_i log P(xi_i in [u_i "
-              "+- delta_i]) per step (+ 0.008 x the spread reward), open plane, n=40",
-              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 1000, "reward_weight": 0.008}, version=1),
+        EnvId("spread-bound", "spread with the probability bound in the reward: adaptive "
+              "delta, min(d_theta / pi, 1) + 0.1 x mean_i log P(xi_i in [u_i +- delta_i]) per "
+              "step, 5 on reaching d_theta >= pi, open plane, n=40",
+              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 600}, version=1),
         EnvId("spread-periodic", "spread: reach d_theta >= pi from a flock, System I, periodic "
               "L=5", {"max_steps": 900}, version=1, evaluate=True),
     ),
