@@ -345,15 +345,11 @@ def _f(v: Any, nd: int = 3) -> str:
     return str(v)
 
 
-def wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The 95% Wilson interval of k successes in n."""
-    if n <= 0:
-        return math.nan, math.nan
-    p = k / n
-    den = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / den
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, c - h), min(1.0, c + h)
+def wilson(k: float, n: int) -> tuple[float, float]:
+    """The 95% Wilson interval of k successes in n (``agents.evaluate``'s, the one definition)."""
+    from agents.evaluate import wilson_interval
+
+    return wilson_interval(int(k), n)
 
 
 def success_cell(r: dict) -> str:
