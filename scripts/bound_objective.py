@@ -7,7 +7,8 @@ controllers, compared by the Lemma `robust` lower bound they reach, under every 
 For each task (``disorder``, ``spread``) it trains PPO with ``scripts/train_sb3.py`` on
 ``vicsek/<task>-bound-v1`` (adaptive delta, normalised actions, the task's reward + 0.1 x each
 step's mean log P(xi_i in [u_i - delta_i, u_i + delta_i]) + 5 on first reaching the target:
-``vicsek_env.tasks.base.BOUND_OBJECTIVE``) for ``--minutes`` of wall time, then runs
+``vicsek_env.tasks.base.BOUND_OBJECTIVE``) for ``--minutes`` of wall time, in two halves (first
+with the bound term off, to learn to reach the target; then with it, from that model), then runs
 ``agents.evaluate`` on the same id with the learned policy, the paper's controller for the
 setting (`lem3` for disorder, `lem3_new` for spread on the open plane; they fix delta = eta / 8)
 and ``zero``, over ``--seeds`` seeds, under each uncertainty mode (uniform, plus, minus,
@@ -71,30 +72,48 @@ class Args:
             raise ValueError(f"--timesteps = {self.timesteps} is invalid: must be >= 1")
 
 
-def train_argv(task: str, args: Args, runs: Path) -> list[str]:
-    """The train_sb3.py command line for ``task``'s bound id."""
-    return ["--env-id", f"vicsek/{task}-bound-v1", "--exp-name", "bound", "--seed",
+def train_argv(task: str, args: Args, runs: Path, stage: int, init: str | None = None
+               ) -> list[str]:
+    """The train_sb3.py command line of ``stage`` (1: reach the target, the bound term off;
+    2: the id's own reward, from the stage-1 model) for ``task``'s bound id."""
+    argv = ["--env-id", f"vicsek/{task}-bound-v1", "--exp-name", f"bound{stage}", "--seed",
             str(args.seed), "--total-timesteps", str(args.timesteps), "--max-minutes",
-            str(args.minutes), "--num-copies", "16", "--n-steps", "64", "--batch-size", "4096",
-            "--n-epochs", "5", "--gamma", "0.95", "--learning-rate", "3e-4",
+            str(args.minutes / 2), "--num-copies", "16", "--n-steps", "64", "--batch-size",
+            "4096", "--n-epochs", "5", "--gamma", "0.95", "--learning-rate", "3e-4",
             "--net-arch", "64,64", "--eval-every", "0", "--baselines", CONTROLLER[task],
             "--runs-dir", str(runs), "--no-vicsek-evaluate", "--no-progress"]
+    if stage == 1:
+        argv += ["--overrides", json.dumps({"bound_weight": 0.0})]
+    else:
+        argv += ["--init-model", str(init), "--learning-rate", "1e-4"]
+    return argv
 
 
 def train(task: str, args: Args, out: Path, log=print) -> dict:
-    """Train (or reuse) the model of ``task``; returns {"model", "train_s", "timesteps", "command"}."""
+    """Train (or reuse) the model of ``task`` in two stages of ``minutes / 2`` each: first to
+    reach the target with the bound term off (from scratch the term's immediate pull to
+    delta = eta wins before any episode reaches the target: PPO ends at the uncontrolled
+    model), then on the id's own reward from that model, which widens delta while it keeps
+    reaching. Returns {"model", "train_s", "timesteps", "command"} (the commands of both)."""
     record = out / f"{task}.json"
     if record.exists() and not args.retrain:
         done = json.loads(record.read_text())
         if Path(done["model"]).exists():
             log(f"{task}: reusing {done['model']}")
             return done
-    argv = train_argv(task, args, out / "runs")
-    command = train_sb3.command_line("train_sb3.py", argv)
-    log(f"{task}: training ({args.minutes:g} min): {command}")
-    summary = train_sb3.train(train_sb3.parse_args(argv), command)
-    done = {"model": summary["model"], "train_s": summary["train_s"],
-            "timesteps": summary["timesteps"], "command": command}
+    runs = out / "runs"
+    commands, train_s, steps, model = [], 0.0, 0, None
+    for stage in (1, 2):
+        argv = train_argv(task, args, runs, stage, model)
+        command = train_sb3.command_line("train_sb3.py", argv)
+        log(f"{task} stage {stage} ({args.minutes / 2:g} min): {command}")
+        summary = train_sb3.train(train_sb3.parse_args(argv), command)
+        commands.append(command)
+        train_s += summary["train_s"]
+        steps += summary["timesteps"]
+        model = summary["model"]
+    done = {"model": model, "train_s": train_s, "timesteps": steps,
+            "command": " && ".join(commands)}
     record.write_text(json.dumps(done, indent=2))
     return done
 
@@ -130,7 +149,10 @@ def write_doc(path: Path, results: dict, args: Args, wall: float) -> None:
              f"({wall / 60:.0f} min in all; the machine was shared with other jobs).", "",
              "PPO (SB3, shared policy, normalised actions) trained on `vicsek/<task>-bound-v1`: "
              "adaptive delta, the task's reward + 0.1 x each step's mean over agents of "
-             "log P(xi_i in [u_i - delta_i, u_i + delta_i]) + 5 on first reaching the target. "
+             "log P(xi_i in [u_i - delta_i, u_i + delta_i]) + 5 on first reaching the target; "
+             "trained in two halves, the first with the bound term off (to learn to reach "
+             "the target: from scratch the term's pull to delta = eta wins first and PPO ends "
+             "at the uncontrolled model), the second with it, from the first's model. "
              "`log10_bound` is log10 of the Lemma `robust` lower bound on the probability "
              "that the uncontrolled noisy model follows the controlled path up to the first hit "
              "(mean over successful episodes; more is better). Uncertainty modes: b uniform, "

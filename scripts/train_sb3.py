@@ -150,6 +150,8 @@ class Args(EnvArgs):
     """show a progress bar (on stderr, and only when it is a terminal)"""
     device: str = "cpu"
     """torch device"""
+    init_model: str | None = None
+    """start from this saved model (an SB3 zip of the same --algo and action layout) instead of a fresh network, e.g. to fine-tune on another reward; its network and hyperparameters are kept, --learning-rate, --gamma and --ent-coef apply"""
 
 
 # ---- arguments: the dataclass through vicsek_env.cli.parse (tyro), then the preset ---------
@@ -278,7 +280,22 @@ def build_model(args: Args, venv, run_dir: Path, n_agents: int = 1):
     else:
         kw = {"batch_size": args.batch_size, "policy_kwargs": {"net_arch": arch},
               "learning_starts": 1000, "buffer_size": 200_000}
-    model = getattr(sb3, ALGOS[args.algo])("MlpPolicy", venv, **common, **kw)
+    cls = getattr(sb3, ALGOS[args.algo])
+    if args.init_model:
+        if not Path(args.init_model).is_file():
+            raise ValueError(f"--init-model = {args.init_model!r} is invalid: no such file")
+        keep = {"learning_rate": args.learning_rate, "gamma": args.gamma}
+        if args.algo in ("ppo", "a2c"):
+            keep["ent_coef"] = args.ent_coef
+        model = cls.load(args.init_model, env=venv, device=args.device, custom_objects=keep)
+        if (model.observation_space.shape != venv.observation_space.shape
+                or model.action_space.shape != venv.action_space.shape):
+            raise ValueError(f"--init-model = {args.init_model!r} is invalid: its spaces "
+                             f"{model.observation_space.shape} -> {model.action_space.shape} "
+                             f"differ from the env's {venv.observation_space.shape} -> "
+                             f"{venv.action_space.shape}")
+    else:
+        model = cls("MlpPolicy", venv, **common, **kw)
     model.set_logger(configure(str(run_dir), ["tensorboard", "csv"]))
     return model
 

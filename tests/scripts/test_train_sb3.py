@@ -193,3 +193,19 @@ def test_env_defaults_and_the_clock(tmp_path):
     assert side["overrides"]["action_scale"] == "normalized"
     assert side["config"]["action_scale"] == "normalized"
     assert side["command"].startswith("python scripts/train_sb3.py")
+
+
+def test_init_model_continues_from_a_saved_model(tmp_path):
+    mod, first = _run(tmp_path / "a")
+    mod, second = _run(tmp_path / "b", "--init-model", first["model"], "--learning-rate", "1e-4")
+    import stable_baselines3 as sb3
+
+    a = sb3.PPO.load(first["model"])
+    b = sb3.PPO.load(second["model"])
+    # the same network, trained further (its weights moved), with the new learning rate
+    wa = a.policy.state_dict()["mlp_extractor.policy_net.0.weight"]
+    wb = b.policy.state_dict()["mlp_extractor.policy_net.0.weight"]
+    assert wa.shape == wb.shape and not (wa == wb).all()
+    assert b.learning_rate == pytest.approx(1e-4)
+    with pytest.raises(ValueError, match="--init-model"):
+        _run(tmp_path / "c", "--init-model", str(tmp_path / "missing.zip"))
