@@ -417,7 +417,10 @@ def write_doc(args: Args, results: list[dict], figure: Path | None, path: Path,
         "Per task: PPO (stable-baselines3, one policy shared by every agent on `VicsekVecEnv`, "
         "normalised actions, MLP 64x64) trained from the task's preset "
         "(`agents/presets/ppo_sb3.toml`, `python scripts/train_sb3.py --task NAME`) with a "
-        f"wall-clock budget of {args.minutes:g} minutes; then the learned policy "
+        "wall-clock budget of "
+        + ", ".join(f"{m:g}" for m in sorted({float(r.get("minutes", args.minutes))
+                                                for r in done}))
+        + " minutes (each task's training command below gives its own); then the learned policy "
         "(deterministic), every baseline of the task and `zero` and `random` ran on the task's "
         f"main id over seeds 0..{args.seeds - 1} from the same starts (`agents.evaluate`, the "
         "engine of `vicsek evaluate`; the `vicsek evaluate --policy zoo:TASK` model is the one "
