@@ -276,6 +276,14 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
     d_theta[b] = _arc(ts, buf)
 
 
+@njit(cache=True, inline="always")
+def _copy_buffers(n, K):
+    """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the candidate
+    neighbours (index, squared distance), the K nearest (distance, index), the arc buffer."""
+    return (np.empty((4, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
+            np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+
+
 @njit(cache=True)
 def _dense_kernel(P, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
                   max_abs):
@@ -285,12 +293,7 @@ def _dense_kernel(P, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
     bitwise ``observe``'s from the lists, phi, d_theta, max |theta| (B,) bitwise
     ``_measures_kernel``'s. No neighbour lists are built."""
     n = TH.shape[1]
-    w4 = np.empty((4, n))
-    hj = np.empty(n + 1, np.int64)
-    hd = np.empty(n + 1)
-    bd = np.empty(max(K, 1))
-    be = np.empty(max(K, 1), np.int64)
-    buf = np.empty(2 * n)
+    w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
     for b in range(TH.shape[0]):
         _fill_copy(b, P, TH, w4)
         _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
@@ -303,11 +306,10 @@ def _dense_kernel_par(P, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi
     """``_dense_kernel`` with the copies spread over the threads (bitwise the same)."""
     n = TH.shape[1]
     for b in prange(TH.shape[0]):
-        w4 = np.empty((4, n))
+        w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
         _fill_copy(b, P, TH, w4)
         _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs, w4, np.empty(n + 1, np.int64), np.empty(n + 1),
-                      np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+                      max_abs, w4, hj, hd, bd, be, buf)
 
 
 @njit(cache=True)
@@ -319,12 +321,7 @@ def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, K, ego, P2,
     if not np.isfinite(INC).all():
         return False
     n = TILDE.shape[1]
-    w4 = np.empty((4, n))
-    hj = np.empty(n + 1, np.int64)
-    hd = np.empty(n + 1)
-    bd = np.empty(max(K, 1))
-    be = np.empty(max(K, 1), np.int64)
-    buf = np.empty(2 * n)
+    w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
     for b in range(TILDE.shape[0]):
         _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
         _observe_copy(b, TH2, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
@@ -340,11 +337,10 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, K, ego,
         return False
     n = TILDE.shape[1]
     for b in prange(TILDE.shape[0]):
-        w4 = np.empty((4, n))
+        w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
         _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
         _observe_copy(b, TH2, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs, w4, np.empty(n + 1, np.int64), np.empty(n + 1),
-                      np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+                      max_abs, w4, hj, hd, bd, be, buf)
     return True
 
 
