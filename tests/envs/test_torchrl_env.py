@@ -113,3 +113,22 @@ def test_torch_backend_refuses_the_numba_only_options(kw):
     spec = env.action_spec["agents", "action"]
     if name == "action_scale":
         assert float(spec.space.low.min()) == -1.0 and float(spec.space.high.max()) == 1.0
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+def test_success_is_reached_at_some_step_and_kept(backend):
+    # a start inside the spread target (d_theta >= pi), then aligned away by the dynamics:
+    # in_target goes false, success (the env infos' and the VecEnv's definition) stays true
+    from vicsek_env.core.dynamics import VicsekState
+
+    env = make_torchrl("vicsek/spread-v1", num_envs=2, backend=backend, n=4)
+    env.set_seed(0)
+    env.reset()
+    pos = np.full((2, 4, 2), 2.0) + np.array([0.0, 0.01, 0.02, 0.03])[None, :, None]
+    hd = np.array([[-3.0, -1.0, 1.0, 3.0], [0.0, 0.01, 0.02, 0.03]])
+    env.core.set_state(VicsekState(pos, hd, np.ones((2, 4))))
+    td = env.rand_action()
+    td[("agents", "action")] = torch.zeros_like(td[("agents", "action")])
+    out = env.step(td)["next"]
+    assert out["success"].reshape(-1).tolist() == [True, False]
+    assert out["in_target"].reshape(-1).tolist() == [False, False]

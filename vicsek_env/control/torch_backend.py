@@ -243,6 +243,7 @@ class TorchStepResult:
     u: torch.Tensor            # (B, n)
     delta: torch.Tensor        # (B, n)
     b: torch.Tensor            # (B, n)
+    reached: torch.Tensor | None = None  # (B,) bool: the target hit at some t <= now
 
 
 def _refuse(what: str) -> ValueError:
@@ -400,6 +401,14 @@ class TorchControlledVicsek:
                                            self.clip_counts)
             self.log_prob = torch.where(w, torch.zeros_like(self.log_prob), self.log_prob)
         self._refresh()
+        # Success, as the numba engine's ``reached``: the target hit at some t in [0, now].
+        hit = self._call(self.task.target, self.snapshot, "target").to(torch.bool)
+        if which is None or getattr(self, "reached", None) is None:
+            self.reached = hit
+        else:
+            self.reached = torch.where(which.to(self.device, torch.bool).reshape(B), hit,
+                                       self.reached)
+        self.hit = hit
 
     def reset(self, which: torch.Tensor | None = None) -> torch.Tensor:
         """New initial states (all copies, or where ``which`` (B,) bool is true; drawn for all
@@ -548,7 +557,9 @@ class TorchControlledVicsek:
         rew = self._call(self.reward_task.shared_reward, self.snapshot, "shared_reward")
         rew = rew.to(self.dtype)[:, None].expand(self.B, self.n)
         hit = self._call(self.task.target, self.snapshot, "target").to(torch.bool)
+        self.hit = hit
+        self.reached = self.reached | hit
         term = hit & bool(cfg.terminate_on_target)
         trunc = (self.t >= cfg.max_steps) & ~term
         return TorchStepResult(self.obs, rew, hit, term, trunc, self.phi, self.d_theta,
-                               clipped, lp, u, delta, b)
+                               clipped, lp, u, delta, b, self.reached)

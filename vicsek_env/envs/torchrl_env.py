@@ -18,6 +18,9 @@ validator and clip) or ``TorchControlledVicsek`` (``backend="torch"``, dense, on
 | "state"                           | (B, 4 n)       | float32 positions, headings, radii      |
 | "phi", "d_theta", "log_path_prob" | (B, 1)         | float32 measures of the copy; the       |
 |                                   |                | episode's Lemma `robust` log bound      |
+| "success", "in_target"            | (B, 1)         | bool: the target reached at some step   |
+|                                   |                | of the episode (the one success of the  |
+|                                   |                | env infos and the VecEnv); in it now    |
 
 The observation and action specs are ``Bounded`` with the bounds of ``observation_bounds`` and
 ``action_bounds`` (``Unbounded`` for an unbounded observation, the open-plane position).
@@ -131,7 +134,9 @@ class VicsekTorchRLEnv(EnvBase):
              "state": Unbounded(shape=(B, 4 * n), dtype=torch.float32, device=dev),
              "phi": Unbounded(shape=one, dtype=torch.float32, device=dev),
              "d_theta": Unbounded(shape=one, dtype=torch.float32, device=dev),
-             "log_path_prob": Unbounded(shape=one, dtype=torch.float32, device=dev)},
+             "log_path_prob": Unbounded(shape=one, dtype=torch.float32, device=dev),
+             "success": Categorical(2, shape=one, dtype=torch.bool, device=dev),
+             "in_target": Categorical(2, shape=one, dtype=torch.bool, device=dev)},
             shape=(B,), device=dev)
         ashape = (B, n, self.action_dim)
         alo = torch.as_tensor(self.core.action_low, dtype=torch.float32)
@@ -170,7 +175,9 @@ class VicsekTorchRLEnv(EnvBase):
                                  device=self.device),
                "state": self._global_state(),
                "phi": self._t(phi).reshape(B, 1), "d_theta": self._t(dth).reshape(B, 1),
-               "log_path_prob": self._t(self.core.log_prob).reshape(B, 1)}
+               "log_path_prob": self._t(self.core.log_prob).reshape(B, 1),
+               "success": self._t(self.core.reached, torch.bool).reshape(B, 1),
+               "in_target": self._t(self.core.hit, torch.bool).reshape(B, 1)}
         if rew is None:
             term = trunc = torch.zeros((B, 1), dtype=torch.bool, device=self.device)
         else:
