@@ -206,6 +206,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     with ``--task``, the task's preset under the flags given."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse(Args, argv, prog="train_sb3.py", description=(__doc__ or "").split("\n\n")[0])
+    if args.init_model is not None and not Path(args.init_model).is_file():
+        fail("train_sb3.py", f"--init-model {args.init_model!r} is invalid: no such file")
     return resolve_args(args, argv, "sb3", "train_sb3.py")
 
 

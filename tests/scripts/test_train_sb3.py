@@ -207,5 +207,6 @@ def test_init_model_continues_from_a_saved_model(tmp_path):
     wb = b.policy.state_dict()["mlp_extractor.policy_net.0.weight"]
     assert wa.shape == wb.shape and not (wa == wb).all()
     assert b.learning_rate == pytest.approx(1e-4)
-    with pytest.raises(ValueError, match="--init-model"):
+    with pytest.raises(SystemExit) as exc:  # refused before any work, one line, exit 2
         _run(tmp_path / "c", "--init-model", str(tmp_path / "missing.zip"))
+    assert exc.value.code == 2 and not (tmp_path / "c").exists()
