@@ -103,11 +103,7 @@ def flock_positions(params: VicsekParams, radii: np.ndarray, rng: np.random.Gene
     around a centre uniform on the params' initial region: every pair is within every
     radius, so G(0) is complete (the ``start="flock"`` positions)."""
     B, n = radii.shape
-    ini = params.initial
-    region = ini.region if ini.region is not None else params.L
-    if params.periodic:
-        region = min(region, params.L)
-    centre = rng.uniform(0.0, region, size=(B, 1, 2))
+    centre = rng.uniform(0.0, params.initial_region, size=(B, 1, 2))
     R = 0.5 * radii.min(axis=1)[:, None]                       # (B, 1)
     rho = R * np.sqrt(rng.uniform(0.0, 1.0, size=(B, n)))      # uniform in the disc
     ang = rng.uniform(-math.pi, math.pi, size=(B, n))

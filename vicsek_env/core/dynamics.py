@@ -430,10 +430,7 @@ def initial_state(params: VicsekParams, rng: np.random.Generator, batch: int = 1
         pos = np.broadcast_to(np.asarray(ini.positions, float), (B, n, 2)).copy()
         hd = np.broadcast_to(np.asarray(ini.headings, float), (B, n)).copy()
     else:
-        region = ini.region if ini.region is not None else params.L
-        if params.periodic:
-            region = min(region, params.L)
-        pos = rng.uniform(0.0, region, size=(B, n, 2))
+        pos = rng.uniform(0.0, params.initial_region, size=(B, n, 2))
         if params.periodic:
             pos = wrap_position(pos, params.L)
         hd = wrap_angle(rng.uniform(-PI, PI, size=(B, n)))

@@ -261,6 +261,13 @@ class VicsekParams:
         return self.boundary == "periodic"
 
     @property
+    def initial_region(self) -> float:
+        """Side (length) of the square [0, region)^2 the uniform start draws positions in:
+        ``initial.region``, or L; never more than L in the periodic box."""
+        region = self.initial.region if self.initial.region is not None else self.L
+        return min(region, self.L) if self.periodic else region
+
+    @property
     def box(self) -> float | None:
         """L for the periodic box, None on the open plane (the core's convention)."""
         return float(self.L) if self.periodic else None
