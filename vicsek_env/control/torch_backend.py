@@ -386,7 +386,8 @@ class TorchControlledVicsek:
         pos, hd, rad = (self._tensor(state.positions), self._tensor(state.headings),
                         self._tensor(state.radii))
         B, n = self.B, self.n
-        if which is None or self.positions is None:
+        full = which is None or self.positions is None
+        if full:
             self.positions, self.headings, self.radii = pos, hd, rad
             self.t = torch.zeros(B, dtype=torch.int64, device=self.device)
             self.clip_counts = torch.zeros((B, n), dtype=torch.int64, device=self.device)
@@ -403,11 +404,7 @@ class TorchControlledVicsek:
         self._refresh()
         # Success, as the numba engine's ``reached``: the target hit at some t in [0, now].
         hit = self._call(self.task.target, self.snapshot, "target").to(torch.bool)
-        if which is None or getattr(self, "reached", None) is None:
-            self.reached = hit
-        else:
-            self.reached = torch.where(which.to(self.device, torch.bool).reshape(B), hit,
-                                       self.reached)
+        self.reached = hit if full else torch.where(w, hit, self.reached)
         self.hit = hit
 
     def reset(self, which: torch.Tensor | None = None) -> torch.Tensor:
