@@ -9,7 +9,7 @@ kernel is timed on the same cases in the same run (its model uses vectorial nois
 neighbour work) and the ratio is printed. ``--load`` runs a busy process on one core during
 the measurements, to show what a shared 2-core machine does to the numbers.
 
-The controlled env at n = 40 (``vicsek/order-v1``): the PettingZoo dict API (reset, then
+The controlled env at n = 40 (``vicsek/order-v1`` at eta = 0.5, the same env on every revision): the PettingZoo dict API (reset, then
 steps with random actions drawn from the action spaces, env-steps/s) and the batched engine
 ``ControlledVicsek(params, cfg, batch=64)`` (agent-steps/s). ``--baseline-rev REV`` times
 the same two rows for git revision REV in the same run: REV is checked out into a temporary
@@ -140,9 +140,21 @@ import vicsek_env
 from vicsek_env import VicsekParams
 from vicsek_env.control import ControlConfig, ControlledVicsek
 
+# The same env on every revision: the order task at eta = 0.5 (order-v1 raised its default
+# eta to 1.6; revisions before it only register order-v0).
+ORDER = {"eta": 0.5}
+
+
+def order_id():
+    try:
+        vicsek_env.make("vicsek/order-v1", n=2)
+        return "vicsek/order-v1"
+    except ValueError:
+        return "vicsek/order-v0"
+
 
 def env_steps_per_s(steps, n=40):
-    env = vicsek_env.make("vicsek/order-v1", n=n, max_steps=10**9)
+    env = vicsek_env.make(order_id(), n=n, max_steps=10**9, **ORDER)
     env.reset(seed=0)
     for k, a in enumerate(env.possible_agents):
         env.action_space(a).seed(k)
@@ -181,7 +193,7 @@ def vecenv_agent_steps_per_s(steps, B=64, n=40):
     except ImportError:  # revisions before the layered package
         from vicsek_env.vec_env import VicsekVecEnv
 
-    venv = VicsekVecEnv("vicsek/order-v1", B, n=n, seed=0)
+    venv = VicsekVecEnv(order_id(), B, n=n, seed=0, **ORDER)
     venv.reset()
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-0.3, 0.3, size=(B * n, 1)) for _ in range(8)]
@@ -479,7 +491,7 @@ def torchrl_rows(device: str = "cpu", dtype: str = "float64", n: int = 40,
         for backend in ("numba", "torch"):
             dev = device if backend == "torch" else "cpu"
             env = make_torchrl("vicsek/order-v1", num_envs=B, backend=backend, device=dev,
-                               dtype=dtype, n=n, seed=0)
+                               dtype=dtype, n=n, seed=0, eta=0.5)
             td = env.reset()
             td.set(("agents", "action"), torch.zeros((B, n, env.action_dim), device=dev))
             box = [td]
@@ -506,7 +518,7 @@ def torchrl_rows(device: str = "cpu", dtype: str = "float64", n: int = 40,
         from vicsek_env.envs.vec_env import VicsekVecEnv
     except ImportError:
         return out
-    venv = VicsekVecEnv("vicsek/order-v1", 64, n=n, seed=0)
+    venv = VicsekVecEnv("vicsek/order-v1", 64, n=n, seed=0, eta=0.5)
     venv.reset()
     zeros = np.zeros((64 * n, 1))
     rate = _timed_rate(lambda: venv.step(zeros), 200, 64 * n)

@@ -210,7 +210,21 @@ def _obs_rows(r0, r1, indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, 
                 if indices[e] == i:
                     continue
                 d = offsets[e, 0] * offsets[e, 0] + offsets[e, 1] * offsets[e, 1]
-                m = _push_nearest(bd, be, m, K, d, e)
+                # Written out, not through _push_nearest: inlined helper ran this hot loop
+                # 4x slower at n = 1000, L = 5 (many candidates per row).
+                if m < K:
+                    pos = m
+                    m += 1
+                elif d < bd[K - 1]:
+                    pos = K - 1
+                else:
+                    continue
+                while pos > 0 and bd[pos - 1] > d:
+                    bd[pos] = bd[pos - 1]
+                    be[pos] = be[pos - 1]
+                    pos -= 1
+                bd[pos] = d
+                be[pos] = e
         ci = cos_t[r]
         si = sin_t[r]
         _write_head(out, r, ci, si, tilde[r], indptr[r + 1] - indptr[r], inv_n, ego)
