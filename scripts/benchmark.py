@@ -10,7 +10,8 @@ neighbour work) and the ratio is printed. ``--load`` runs a busy process on one 
 the measurements, to show what a shared 2-core machine does to the numbers.
 
 The controlled env at n = 40 (``vicsek/order-v1`` at eta = 0.5, the same env on every revision): the PettingZoo dict API (reset, then
-steps with random actions drawn from the action spaces, env-steps/s) and the batched engine
+steps with random actions drawn from the action spaces, env-steps/s; also at n = 1000, L = 25,
+the same density as ``scripts/bench_env.py``'s case) and the batched engine
 ``ControlledVicsek(params, cfg, batch=64)`` (agent-steps/s). ``--baseline-rev REV`` times
 the same two rows for git revision REV in the same run: REV is checked out into a temporary
 ``git worktree`` and both trees are timed in subprocesses (PYTHONPATH at each tree),
@@ -154,7 +155,8 @@ def order_id():
 
 
 def env_steps_per_s(steps, n=40):
-    env = vicsek_env.make(order_id(), n=n, max_steps=10**9, **ORDER)
+    # The id's density at every n (L = 5 at n = 40; n = 1000 at L = 25, issue 12's case).
+    env = vicsek_env.make(order_id(), n=n, L=5.0 * (n / 40) ** 0.5, max_steps=10**9, **ORDER)
     env.reset(seed=0)
     for k, a in enumerate(env.possible_agents):
         env.action_space(a).seed(k)

@@ -12,11 +12,17 @@ import pytest
 
 from vicsek_env import VicsekParams
 from vicsek_env.control import ControlConfig, ControlledVicsek
-from vicsek_env.core.dynamics import neighbourhood
+from vicsek_env.core.dynamics import VicsekState, neighbourhood
 from vicsek_env.core.params import LeaderFollowerWeights, UniformRadius
 
 CASES = [
     (dict(n=30, L=4.0), dict()),
+    (dict(n=400, L=20.0), dict()),                                    # the cell list
+    (dict(n=300, L=10.0, system="II"), dict(K=3)),
+    (dict(n=200, L=8.0, boundary="open"), dict(egocentric=True, obs_time=True)),
+    (dict(n=150, L=9.0, radius=UniformRadius(0.0, 2.0)), dict(K=0, obs_position=True)),
+    (dict(n=100, L=2.0), dict(K=20)),                                 # many candidates
+    (dict(n=60, L=1.0), dict(K=8)),                                   # dense: many candidates
     (dict(n=30, L=4.0, system="II"), dict(K=3)),
     (dict(n=25, L=3.0, boundary="open"), dict(egocentric=True, obs_time=True)),
     (dict(n=20, L=3.0, radius=UniformRadius(0.0, 2.0)), dict(K=0, obs_position=True)),
@@ -76,7 +82,7 @@ def test_fused_threads_are_the_serial_kernel():
     (dict(n=20), dict(task="disconnect"), False),          # its target reads the lists
     (dict(n=20), dict(task="disorder", reward_scope="local"), False),  # local reward: lists
     (dict(n=20, weights=LeaderFollowerWeights.single_leader(20, 0)), dict(), False),
-    (dict(n=400, L=40.0), dict(), False),                  # the cell list
+    (dict(n=400, L=40.0), dict(), True),                   # the cell list, fused too
 ])
 def test_fused_only_where_it_applies(pkw, ckw, fused):
     eng = ControlledVicsek(VicsekParams(**pkw), ControlConfig(**ckw), batch=2)
@@ -113,3 +119,45 @@ def test_engine_with_a_lazy_snapshot_pickles():
     eng.reset(np.random.default_rng(0))
     clone = pickle.loads(pickle.dumps(eng))
     np.testing.assert_array_equal(clone.neighbors.indices, eng.neighbors.indices)
+
+
+def _lockstep(params: VicsekParams, cfg: ControlConfig, state: VicsekState, steps: int):
+    """Fused and list-path engines from ``state``, stepped with zero actions."""
+    fused = ControlledVicsek(params, cfg, batch=state.B)
+    fused.set_state(state)
+    ref = copy.deepcopy(fused)
+    ref._fused = False
+    ref._refresh()
+    assert fused._fused
+    np.testing.assert_array_equal(fused.obs, ref.obs)
+    rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
+    for _ in range(steps):
+        a = np.zeros((state.B, params.n, cfg.action_dim))
+        ra, rb = fused.step(a, rng_a), ref.step(a, rng_b)
+        np.testing.assert_array_equal(ra.obs, rb.obs)
+        np.testing.assert_array_equal(fused.aligned, ref.aligned)
+    return fused
+
+
+@pytest.mark.parametrize(("n", "L", "side"), [(36, 3.0, 6), (100, 10.0, 10), (400, 20.0, 20)])
+@pytest.mark.parametrize("K", [3, 8])
+def test_fused_ties_in_distance_follow_the_lists_order(n, L, side, K):
+    """On a lattice every agent has neighbours at equal distances: the K nearest (and their
+    order) are then decided by the lists' order, dense path and cell list alike."""
+    g = (np.arange(side) + 0.25) * (L / side)
+    X, Y = np.meshgrid(g, g)
+    state = VicsekState(np.stack((X.ravel(), Y.ravel()), -1)[None],
+                        np.linspace(-3.0, 3.0, n)[None], np.full((1, n), 1.01 * L / side))
+    _lockstep(VicsekParams(n=n, L=L), ControlConfig(K=K, uncertainty="zero"), state, 3)
+
+
+def test_fused_mixed_batch_each_copy_on_its_own_path():
+    n, L = 70, 4.0
+    rng = np.random.default_rng(1)
+    radii = np.ones((2, n))
+    radii[1, 5] = 1.5  # two cells per axis: this copy takes the dense path
+    state = VicsekState(rng.uniform(0.0, L, (2, n, 2)), rng.uniform(-np.pi, np.pi, (2, n)),
+                        radii)
+    fused = _lockstep(VicsekParams(n=n, L=L, radius=UniformRadius(0.5, 1.5)),
+                      ControlConfig(), state, 20)
+    assert fused._plan.use_cells.tolist() == [True, False]

@@ -55,7 +55,19 @@ from vicsek_env.control.uncertainty import (
     sample_uncertainty,
     uses_adversary,
 )
-from vicsek_env.core._kernels import _aligned_from_sums, _arc, _min_image, _move
+from vicsek_env.core._kernels import (
+    MODE_SUM_I,
+    MODE_SUM_II,
+    _add_column,
+    _aligned_from_sums,
+    _arc,
+    _cell_order,
+    _grid,
+    _min_image,
+    _move,
+    _neighbour_cell,
+    _sums_half_shell,
+)
 from vicsek_env.core.dynamics import (
     Plan,
     VicsekState,
@@ -191,75 +203,48 @@ def _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4):
 
 
 @njit(cache=True, inline="always")
-def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                  max_abs, w4, hj, hd, bd, be, buf):
-    """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: hj, hd (n + 1,),
-    bd, be (K,), buf (2 n)."""
-    n = TH.shape[1]
-    half = 0.5 * L
-    last = n
-    xs, ys, cs, ss = w4[0], w4[1], w4[2], w4[3]
-    ts = TH[b]
-    inv_n = 1.0 / max(n - 1, 1)
-    sums = np.zeros(4)
-    for i in range(n):
-        xi = xs[i]
-        yi = ys[i]
-        r2 = R[b, i] * R[b, i]
-        # The pair loop of ``_kernels._visit_dense`` (same operations, same order: the sums
-        # are bitwise the core's), recording the neighbours and their squared distances in
-        # a row scratch, branch-free (a rejected j is overwritten by the next).
-        sc = 0.0
-        sn = 0.0
-        st = 0.0
-        cnt = 0.0
-        kr = 0
-        for j in range(n):
+def _sq_dists(xs, ys, xi, yi, L, half, periodic, D):
+    """D[j] = |X_j - X_i|^2 (minimal image) for every j: the distance of ``_visit_dense``,
+    the same operations, in a loop with no carried sum, so it runs in SIMD lanes."""
+    if periodic:
+        for j in range(xs.shape[0]):
+            dx = _min_image(xs[j] - xi, L, half)
+            dy = _min_image(ys[j] - yi, L, half)
+            D[j] = dx * dx + dy * dy
+    else:
+        for j in range(xs.shape[0]):
             dx = xs[j] - xi
             dy = ys[j] - yi
-            if periodic:
-                dx = _min_image(dx, L, half)
-                dy = _min_image(dy, L, half)
-            d = dx * dx + dy * dy
-            hit = d <= r2
-            w = hit * 1.0
-            if system_one:
-                sc += w * cs[j]
-                sn += w * ss[j]
-            else:
-                st += w * ts[j]
-                cnt += w
-            kw = min(kr, last)
-            hj[kw] = j
-            hd[kw] = d
-            kr += hit
-        sums[0] = sc
-        sums[1] = sn
-        sums[2] = st
-        sums[3] = cnt
-        a = _aligned_from_sums(sums, system_one)
-        tilde[b, i] = a
-        # The K nearest others, as ``observations._obs_rows`` picks them from the lists
-        # (which the dense path writes in index order, as recorded here).
-        m = 0
-        for e in range(kr):
-            if hj[e] != i:
-                m = _push_nearest(bd, be, m, K, hd[e], hj[e])
-        r = b * n + i
-        ci = cs[i]
-        si = ss[i]
-        _write_head(obs, r, ci, si, a, kr, inv_n, ego)
-        inv = 1.0 / R[b, i] if R[b, i] > 0 else 0.0
-        for k in range(m):
-            j = be[k]
-            dx = xs[j] - xi
-            dy = ys[j] - yi
-            if periodic:
-                dx = _min_image(dx, L, half)
-                dy = _min_image(dy, L, half)
-            _write_slot(obs, r, k, dx * inv, dy * inv, cs[j], ss[j], ci, si, ego)
-        _zero_slots(obs, r, m, K)
-    # The measures, as ``_measure_copy``.
+            D[j] = dx * dx + dy * dy
+
+
+@njit(cache=True, inline="always")
+def _k_nearest_of(hd, hj, ko, K, bd, be):
+    """The K nearest of the ko candidates (hd distances, hj indices, in list order) into bd,
+    be, nearest first, ties in list order: what ``_push_nearest`` offered them in turn
+    keeps, i.e. the first K of a stable sort by distance. Few candidates: each one's rank
+    counted branch-free; many: the insertion. Returns the number kept."""
+    if ko <= 24:
+        for e in range(ko):
+            de = hd[e]
+            rank = 0
+            for f in range(ko):
+                df = hd[f]
+                rank += (df < de) | ((df == de) & (f < e))
+            if rank < K:
+                bd[rank] = de
+                be[rank] = hj[e]
+        return min(ko, K)
+    m = 0
+    for e in range(ko):
+        m = _push_nearest(bd, be, m, K, hd[e], hj[e])
+    return m
+
+
+@njit(cache=True, inline="always")
+def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf):
+    """phi, d_theta, max |theta| of copy b, as ``_measure_copy``."""
+    n = ts.shape[0]
     tc = 0.0
     tsn = 0.0
     mx = 0.0
@@ -273,70 +258,504 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
 
 
 @njit(cache=True, inline="always")
-def _copy_buffers(n, K):
-    """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the candidate
-    neighbours (index, squared distance), the K nearest (distance, index), the arc buffer."""
-    return (np.empty((4, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
-            np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                  max_abs, w4, D, hj, hd, bd, be, buf):
+    """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: D (n,), hj, hd
+    (n + 1,), bd, be (K,), buf (2 n)."""
+    n = TH.shape[1]
+    half = 0.5 * L
+    xs, ys, cs, ss = w4[0], w4[1], w4[2], w4[3]
+    ts = TH[b]
+    inv_n = 1.0 / max(n - 1, 1)
+    sums = np.zeros(4)
+    for i in range(n):
+        xi = xs[i]
+        yi = ys[i]
+        r2 = R[b, i] * R[b, i]
+        _sq_dists(xs, ys, xi, yi, L, half, periodic, D)
+        # The other agents inside r_i, in index order (branch-free: a rejected j is
+        # overwritten by the next); i itself (distance 0) always is one.
+        ko = 0
+        for j in range(i):
+            hj[ko] = j
+            hd[ko] = D[j]
+            ko += D[j] <= r2
+        kb = ko
+        for j in range(i + 1, n):
+            hj[ko] = j
+            hd[ko] = D[j]
+            ko += D[j] <= r2
+        # The sums of ``_kernels._visit_dense`` over every j with weights 0 or 1 in index
+        # order, taken over the neighbours only: bitwise the same, since adding a zero
+        # product leaves a sum unchanged (a round-to-nearest sum started at +0.0 is never
+        # -0.0) and the headings are finite.
+        sc = 0.0
+        sn = 0.0
+        st = 0.0
+        cnt = 0.0
+        if system_one:
+            for e in range(kb):
+                j = hj[e]
+                sc += cs[j]
+                sn += ss[j]
+            sc += cs[i]
+            sn += ss[i]
+            for e in range(kb, ko):
+                j = hj[e]
+                sc += cs[j]
+                sn += ss[j]
+        else:
+            for e in range(kb):
+                st += ts[hj[e]]
+                cnt += 1.0
+            st += ts[i]
+            cnt += 1.0
+            for e in range(kb, ko):
+                st += ts[hj[e]]
+                cnt += 1.0
+        sums[0] = sc
+        sums[1] = sn
+        sums[2] = st
+        sums[3] = cnt
+        a = _aligned_from_sums(sums, system_one)
+        tilde[b, i] = a
+        # The K nearest others, as ``observations._obs_rows`` picks them from the lists
+        # (which the dense path writes in index order, as collected here).
+        m = _k_nearest_of(hd, hj, ko, K, bd, be)
+        r = b * n + i
+        ci = cs[i]
+        si = ss[i]
+        _write_head(obs, r, ci, si, a, ko + 1, inv_n, ego)
+        inv = 1.0 / R[b, i] if R[b, i] > 0 else 0.0
+        for k in range(m):
+            j = be[k]
+            dx = xs[j] - xi
+            dy = ys[j] - yi
+            if periodic:
+                dx = _min_image(dx, L, half)
+                dy = _min_image(dy, L, half)
+            _write_slot(obs, r, k, dx * inv, dy * inv, cs[j], ss[j], ci, si, ego)
+        _zero_slots(obs, r, m, K)
+    _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf)
+
+
+@njit(cache=True, inline="always")
+def _offer(o, d, j, dx, dy, K, BD, BE, BX, BY, M):
+    """Offer neighbour j (squared distance d, offset (dx, dy)) to agent o's K nearest so far
+    (rows of BD, BE, BX, BY sorted nearest first, M[o] filled; ties keep the order offered):
+    ``_push_nearest`` on the row, carrying the offset."""
+    m = M[o]
+    if m < K:
+        pos = m
+        M[o] = m + 1
+    elif d < BD[o, K - 1]:
+        pos = K - 1
+    else:
+        return
+    while pos > 0 and BD[o, pos - 1] > d:
+        BD[o, pos] = BD[o, pos - 1]
+        BE[o, pos] = BE[o, pos - 1]
+        BX[o, pos] = BX[o, pos - 1]
+        BY[o, pos] = BY[o, pos - 1]
+        pos -= 1
+    BD[o, pos] = d
+    BE[o, pos] = j
+    BX[o, pos] = dx
+    BY[o, pos] = dy
 
 
 @njit(cache=True)
-def _dense_kernel(P, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                  max_abs):
+def _cells_observe_copy(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
+                        tilde, phi, d_theta, max_abs, w4, buf):
+    """Copy b on the cell list, from its filled scratch w4: thetã, obs rows and measures
+    as ``_observe_copy``, with no neighbour lists. The traversal is
+    ``_kernels._sums_half_shell``'s (the same sums in the same order, so thetã is bitwise
+    ``neighbourhood``'s), and where it records a pair into the lists it offers the pair to
+    the agent's K nearest instead: the records of one row reach the lists in visit order
+    (a stable sort by row), so the offers come in the lists' order and pick the same K."""
+    n = TH.shape[1]
+    X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
+    Tb = TH[b]
+    Rb = R[b]
+    x0, y0, h, mx, my = _grid(X, Y, Rb, L, periodic, max_cells_per_axis)
+    order, start = _cell_order(X, Y, x0, y0, h, mx, my)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    rs = np.empty(n)
+    cs = np.empty(n)
+    ss = np.empty(n)
+    ts = np.empty(n)
+    for p in range(n):
+        o = order[p]
+        xs[p] = X[o]
+        ys[p] = Y[o]
+        rs[p] = Rb[o]
+        cs[p] = C[o]
+        ss[p] = S[o]
+        ts[p] = Tb[o]
+    kk = max(K, 1)
+    BD = np.empty((n, kk))
+    BE = np.empty((n, kk), np.int64)
+    BX = np.empty((n, kk))
+    BY = np.empty((n, kk))
+    M = np.zeros(n, np.int64)
+    DEG = np.zeros(n, np.int64)
+    out = np.zeros((n, 4))
+    occ = 1
+    for c in range(mx * my):
+        occ = max(occ, start[c + 1] - start[c])
+    bx = np.empty(occ)
+    by = np.empty(occ)
+    br2 = np.empty(occ)
+    bc = np.empty(occ)
+    bs = np.empty(occ)
+    bt = np.empty(occ)
+    a0 = np.empty(occ)
+    a1 = np.empty(occ)
+    a2 = np.empty(occ)
+    a3 = np.empty(occ)
+    bo = np.empty(occ, np.int64)
+    seg_lo = np.empty(4, np.int64)
+    seg_hi = np.empty(4, np.int64)
+    seg_sx = np.empty(4)
+    seg_sy = np.empty(4)
+    sum_i = system_one
+    sum_ii = not system_one
+    for cx in range(mx):
+        for cy in range(my):
+            c0 = cx * my + cy
+            p0 = start[c0]
+            m = start[c0 + 1] - p0
+            if m == 0:
+                continue
+            for k in range(m):
+                p = p0 + k
+                bx[k] = xs[p]
+                by[k] = ys[p]
+                br2[k] = rs[p] * rs[p]
+                bc[k] = cs[p]
+                bs[k] = ss[p]
+                bt[k] = ts[p]
+                a0[k] = out[p, 0] + cs[p]
+                a1[k] = out[p, 1] + ss[p]
+                a2[k] = out[p, 2] + ts[p]
+                a3[k] = out[p, 3] + 1.0
+                bo[k] = order[p]
+                DEG[bo[k]] += 1  # the agent itself: in its count, not among the K
+            for k in range(m):
+                for j in range(k + 1, m):
+                    dx = bx[j] - bx[k]
+                    dy = by[j] - by[k]
+                    d2 = dx * dx + dy * dy
+                    hk = d2 <= br2[k]
+                    hj = d2 <= br2[j]
+                    wk = hk * 1.0
+                    wj = hj * 1.0
+                    if hk:
+                        DEG[bo[k]] += 1
+                        if K > 0:
+                            _offer(bo[k], d2, bo[j], dx, dy, K, BD, BE, BX, BY, M)
+                    if hj:
+                        DEG[bo[j]] += 1
+                        if K > 0:
+                            _offer(bo[j], d2, bo[k], 0.0 - dx, 0.0 - dy, K, BD, BE, BX, BY,
+                                   M)
+                    if sum_i:
+                        a0[k] += wk * bc[j]
+                        a1[k] += wk * bs[j]
+                        a0[j] += wj * bc[k]
+                        a1[j] += wj * bs[k]
+                    if sum_ii:
+                        a2[k] += wk * bt[j]
+                        a3[k] += wk
+                        a2[j] += wj * bt[k]
+                        a3[j] += wj
+            nseg = 0
+            ncx, sx = _neighbour_cell(cx, 1, mx, periodic, L)
+            if ncx >= 0:
+                nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi,
+                                   seg_sx, seg_sy, nseg)
+            ncy, sy = _neighbour_cell(cy, 1, my, periodic, L)
+            if ncy >= 0:
+                seg_lo[nseg] = start[cx * my + ncy]
+                seg_hi[nseg] = start[cx * my + ncy + 1]
+                seg_sx[nseg] = 0.0
+                seg_sy[nseg] = sy
+                nseg += 1
+            for g in range(nseg):
+                sx = seg_sx[g]
+                sy = seg_sy[g]
+                for q in range(seg_lo[g], seg_hi[g]):
+                    xq = xs[q]
+                    yq = ys[q]
+                    r2q = rs[q] * rs[q]
+                    cq = cs[q]
+                    sq = ss[q]
+                    tq = ts[q]
+                    qc = 0.0
+                    qs = 0.0
+                    qt = 0.0
+                    qn = 0.0
+                    oq = order[q]
+                    for k in range(m):
+                        dx = (xq - bx[k]) - sx
+                        dy = (yq - by[k]) - sy
+                        d2 = dx * dx + dy * dy
+                        hk = d2 <= br2[k]
+                        hq = d2 <= r2q
+                        wk = hk * 1.0
+                        wq = hq * 1.0
+                        if hk:
+                            DEG[bo[k]] += 1
+                            if K > 0:
+                                _offer(bo[k], d2, oq, dx, dy, K, BD, BE, BX, BY, M)
+                        if hq:
+                            DEG[oq] += 1
+                            if K > 0:
+                                _offer(oq, d2, bo[k], 0.0 - dx, 0.0 - dy, K, BD, BE, BX, BY,
+                                       M)
+                        if sum_i:
+                            a0[k] += wk * cq
+                            a1[k] += wk * sq
+                            qc += wq * bc[k]
+                            qs += wq * bs[k]
+                        if sum_ii:
+                            a2[k] += wk * tq
+                            a3[k] += wk
+                            qt += wq * bt[k]
+                            qn += wq
+                    out[q, 0] += qc
+                    out[q, 1] += qs
+                    out[q, 2] += qt
+                    out[q, 3] += qn
+            for k in range(m):
+                out[p0 + k, 0] = a0[k]
+                out[p0 + k, 1] = a1[k]
+                out[p0 + k, 2] = a2[k]
+                out[p0 + k, 3] = a3[k]
+    sums = np.empty(4)
+    for p in range(n):
+        for k in range(4):
+            sums[k] = out[p, k]
+        tilde[b, order[p]] = _aligned_from_sums(sums, system_one)
+    inv_n = 1.0 / max(n - 1, 1)
+    for i in range(n):
+        r = b * n + i
+        ci = C[i]
+        si = S[i]
+        _write_head(obs, r, ci, si, tilde[b, i], DEG[i], inv_n, ego)
+        inv = 1.0 / Rb[i] if Rb[i] > 0 else 0.0
+        m = M[i]
+        for k in range(m):
+            j = BE[i, k]
+            _write_slot(obs, r, k, BX[i, k] * inv, BY[i, k] * inv, C[j], S[j], ci, si, ego)
+        _zero_slots(obs, r, m, K)
+    _measures_of(b, Tb, C, S, phi, d_theta, max_abs, buf)
+
+
+@njit(cache=True)
+def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
+                        tilde, phi, d_theta, max_abs, w4, buf):
+    """``_cells_observe_copy`` in two cheaper passes: the core's half-shell sums
+    (``_kernels._sums_half_shell``, so thetã is bitwise ``neighbourhood``'s), then per agent
+    its neighbours from the full 3 x 3 stencil (the offsets the lists hold, bitwise) and
+    their K nearest. Without ties in distance the K nearest do not depend on the order the
+    neighbours come in; where a tie would decide (two equal distances, one of them among the
+    K), it returns False having written part of copy b, and the caller runs
+    ``_cells_observe_copy``, which offers them in the lists' order."""
+    n = TH.shape[1]
+    X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
+    Tb = TH[b]
+    Rb = R[b]
+    x0, y0, h, mx, my = _grid(X, Y, Rb, L, periodic, max_cells_per_axis)
+    order, start = _cell_order(X, Y, x0, y0, h, mx, my)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    rs = np.empty(n)
+    cs = np.empty(n)
+    ss = np.empty(n)
+    ts = np.empty(n)
+    for p in range(n):
+        o = order[p]
+        xs[p] = X[o]
+        ys[p] = Y[o]
+        rs[p] = Rb[o]
+        cs[p] = C[o]
+        ss[p] = S[o]
+        ts[p] = Tb[o]
+    out = np.empty((n, 4))
+    e1 = np.zeros(1, np.int64)
+    e2 = np.zeros((1, 2))
+    _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic,
+                     MODE_SUM_I if system_one else MODE_SUM_II, out, False, order, e1, e1,
+                     e2)
+    for p in range(n):
+        tilde[b, order[p]] = _aligned_from_sums(out[p], system_one)
+    cd = np.empty(n + 1)
+    cj = np.empty(n + 1, np.int64)
+    kk = max(K, 1)
+    sel = np.empty(kk, np.int64)
+    seg_lo = np.empty(9, np.int64)
+    seg_hi = np.empty(9, np.int64)
+    seg_sx = np.empty(9)
+    seg_sy = np.empty(9)
+    inv_n = 1.0 / max(n - 1, 1)
+    for gx in range(mx):
+        for gy in range(my):
+            c0 = gx * my + gy
+            if start[c0] == start[c0 + 1]:
+                continue
+            nseg = 0
+            for ddx in range(-1, 2):
+                ncx, sx = _neighbour_cell(gx, ddx, mx, periodic, L)
+                if ncx >= 0:
+                    nseg = _add_column(start, ncx * my, gy, my, sx, periodic, L, seg_lo,
+                                       seg_hi, seg_sx, seg_sy, nseg)
+            for p in range(start[c0], start[c0 + 1]):
+                xi = xs[p]
+                yi = ys[p]
+                r2 = rs[p] * rs[p]
+                ko = 0
+                # The other agents inside r_i (branch-free: a rejected one is overwritten).
+                for g in range(nseg):
+                    sx = seg_sx[g]
+                    sy = seg_sy[g]
+                    for q in range(seg_lo[g], seg_hi[g]):
+                        dx = (xs[q] - xi) - sx
+                        dy = (ys[q] - yi) - sy
+                        d2 = dx * dx + dy * dy
+                        cd[ko] = d2
+                        cj[ko] = 16 * q + g  # the agent and its segment (for its shift)
+                        ko += (d2 <= r2) & (q != p)
+                i = order[p]
+                m = min(ko, K)
+                if ko <= 24:
+                    for e in range(ko):
+                        de = cd[e]
+                        rank = 0
+                        ties = 0
+                        for f in range(ko):
+                            df = cd[f]
+                            rank += (df < de) | ((df == de) & (f < e))
+                            ties += df == de
+                        if rank < K:
+                            if ties > 1:
+                                return False
+                            sel[rank] = e
+                else:
+                    bd = np.empty(kk)
+                    mm = 0
+                    for e in range(ko):
+                        mm = _push_nearest(bd, sel, mm, K, cd[e], e)
+                    if m > 0:
+                        # A tie decides iff two of the kept are equal or one left out equals
+                        # the farthest kept.
+                        for k in range(m - 1):
+                            if bd[k] == bd[k + 1]:
+                                return False
+                        at = 0
+                        for e in range(ko):
+                            at += cd[e] <= bd[m - 1]
+                        if at > m:
+                            return False
+                r = b * n + i
+                ci = C[i]
+                si = S[i]
+                _write_head(obs, r, ci, si, tilde[b, i], ko + 1, inv_n, ego)
+                inv = 1.0 / Rb[i] if Rb[i] > 0 else 0.0
+                for k in range(m):
+                    q, g = divmod(cj[sel[k]], 16)
+                    dx = (xs[q] - xi) - seg_sx[g]  # the distance pass's offset, bitwise
+                    dy = (ys[q] - yi) - seg_sy[g]
+                    j = order[q]
+                    _write_slot(obs, r, k, dx * inv, dy * inv, C[j], S[j], ci, si, ego)
+                _zero_slots(obs, r, m, K)
+    _measures_of(b, Tb, C, S, phi, d_theta, max_abs, buf)
+    return True
+
+
+@njit(cache=True, inline="always")
+def _copy_buffers(n, K):
+    """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the squared
+    distances of a row, the candidate neighbours (index, squared distance), the K nearest
+    (distance, index), the arc buffer."""
+    return (np.empty((4, n)), np.empty(n), np.empty(n + 1, np.int64), np.empty(n + 1),
+            np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+
+
+@njit(cache=True, inline="always")
+def _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
+                 obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf):
+    """Copy b on its own path (``use_cells[b]``): ``_cells_observe_copy`` or
+    ``_observe_copy``."""
+    if use_cells[b]:
+        if not _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K,
+                                   ego, obs, tilde, phi, d_theta, max_abs, w4, buf):
+            _cells_observe_copy(b, TH, R, L, periodic, system_one, max_cells_per_axis, K,
+                                ego, obs, tilde, phi, d_theta, max_abs, w4, buf)
+    else:
+        _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
+                      max_abs, w4, D, hj, hd, bd, be, buf)
+
+
+@njit(cache=True)
+def _dense_kernel(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
+                  obs, tilde, phi, d_theta, max_abs):
     """A state's neighbourhood, observations and measures in one pass per copy, for batches
-    whose copies all take the dense neighbour path and default weights: thetã (B, n)
+    with default weights (each copy on its own path, dense or cell list): thetã (B, n)
     bitwise ``dynamics.neighbourhood``'s, obs rows (B n, obs_dim) columns [0, 5 + 5K)
     bitwise ``observe``'s from the lists, phi, d_theta, max |theta| (B,) bitwise
     ``_measures_kernel``'s. No neighbour lists are built."""
     n = TH.shape[1]
-    w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
+    w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
     for b in range(TH.shape[0]):
         _fill_copy(b, P, TH, w4)
-        _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs, w4, hj, hd, bd, be, buf)
+        _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
+                     obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
 
 
 @njit(cache=True, parallel=True)
-def _dense_kernel_par(P, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs):
+def _dense_kernel_par(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
+                      ego, obs, tilde, phi, d_theta, max_abs):
     """``_dense_kernel`` with the copies spread over the threads (bitwise the same)."""
     n = TH.shape[1]
     for b in prange(TH.shape[0]):
-        w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
+        w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
         _fill_copy(b, P, TH, w4)
-        _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs, w4, hj, hd, bd, be, buf)
+        _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
+                     obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
 
 
 @njit(cache=True)
-def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, K, ego, P2, TH2, obs,
-                       tilde, phi, d_theta, max_abs):
+def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
+                       max_cells_per_axis, K, ego, P2, TH2, obs, tilde, phi, d_theta, max_abs):
     """``_kernels.update_state`` (into P2, TH2) then ``_dense_kernel`` of the new state, in
     one pass per copy. Returns False, having changed nothing the caller keeps, when an
     increment is not finite."""
     if not np.isfinite(INC).all():
         return False
     n = TILDE.shape[1]
-    w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
+    w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
     for b in range(TILDE.shape[0]):
         _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
-        _observe_copy(b, TH2, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs, w4, hj, hd, bd, be, buf)
+        _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
+                     ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
     return True
 
 
 @njit(cache=True, parallel=True)
-def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, K, ego, P2, TH2,
-                           obs, tilde, phi, d_theta, max_abs):
+def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
+                           max_cells_per_axis, K, ego, P2, TH2, obs, tilde, phi, d_theta,
+                           max_abs):
     """``_dense_step_kernel`` with the copies spread over the threads (bitwise the same)."""
     if not np.isfinite(INC).all():
         return False
     n = TILDE.shape[1]
     for b in prange(TILDE.shape[0]):
-        w4, hj, hd, bd, be, buf = _copy_buffers(n, K)
+        w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
         _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
-        _observe_copy(b, TH2, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs, w4, hj, hd, bd, be, buf)
+        _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
+                     ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
     return True
 
 
@@ -528,10 +947,10 @@ class ControlledVicsek:
 
     def _fuse(self) -> bool:
         """The new state's neighbourhood, observations and measures in one pass
-        (``_dense_kernel``): observed, default weights, every copy on the dense path and a
-        task that needs no lists (bitwise the same as the list path)."""
+        (``_dense_kernel``): observed, default weights and a task that needs no lists; each
+        copy on its own neighbour path, dense or cell list (bitwise the list path)."""
         return (self.observing and isinstance(self.params.weights, DefaultWeights)
-                and not self._plan.use_cells.any() and not self._lists_needed)
+                and not self._lists_needed)
 
     def _outputs(self) -> tuple[np.ndarray, ...]:
         """Fresh arrays for one refresh: obs (B n, obs_dim) float32, thetã (B, n), phi,
@@ -554,8 +973,10 @@ class ControlledVicsek:
         out = self._outputs()
         box = p.box
         fn = _dense_step_kernel_par if threads else _dense_step_kernel
+        plan = self._plan
         ok = fn(s.positions, self.aligned, inc, float(p.v), s.radii, float(box or 0.0),
-                box is not None, p.system == "I", cfg.K, bool(cfg.egocentric), P2, TH2, *out)
+                box is not None, p.system == "I", plan.use_cells, plan.max_cells_per_axis,
+                cfg.K, bool(cfg.egocentric), P2, TH2, *out)
         if not ok:
             return None
         self._pending = out
@@ -581,8 +1002,8 @@ class ControlledVicsek:
                 fn = _dense_kernel_par if threads else _dense_kernel
                 fn(np.ascontiguousarray(s.positions, float),
                    np.ascontiguousarray(s.headings, float), np.ascontiguousarray(s.radii, float),
-                   float(box or 0.0), box is not None, p.system == "I", cfg.K,
-                   bool(cfg.egocentric), *out)
+                   float(box or 0.0), box is not None, p.system == "I", self._plan.use_cells,
+                   self._plan.max_cells_per_axis, cfg.K, bool(cfg.egocentric), *out)
             obs, self.aligned, self._phi, self._d_theta, self._max_abs = out
             extra_columns(obs, s, cfg, p, self.t)
             self.obs = obs.reshape(B, n, -1)
