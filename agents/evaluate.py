@@ -26,8 +26,8 @@ env runs with the same parameters. When the evaluated env or a value differs fro
 trained one, one line ``warning: POLICY was trained with ...; evaluated with ...`` names both
 (the observation and action layout, K, egocentric, action_mode, action_scale, delta, ..., is
 not compared: the policy always acts with its own; the reward-shaping overrides of training,
-``TRAINING_ONLY`` = reward, reward_scope, reward_weight, target_bonus, bound_weight, are
-neither replayed nor compared: every policy is scored on the env id's own reward). A plain
+``TRAINING_ONLY`` = reward, reward_scope, reward_weight, target_bonus, bound_weight, and the
+training's uncertainty modes, are neither replayed nor compared: every policy is scored on the env id's own reward). A plain
 SB3 zip without a sidecar is
 evaluated only with ``--env`` (its form inferred from its observation space, with a warning
 that its training overrides are unknown), and refused otherwise with one line saying why.
@@ -146,10 +146,12 @@ LN10 = math.log(10.0)
 #: compared with the evaluated env's.
 POLICY_SIDE = ("K", "egocentric", "obs_position", "obs_time", "action_mode", "action_scale",
                "delta", "delta_min", "observation")
-#: Training overrides that only shape the training reward (the presets' shaping): not replayed
-#: and not compared, so every policy on an env id is scored on that id's own reward (they
-#: change neither the dynamics nor the target, so success is the same either way).
-TRAINING_ONLY = ("reward", "reward_scope", "reward_weight", "target_bonus", "bound_weight")
+#: Training overrides that only shape the training reward (the presets' shaping) or its
+#: uncertainty (evaluate has its own ``--uncertainty``): not replayed and not compared, so
+#: every policy on an env id is scored on that id's own reward (they change neither the
+#: dynamics nor the target, so success is the same either way).
+TRAINING_ONLY = ("reward", "reward_scope", "reward_weight", "target_bonus", "bound_weight",
+                 "uncertainty")
 
 
 @dataclass

@@ -22,6 +22,11 @@ set |u_i| <= eta - delta_i, delta_i in [delta_min, eta) of the evaluated params,
 clips (``control.clip_actions``), so the policy is admissible on any eta. ``LearnedPolicy`` is
 that common part (sidecar, observation, clip), shared with ``agents.rllib_policy``.
 
+A sidecar with a ``"residual"`` entry ({"base": NAME, "scale": s}, ``train_sb3.py
+--residual``) is a correction of the controller NAME (``agents.residual``): the action is
+clip(a_base + s a, -1, 1) in normalised actions, a_base the controller's own action, planned
+on the evaluated episode's start; the adversarial uncertainty works against its goal.
+
 A model saved with plain SB3 (no sidecar) loads only with an env: ``load(path, env_id=ID,
 overrides=...)`` (``vicsek evaluate --policy sb3:PATH --env ID``) builds the metadata from that
 env and infers the form from the model's observation space (one agent's observation: "shared";
@@ -54,7 +59,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import Policy
-from vicsek_env.control.actions import clip_actions
+from vicsek_env.control.actions import clip_actions, normalize_actions
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.observations import observe
 from vicsek_env.control.uncertainty import UNCERTAINTIES
@@ -144,6 +149,10 @@ def read_sidecar(path: str | Path) -> dict:
     if env_id is not None and not isinstance(env_id, str):
         raise ValueError(f"sidecar {str(path)!r}: env_id = {env_id!r} is invalid: must be a "
                          "string or null")
+    if meta.get("residual") is not None:
+        from agents.residual import check_residual
+
+        check_residual(meta["residual"], f"sidecar {str(path)!r}: residual")
     return meta
 
 
@@ -273,6 +282,15 @@ class LearnedPolicy(Policy):
         self.local = form == "shared"
         self.train_params = VicsekParams.from_dict(meta["params"])
         self.train_config = train_config(meta["config"])
+        self.residual = None
+        if meta.get("residual") is not None:
+            from agents.residual import check_residual
+
+            self.residual = check_residual(meta["residual"])
+            if self.train_config.action_scale != "normalized":
+                raise ValueError("sidecar residual needs the training config's action_scale "
+                                 f"= 'normalized', not {self.train_config.action_scale!r}")
+        self.base: Policy | None = None
         if name is not None:
             self.name = name
 
@@ -294,6 +312,13 @@ class LearnedPolicy(Policy):
             delta_min=c.delta_min if c.delta_min is not None and c.delta_min <= eta else None,
             alpha=None, uncertainty="uniform",
         ).resolved(params)
+        if self.residual is not None:
+            from agents.residual import make_base
+
+            # The controller the network corrects, planned on this episode's start; the
+            # adversary works against its goal (its adverse_sign).
+            self.base = make_base(self.residual["base"], self.cfg)
+            self.base.reset(params, state, strict=False)
 
     def observation(self, state: VicsekState, aligned: np.ndarray, t: int) -> np.ndarray:
         """The model's input for B copies: (B n, obs_dim) shared; (B, n obs_dim) or (B, 4 n)
@@ -315,6 +340,13 @@ class LearnedPolicy(Policy):
         B, n = state.headings.shape
         raw = self._raw(self.observation(state, aligned, t))
         a = np.asarray(raw, dtype=float).reshape(B, n, self.cfg.action_dim)
+        if self.base is not None:
+            from agents.residual import residual_actions
+
+            u0, d0 = self.base.act(state, aligned, t)
+            a_base = normalize_actions(u0, d0, self.cfg, self.params)
+            a = residual_actions(a_base, np.clip(a, -1.0, 1.0), self.residual["scale"])
+            self._goal, self._tie = self.base._goal, self.base._tie
         # clip_actions reads the training layout: fixed/adaptive, absolute or normalised
         # ([-1, 1] components denormalised at the evaluated eta).
         u, delta, _ = clip_actions(a, self.cfg, self.params)

@@ -5,18 +5,22 @@ controllers, compared by the Lemma `robust` lower bound they reach, under every 
     python scripts/bound_objective.py --tasks disorder --minutes 3 --seeds 20
 
 For each task (``disorder``, ``spread``) it trains PPO with ``scripts/train_sb3.py`` on
-``vicsek/<task>-bound-v1`` (adaptive delta, normalised actions, the task's reward + 0.1 x each
-step's mean log P(xi_i in [u_i - delta_i, u_i + delta_i]) + 5 on first reaching the target:
-``vicsek_env.tasks.base.BOUND_OBJECTIVE``) for ``--minutes`` of wall time, in two halves (first
-with the bound term off, to learn to reach the target; then with it, from that model), then runs
-``agents.evaluate`` on the same id with the learned policy, the paper's controller for the
-setting (`lem3` for disorder, `lem3_new` for spread on the open plane; they fix delta = eta / 8)
-and ``zero``, over ``--seeds`` seeds, under each uncertainty mode (uniform, plus, minus,
-extreme, adversary: b = +-delta_i against the policy's goal). It writes ``--doc``
-(docs/bound_objective.md): per task and mode, success with its 95% interval, the steps to the
-target and log10 of the bound at the first hit, and the gap in orders of magnitude between
-the learned policy and the controller. A learned policy counts as better only where it
-succeeds in every episode under every mode; the table says so either way.
+``vicsek/<task>-bound-v2`` (adaptive delta, normalised actions, the episode ends on the
+target; reward 100 on reaching it + 0.05 x each step's log P(xi_i in [u_i - delta_i, u_i +
+delta_i]): ``vicsek_env.tasks.base.BOUND_OBJECTIVE``) for ``--minutes`` of wall time, as a
+residual over the paper's controller for the setting (``--residual``, ``agents.residual``:
+`lem3` for disorder, `lem3_new` for spread on the open plane; they fix delta = eta / 8), so
+the policy reaches the target from its first episode and the objective widens its delta_i
+where the margins allow. The bound term is each agent's own (``reward_scope`` local), the
+training copies draw b under the uniform, +delta, -delta, +-delta and adversarial modes, and
+the clock is in the observation. It then runs ``agents.evaluate`` on the same id with the
+learned policy, the controller and ``zero``, over ``--seeds`` seeds, under each uncertainty
+mode (uniform, plus, minus, extreme, adversary: b = +-delta_i against the controller's goal,
+which the learned policy shares). It writes ``--doc`` (docs/bound_objective.md): per task and
+mode, success with its 95% interval, the steps to the target and log10 of the bound at the
+first hit, and the gap in orders of magnitude between the learned policy and the
+controller. A learned policy counts as better only where it succeeds in every episode under
+every mode; the table says so either way.
 
 Resumable: a task whose model exists under ``--out`` is not trained again (``--retrain``).
 """
@@ -72,48 +76,53 @@ class Args:
             raise ValueError(f"--timesteps = {self.timesteps} is invalid: must be >= 1")
 
 
-def train_argv(task: str, args: Args, runs: Path, stage: int, init: str | None = None
-               ) -> list[str]:
-    """The train_sb3.py command line of ``stage`` (1: reach the target, the bound term off;
-    2: the id's own reward, from the stage-1 model) for ``task``'s bound id."""
-    argv = ["--env-id", f"vicsek/{task}-bound-v1", "--exp-name", f"bound{stage}", "--seed",
-            str(args.seed), "--total-timesteps", str(args.timesteps), "--max-minutes",
-            str(args.minutes / 2), "--num-copies", "16", "--n-steps", "64", "--batch-size",
-            "4096", "--n-epochs", "5", "--gamma", "0.95", "--learning-rate", "3e-4",
-            "--net-arch", "64,64", "--eval-every", "0", "--baselines", CONTROLLER[task],
-            "--runs-dir", str(runs), "--no-vicsek-evaluate", "--no-progress"]
-    if stage == 1:
-        argv += ["--overrides", json.dumps({"bound_weight": 0.0})]
-    else:
-        argv += ["--init-model", str(init), "--learning-rate", "1e-4"]
-    return argv
+#: The training copies' uncertainty, one mode per copy (16 copies): the systematic
+#: extremes and the adversary (b against the controller's goal) next to the uniform draw, so
+#: the correction learns margins that hold for each.
+TRAIN_MODES = ("uniform", "plus", "minus", "extreme", "adversary", "adversary", "uniform",
+               "plus", "minus", "extreme", "adversary", "adversary", "uniform", "plus",
+               "minus", "adversary")
+
+
+def env_id(task: str) -> str:
+    """The bound id of ``task``."""
+    return f"vicsek/{task}-bound-v2"
+
+
+def train_argv(task: str, args: Args, runs: Path) -> list[str]:
+    """The train_sb3.py command line for ``task``: PPO on a residual over the task's
+    controller (``--residual``: the env receives the controller's normalised action plus the
+    learned correction), the bound term per agent (``reward_scope`` local: each agent's own
+    log P, so its delta_i is credited to it, not averaged over n), the clock in the
+    observation (the controller's phases are timed), uncertainty modes per copy."""
+    overrides = {"obs_time": True, "reward_scope": "local", "uncertainty": list(TRAIN_MODES)}
+    return ["--env-id", env_id(task), "--exp-name", "residual", "--seed", str(args.seed),
+            "--residual", CONTROLLER[task], "--total-timesteps", str(args.timesteps),
+            "--max-minutes", str(args.minutes), "--num-copies", str(len(TRAIN_MODES)),
+            "--n-steps", "128", "--batch-size", "4096", "--n-epochs", "5", "--gamma", "0.99",
+            "--learning-rate", "3e-4", "--log-std-init", "-2.0", "--net-arch", "64,64",
+            "--eval-every", "0", "--baselines", CONTROLLER[task], "--runs-dir", str(runs),
+            "--no-vicsek-evaluate", "--no-progress", "--overrides", json.dumps(overrides)]
 
 
 def train(task: str, args: Args, out: Path, log=print) -> dict:
-    """Train (or reuse) the model of ``task`` in two stages of ``minutes / 2`` each: first to
-    reach the target with the bound term off (from scratch the term's immediate pull to
-    delta = eta wins before any episode reaches the target: PPO ends at the uncontrolled
-    model), then on the id's own reward from that model, which widens delta while it keeps
-    reaching. Returns {"model", "train_s", "timesteps", "command"} (the commands of both)."""
+    """Train (or reuse) the model of ``task`` for ``minutes``: a residual over the paper's
+    controller, which reaches the target from the first episode, so the bound objective
+    (paid only on success) widens delta_i where the margins allow. (From scratch, PPO on
+    these ids never reached the target within 15 minutes.) Returns {"model", "train_s",
+    "timesteps", "command"}."""
     record = out / f"{task}.json"
     if record.exists() and not args.retrain:
         done = json.loads(record.read_text())
         if Path(done["model"]).exists():
             log(f"{task}: reusing {done['model']}")
             return done
-    runs = out / "runs"
-    commands, train_s, steps, model = [], 0.0, 0, None
-    for stage in (1, 2):
-        argv = train_argv(task, args, runs, stage, model)
-        command = train_sb3.command_line("train_sb3.py", argv)
-        log(f"{task} stage {stage} ({args.minutes / 2:g} min): {command}")
-        summary = train_sb3.train(train_sb3.parse_args(argv), command)
-        commands.append(command)
-        train_s += summary["train_s"]
-        steps += summary["timesteps"]
-        model = summary["model"]
-    done = {"model": model, "train_s": train_s, "timesteps": steps,
-            "command": " && ".join(commands)}
+    argv = train_argv(task, args, out / "runs")
+    command = train_sb3.command_line("train_sb3.py", argv)
+    log(f"{task} ({args.minutes:g} min): {command}")
+    summary = train_sb3.train(train_sb3.parse_args(argv), command)
+    done = {"model": summary["model"], "train_s": summary["train_s"],
+            "timesteps": summary["timesteps"], "command": command}
     record.write_text(json.dumps(done, indent=2))
     return done
 
@@ -124,11 +133,10 @@ def evaluate(task: str, model: str, seeds: int, log=print) -> list[dict]:
     from agents.evaluate import evaluate as run
     from agents.evaluate import summarise
 
-    env_id = f"vicsek/{task}-bound-v1"
     policies = [f"sb3:{model}", CONTROLLER[task], "zero"]
     rows = []
     for mode in MODES:
-        episodes, skipped = run(policies, [env_id], list(range(seeds)), uncertainty=mode,
+        episodes, skipped = run(policies, [env_id(task)], list(range(seeds)), uncertainty=mode,
                                 pairing="all", log=lambda *a, **k: None)
         for name, _env, why in skipped:
             log(f"{task} {mode}: {name} skipped ({why})")
@@ -147,17 +155,20 @@ def write_doc(path: Path, results: dict, args: Args, wall: float) -> None:
              "Written by `python scripts/bound_objective.py "
              f"--minutes {args.minutes:g} --seeds {args.seeds}` on a 2-core machine "
              f"({wall / 60:.0f} min in all; the machine was shared with other jobs).", "",
-             "PPO (SB3, shared policy, normalised actions) trained on `vicsek/<task>-bound-v1`: "
-             "adaptive delta, the task's reward + 0.1 x each step's mean over agents of "
-             "log P(xi_i in [u_i - delta_i, u_i + delta_i]) + 5 on first reaching the target; "
-             "trained in two halves, the first with the bound term off (to learn to reach "
-             "the target: from scratch the term's pull to delta = eta wins first and PPO ends "
-             "at the uncontrolled model), the second with it, from the first's model. "
-             "`log10_bound` is log10 of the Lemma `robust` lower bound on the probability "
-             "that the uncontrolled noisy model follows the controlled path up to the first hit "
-             "(mean over successful episodes; more is better). Uncertainty modes: b uniform, "
-             "+delta, -delta, +-delta at random, and the adversary's sign against the policy's "
-             "goal.", ""]
+             "PPO (SB3, shared policy, normalised actions, a 64-64 MLP) trained on "
+             "`vicsek/<task>-bound-v2` (adaptive delta; the episode ends on the target; "
+             "reward 100 on reaching it + 0.05 x each step's log P(xi_i in [u_i - delta_i, "
+             "u_i + delta_i]), each agent's own while training) as a residual over the "
+             "paper's controller: the env receives the controller's normalised action plus "
+             "the network's correction (`agents.residual`), so every episode reaches the "
+             "target from the start and the objective widens delta_i where the margins "
+             "allow. The training copies draw b uniformly, at +delta, -delta, +-delta, and "
+             "against the controller's goal. `log10_bound` is log10 of the Lemma `robust` "
+             "lower bound on the probability that the uncontrolled noisy model follows the "
+             "controlled path up to the first hit (mean over successful episodes; more is "
+             "better). Uncertainty modes: b uniform, +delta, -delta, +-delta at random, and "
+             "the adversary's sign against the controller's goal (the learned policy's "
+             "too).", ""]
     for task, res in results.items():
         rows = res["rows"]
         lines += [f"## {task}", "", f"Training: `{res['command']}` "

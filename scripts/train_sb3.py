@@ -150,6 +150,10 @@ class Args(EnvArgs):
     """show a progress bar (on stderr, and only when it is a terminal)"""
     device: str = "cpu"
     """torch device"""
+    residual: str | None = None
+    """a controller (agents.make name, e.g. lem3) whose action the learned one corrects: the env receives clip(a_controller + residual_scale a, -1, 1) in normalised actions (agents.residual), so training starts from the controller; shared form and --action-scale normalized only"""
+    residual_scale: float = 1.0
+    """scale of the learned correction in --residual mode, in (0, 2]"""
     init_model: str | None = None
     """start from this saved model (an SB3 zip of the same --algo and action layout) instead of a fresh network, e.g. to fine-tune on another reward; its network and hyperparameters are kept, --learning-rate, --gamma and --ent-coef apply"""
 
@@ -208,7 +212,19 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = parse(Args, argv, prog="train_sb3.py", description=(__doc__ or "").split("\n\n")[0])
     if args.init_model is not None and not Path(args.init_model).is_file():
         fail("train_sb3.py", f"--init-model {args.init_model!r} is invalid: no such file")
-    return resolve_args(args, argv, "sb3", "train_sb3.py")
+    args = resolve_args(args, argv, "sb3", "train_sb3.py")
+    if args.residual is not None:
+        from agents.residual import check_residual
+
+        try:
+            check_residual({"base": args.residual, "scale": args.residual_scale}, "--residual")
+        except ValueError as exc:
+            fail("train_sb3.py", str(exc))
+        if args.form != "shared" or args.action_scale != "normalized":
+            fail("train_sb3.py", f"--residual {args.residual!r} is invalid with --form "
+                 f"{args.form} --action-scale {args.action_scale}: needs the shared form and "
+                 "normalized actions")
+    return args
 
 
 def command_line(script: str, argv: list[str] | None) -> str:
@@ -242,8 +258,18 @@ def build_env(args: Args, overrides: dict[str, Any]):
 
         from vicsek_env.envs.vec_env import VicsekVecEnv
 
-        venv = VicsekVecEnv(args.env_id, args.num_copies, seed=args.seed, **overrides)
-        return VecMonitor(venv), venv.params, venv.config
+        if not getattr(args, "residual", None):
+            venv = VicsekVecEnv(args.env_id, args.num_copies, seed=args.seed, **overrides)
+            return VecMonitor(venv), venv.params, venv.config
+        from agents.residual import inner_uncertainty, residual_vec_env
+
+        # The residual form may train against the adversary of its controller's goal: the
+        # env is built without it and the wrapper installs it (agents.residual).
+        modes = overrides.get("uncertainty")
+        kw = {**overrides, **({} if modes is None else {"uncertainty": inner_uncertainty(modes)})}
+        venv = VicsekVecEnv(args.env_id, args.num_copies, seed=args.seed, **kw)
+        venv = residual_vec_env(venv, args.residual, args.residual_scale, modes)
+        return VecMonitor(venv), venv.venv.params, venv.venv.config
     if args.form == "central":
         from stable_baselines3.common.env_util import make_vec_env
 
@@ -426,6 +452,8 @@ def save_model(model, path: Path, args: Args, overrides, params, config,
 
     model.save(str(path))
     extra = {"timesteps": int(model.num_timesteps), "task": args.task, "seed": args.seed}
+    if getattr(args, "residual", None):
+        extra["residual"] = {"base": args.residual, "scale": args.residual_scale}
     if command is not None:
         extra["command"] = command
     write_sidecar(path, algo=args.algo, form=args.form, env_id=args.env_id,
@@ -486,6 +514,8 @@ def train(args: Args, command: str | None = None) -> dict:
     meta = {"algo": args.algo, "form": args.form, "observation": args.observation,
             "env_id": args.env_id, "overrides": overrides,
             "params": params.to_dict(), "config": config.to_dict()}
+    if args.residual:
+        meta["residual"] = {"base": args.residual, "scale": args.residual_scale}
     rows: list[dict] = []
     csv_path = run_dir / "eval.csv"
     stats = EpisodeStats(n_slots)

@@ -1,5 +1,6 @@
-"""scripts/bound_objective.py: refuses bad arguments before work; a tiny run trains, evaluates
-under every uncertainty mode and writes the report with the controller's bound."""
+"""scripts/bound_objective.py: refuses bad arguments before work; a tiny run trains a residual
+over the controller, evaluates under every uncertainty mode and writes the report with the
+controller's bound."""
 
 from __future__ import annotations
 
@@ -47,6 +48,12 @@ def test_tiny_run_writes_the_report(tmp_path):
     assert modes == set(mod.MODES)
     lem3 = [r for r in res["rows"] if r["policy"] == "lem3"]
     assert all(r["success"] == 1.0 and r["log10_bound"] < -100 for r in lem3)
+    # a residual over lem3: before it has learned anything it is lem3, and reaches the target
+    side = json.loads(Path(res["model"]).with_suffix(".vicsek.json").read_text())
+    assert side["residual"] == {"base": "lem3", "scale": 1.0}
+    assert side["env_id"] == "vicsek/disorder-bound-v2"
+    learned = [r for r in res["rows"] if r["policy"] == "learned" and r["mode"] == "uniform"]
+    assert learned[0]["success"] == 1.0
     text = doc.read_text()
     assert "| adversary | lem3 | 1.00" in text and "learned" in text
     # a rerun reuses the model instead of training again

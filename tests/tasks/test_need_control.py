@@ -45,7 +45,7 @@ def test_every_task_has_the_ladder_and_main_ids_are_benchmarks():
 
 @pytest.mark.parametrize("old", sorted(RETIRED))
 def test_retired_ids_name_their_successor(old):
-    new = old[:-1] + "1"
+    new = old[:-1] + str(int(old[-1]) + 1)  # the next version
     assert new in ENVS and old not in ENVS
     with pytest.raises(ValueError, match=new):
         make(old)

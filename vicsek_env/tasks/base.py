@@ -79,16 +79,24 @@ class Snapshot:
         return self._nb
 
 
-#: The probability-bound objective of the ``-bound`` ids (disorder, spread): adaptive delta,
-#: normalised actions, and the task's reward plus ``bound_weight`` = 0.1 times each step's mean
-#: over agents of log P(xi_i in [u_i - delta_i, u_i + delta_i]) (the Lemma `robust` factor of
-#: the step), plus a bonus of 5 on the step the target is first reached. Over an episode the
-#: return is the task's return + 5 (if reached) + 0.1 / n * log_path_prob: a policy gains by
-#: reaching the target while keeping every delta_i as large as it can. (A wider delta_i
-#: leaves less room for the control u_i, |u_i| <= eta - delta_i: delta_i = eta is the
-#: uncontrolled model, which never reaches these targets.)
+#: The probability-bound objective of the ``-bound`` ids (disorder, spread, v2): adaptive
+#: delta, normalised actions, the episode ends on the step the target is first reached
+#: (``terminate_on_target``), and each agent's reward is ``target_bonus`` = 100 on that step
+#: plus ``bound_weight`` = 0.05 times each step's mean over agents of
+#: log P(xi_i in [u_i - delta_i, u_i + delta_i]) (the Lemma `robust` factor of the step). The
+#: undiscounted return is 100 (if reached) + 0.05 / n * log_path_prob up to the first hit:
+#: the objective is the bound itself, paid only on success. ``reward_weight`` = 0 drops the
+#: task's per-step reward: with the episode ending on the target, a positive per-step reward
+#: pays for staying just outside it. The bonus outweighs the bound of the paper's
+#: controllers (`lem3`: 0.05 x 138 x ln 8 = 14; `lem3_new`: 57), so reaching the target
+#: always beats the uncontrolled model (delta_i = eta: return 0). (A wider delta_i leaves less
+#: room for the control u_i, |u_i| <= eta - delta_i.)
+#: v1 (retired) kept the task's reward, a bonus of 5 and bound_weight 0.1 without termination:
+#: its bound term of the paper's own controllers cost more than the bonus paid, so the
+#: uncontrolled model had the larger return.
 BOUND_OBJECTIVE = {"action_mode": "adaptive", "action_scale": "normalized",
-                   "reward_weight": 1.0, "target_bonus": 5.0, "bound_weight": 0.1}
+                   "reward_weight": 0.0, "target_bonus": 100.0, "bound_weight": 0.05,
+                   "terminate_on_target": True}
 
 #: The difficulty ladder of every task: n = 10, 40 (the task's main id), 100, and small noise.
 LEVELS = ("small", "medium", "large", "quiet")

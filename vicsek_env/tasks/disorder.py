@@ -6,10 +6,13 @@ positions uniform in a disc of diameter r around a uniform centre, so G(0) is co
 uncontrolled flock then stays together and ordered: ``zero`` and ``random`` reach S2_eps in
 no episode of 50, while `lem3` / `lem4` reach it within their bound for every uncertainty.
 Horizon: ``max_steps`` is the controller's bound rounded up to the next 100.
-Rewards: shared 1 - phi(t+1); local 1 - the phi of N_i. ``disorder-bound-v1`` adds
-the probability-bound objective (``base.BOUND_OBJECTIVE``): `lem3` fixes delta = eta / 8, a
-policy that reaches S2_eps with larger delta_i earns a larger Lemma `robust` bound.
-Versions: v1 starts from the cohesive flock; v0 (positions uniform on the box) let the
+Rewards: shared 1 - phi(t+1); local 1 - the phi of N_i. ``disorder-bound-v2`` has the
+probability-bound objective instead (``base.BOUND_OBJECTIVE``: 100 on reaching S2_eps, where
+the episode ends, + 0.05 x each step's mean log P): `lem3` fixes delta = eta / 8, a policy
+that reaches S2_eps sooner or with larger delta_i earns a larger Lemma `robust` bound.
+Versions: v1 starts from the cohesive flock (``disorder-bound``: v2 ends on the target and
+pays the bound only on success; v1's per-step rewards made the uncontrolled model the best
+return); v0 (positions uniform on the box) let the
 uncontrolled flock fall apart, and the zero policy reached S2_eps in 16% of episodes.
 """
 
@@ -66,10 +69,10 @@ TASK = Task(
               level="quiet"),
         EnvId("disorder-II", "disorder: reach S2_eps from a flock, System II, open plane",
               {**_OPEN, "system": "II", "max_steps": 200}, version=1),
-        EnvId("disorder-bound", "disorder with the probability bound in the reward: adaptive "
-              "delta, 1 - phi + 0.1 x mean_i log P(xi_i in [u_i +- delta_i]) per step, 5 on "
-              "reaching S2_eps, open plane, n=40",
-              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 200}, version=1),
+        EnvId("disorder-bound", "disorder with the probability bound as the objective: adaptive "
+              "delta, 100 on reaching S2_eps (the episode ends there) + 0.05 x each step's "
+              "mean_i log P(xi_i in [u_i +- delta_i]), open plane, n=40",
+              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 200}, version=2),
         EnvId("disorder-periodic", "disorder: reach S2_eps from a flock, System I, periodic "
               "L=10", {"L": 10.0, "max_steps": 1500}, version=1, evaluate=True),
     ),
@@ -78,5 +81,8 @@ TASK = Task(
         f"the box) let the uncontrolled flock fall apart and reach S2_eps by itself; use "
         f"vicsek/{name}-v1 (a cohesive flock)"
         for name in ("disorder", "disorder-II", "disorder-periodic")
-    },
+    } | {"vicsek/disorder-bound-v1": "vicsek/disorder-bound-v1 is retired: its per-step "
+         "reward (1 - phi + 0.1 log P, bonus 5, no end on the target) paid the uncontrolled "
+         "model more than the paper's controller; use vicsek/disorder-bound-v2 (the bound, "
+         "paid on reaching the target)"},
 )

@@ -6,9 +6,12 @@ positions uniform in a disc of diameter r, so G(0) is complete. Aligned, the flo
 its noise away and its covering arc stays near 2 delta: ``zero`` and ``random`` reach
 d_theta >= pi in at most 5% of episodes within ``max_steps``.
 Horizon: ``max_steps`` is the controller's bound rounded up to the next 100.
-Rewards: shared min(d_theta(t+1) / pi, 1); local the same on N_i. ``spread-bound-v1`` adds the
-probability-bound objective (``base.BOUND_OBJECTIVE``; `lem3_new` fixes delta).
-Versions: v1 starts from the cohesive flock; from v0's start (positions uniform on the box)
+Rewards: shared min(d_theta(t+1) / pi, 1); local the same on N_i. ``spread-bound-v2`` has the
+probability-bound objective instead (``base.BOUND_OBJECTIVE``: 100 on reaching d_theta >= pi,
+where the episode ends, + 0.05 x each step's mean log P; `lem3_new` fixes delta = eta / 8).
+Versions: v1 starts from the cohesive flock (``spread-bound``: v2 ends on the target and pays
+the bound only on success; v1's per-step rewards made the uncontrolled model the best
+return); from v0's start (positions uniform on the box)
 the flock fell apart, each heading diffused on its own and ``zero`` reached the target in
 every episode, in ~78 steps against 546 for `lem3_new`.
 """
@@ -73,10 +76,10 @@ TASK = Task(
         EnvId("spread-quiet", "spread: reach d_theta >= pi from a flock, System I, open, small "
               "noise eta=0.2", {**_OPEN, "eta": 0.2, "max_steps": 1400}, version=1,
               level="quiet"),
-        EnvId("spread-bound", "spread with the probability bound in the reward: adaptive "
-              "delta, min(d_theta / pi, 1) + 0.1 x mean_i log P(xi_i in [u_i +- delta_i]) per "
-              "step, 5 on reaching d_theta >= pi, open plane, n=40",
-              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 600}, version=1),
+        EnvId("spread-bound", "spread with the probability bound as the objective: adaptive "
+              "delta, 100 on reaching d_theta >= pi (the episode ends there) + 0.05 x each step's "
+              "mean_i log P(xi_i in [u_i +- delta_i]), open plane, n=40",
+              {**_OPEN, **BOUND_OBJECTIVE, "max_steps": 600}, version=2),
         EnvId("spread-periodic", "spread: reach d_theta >= pi from a flock, System I, periodic "
               "L=5", {"max_steps": 900}, version=1, evaluate=True),
     ),
@@ -85,5 +88,8 @@ TASK = Task(
         f"on the box) the uncontrolled model reached d_theta >= pi by itself; use "
         f"vicsek/{name}-v1 (a cohesive flock)"
         for name in ("spread", "spread-periodic")
-    },
+    } | {"vicsek/spread-bound-v1": "vicsek/spread-bound-v1 is retired: its per-step reward "
+         "(min(d_theta / pi, 1) + 0.1 log P, bonus 5, no end on the target) paid the "
+         "uncontrolled model more than the paper's controller; use vicsek/spread-bound-v2 "
+         "(the bound, paid on reaching the target)"},
 )

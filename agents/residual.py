@@ -1,0 +1,196 @@
+"""Residual policies: a learned correction on top of one of the paper's controllers
+(residual policy learning: Silver et al. 2018, Johannink et al. 2019).
+
+In normalised actions (``action_scale="normalized"``: every component in [-1, 1], see
+``vicsek_env.control.actions.denormalize_actions``) agent i's action is
+
+    a_i = clip(a_base_i + scale * a_res_i, -1, 1),   a_base = normalize_actions(base.act(...))
+
+with a_res_i the network's output. A zero correction is the controller itself, so learning
+starts from a policy that reaches the target under every uncertainty, and the reward (the
+``-bound`` ids: the Lemma `robust` bound, paid on success) teaches it where it can widen
+delta_i and steer sooner. The controller is part of the environment as the learner sees it:
+the network reads the env's own observation (``obs_time`` gives it the controller's clock)
+and ``ResidualVecEnv`` adds the controller's action before the env steps.
+
+Copies of a batch end their episodes at different steps (``terminate_on_target``), and the
+paper's controllers plan per episode (groups by height at their reset, phase times), so
+``CopyBases`` keeps one controller per copy, reset with its copy, each acting on its own clock.
+At evaluation (``agents.sb3_policy.LearnedPolicy`` with a sidecar ``"residual"`` entry) the
+copies run in step, and one controller acts for the batch. The adversarial uncertainty works
+against the controller's goal (``Policy.adverse_sign`` of the base).
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+import numpy as np
+
+from agents.base import Policy
+from vicsek_env.control.actions import normalize_actions
+from vicsek_env.control.config import ControlConfig
+from vicsek_env.core.dynamics import VicsekState, wrap_angle
+from vicsek_env.core.params import VicsekParams
+
+__all__ = ["make_base", "residual_actions", "check_residual", "CopyBases", "residual_vec_env",
+           "inner_uncertainty"]
+
+
+def check_residual(spec: Any, where: str = "residual") -> dict:
+    """The validated residual entry {"base": NAME, "scale": s}: ValueError naming the field."""
+    import agents
+
+    if not isinstance(spec, dict):
+        raise ValueError(f"{where} = {spec!r} is invalid: must be an object "
+                         "{'base': NAME, 'scale': S}")
+    base = spec.get("base")
+    if not isinstance(base, str) or base not in agents.available():
+        raise ValueError(f"{where}.base = {base!r} is invalid: must be one of "
+                         f"{agents.available()}")
+    scale = spec.get("scale", 1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) \
+            or not (0 < float(scale) <= 2):
+        raise ValueError(f"{where}.scale = {scale!r} is invalid: must be a number in (0, 2]")
+    return {"base": base, "scale": float(scale)}
+
+
+def make_base(name: str, config: ControlConfig) -> Policy:
+    """A fresh controller ``name`` with the env's target parameters (eps, alpha) where it
+    takes them, as ``vicsek evaluate`` gives a task's controllers."""
+    import agents
+
+    pol = agents.make(name)
+    sig = inspect.signature(type(pol).__init__).parameters
+    kw = {k: getattr(config, k) for k in ("eps", "alpha")
+          if k in sig and getattr(config, k, None) is not None}
+    return agents.make(name, **kw) if kw else pol
+
+
+def residual_actions(a_base: np.ndarray, a_res: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """clip(a_base + scale a_res, -1, 1): (B, n, action_dim) normalised actions."""
+    return np.clip(a_base + scale * np.asarray(a_res, float), -1.0, 1.0)
+
+
+def _copy(state: VicsekState, b: int) -> VicsekState:
+    return VicsekState(state.positions[b:b + 1], state.headings[b:b + 1], state.radii[b:b + 1])
+
+
+class CopyBases:
+    """One controller per copy of a batch whose copies reset at different steps (see the
+    module docstring). ``act`` takes each copy's own step counter t: (B,)."""
+
+    def __init__(self, name: str, params: VicsekParams, config: ControlConfig, B: int) -> None:
+        self.name, self.params, self.config, self.B = name, params, config, int(B)
+        self.policies: list[Policy] = [make_base(name, config) for _ in range(self.B)]
+        self.goal = np.zeros((self.B, params.n))
+        self.tie = np.ones((self.B, params.n))
+
+    def reset(self, state: VicsekState, which: np.ndarray | None = None) -> None:
+        """Plan copies ``which`` (indices; None: all) afresh on their current state."""
+        copies = range(self.B) if which is None else np.asarray(which).tolist()
+        for b in copies:
+            pol = self.policies[b]
+            pol.reset(self.params, _copy(state, b), strict=False)
+
+    def act(self, state: VicsekState, aligned: np.ndarray, t: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+        """(u, delta), each (B, n): copy b's controller at its step t[b]."""
+        u = np.empty_like(aligned)
+        d = np.empty_like(aligned)
+        for b, pol in enumerate(self.policies):
+            ub, db = pol.act(_copy(state, b), aligned[b:b + 1], int(t[b]))
+            u[b], d[b] = ub[0], db[0]
+            self.goal[b], self.tie[b] = pol._goal[0], pol._tie[0]
+        return u, d
+
+    def adverse_sign(self, aligned: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """(B, n) in {-1, +1}: the sign of b against each copy's controller goal, as
+        ``Policy.adverse_sign`` (for the "adversary" uncertainty while training)."""
+        diff = wrap_angle(aligned + u - self.goal)
+        return np.where(np.abs(diff) > 1e-9, np.sign(diff), self.tie)
+
+    def normalized(self, state: VicsekState, aligned: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The controllers' actions as normalised env actions: (B, n, action_dim)."""
+        u, d = self.act(state, aligned, t)
+        return normalize_actions(u, d, self.config, self.params)
+
+
+_WRAPPER: type | None = None
+
+
+def inner_uncertainty(modes: Any) -> Any:
+    """The per-copy modes ``modes`` with "adversary" as "uniform": what the wrapped env is
+    built with (its constructor needs an adversary function, which ``ResidualVecEnv``
+    installs with the real modes once the controllers exist)."""
+    if isinstance(modes, (list, tuple)):
+        return ["uniform" if m == "adversary" else m for m in modes]
+    return "uniform" if modes == "adversary" else modes
+
+
+def residual_vec_env(venv: Any, base: str, scale: float = 1.0, uncertainty: Any = None) -> Any:
+    """``venv`` (a ``VicsekVecEnv`` with normalised actions) with ``base``'s action added to
+    every action (``ResidualVecEnv``, an SB3 ``VecEnvWrapper``; extra ``train``).
+    ``uncertainty``: the modes to train under (one, or one per copy), "adversary" included:
+    b = +-delta_i against each copy's controller goal (None: the env's own)."""
+    global _WRAPPER
+    if _WRAPPER is None:
+        from vicsek_env.extras import missing_extra
+
+        try:
+            from stable_baselines3.common.vec_env import VecEnvWrapper
+        except ImportError as exc:
+            raise missing_extra("residual_vec_env", "train", exc) from None
+
+        class ResidualVecEnv(VecEnvWrapper):
+            """The learner's action is the correction a_res; the env receives
+            clip(a_base + scale a_res, -1, 1), a_base the controller's (module docstring).
+            Observations, rewards, dones and infos are the wrapped env's."""
+
+            def __init__(self, venv: Any, base: str, scale: float = 1.0,
+                         uncertainty: Any = None) -> None:
+                cfg = venv.config
+                if getattr(cfg, "action_scale", "absolute") != "normalized":
+                    raise ValueError("residual_vec_env: the env's action_scale = "
+                                     f"{cfg.action_scale!r} is invalid: must be 'normalized'")
+                spec = check_residual({"base": base, "scale": scale})
+                super().__init__(venv)
+                self.scale = spec["scale"]
+                self.bases = CopyBases(spec["base"], venv.params, cfg, venv.B)
+                if uncertainty is not None:
+                    modes = (tuple(uncertainty) if isinstance(uncertainty, (list, tuple))
+                             else uncertainty)
+                    core = venv.core
+                    core.config = core.config.replace(uncertainty=modes)  # validates them
+                    if isinstance(modes, tuple) and len(modes) != venv.B:
+                        raise ValueError(f"uncertainty has {len(modes)} per-copy modes: "
+                                         f"expected one per copy, B = {venv.B}")
+                    bases = self.bases
+                    core.adversary = lambda state, u, delta: (
+                        bases.adverse_sign(core.aligned, u) * delta)
+                    venv.config = core.config
+
+            def reset(self) -> np.ndarray:
+                obs = self.venv.reset()
+                self.bases.reset(self.venv.core.state)
+                return obs
+
+            def step_async(self, actions: np.ndarray) -> None:
+                env = self.venv
+                a_res = np.asarray(actions, float).reshape(env.B, env.n, env.action_dim)
+                core = env.core
+                a_base = self.bases.normalized(core.state, core.aligned, core.t)
+                a = residual_actions(a_base, a_res, self.scale)
+                self.venv.step_async(a.reshape(env.num_envs, env.action_dim).astype(np.float32))
+
+            def step_wait(self):
+                obs, rew, done, infos = self.venv.step_wait()
+                env = self.venv
+                ended = np.flatnonzero(done[::env.n])
+                if ended.size:  # those copies were reset by the env: plan them afresh
+                    self.bases.reset(env.core.state, ended)
+                return obs, rew, done, infos
+
+        _WRAPPER = ResidualVecEnv
+    return _WRAPPER(venv, base, scale, uncertainty)
