@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -63,6 +64,10 @@ class Args:
     """the Markdown report"""
     retrain: bool = False
     """train again even when a finished model exists"""
+    zoo: bool = False
+    """copy each learned model (< 1 MB) with its sidecar and a card.json into --zoo-dir/<task>-bound/"""
+    zoo_dir: str = "agents/zoo"
+    """the zoo folder (agents.zoo reads it)"""
 
     def validate(self) -> None:
         for t in self.tasks:
@@ -146,6 +151,38 @@ def evaluate(task: str, model: str, seeds: int, log=print) -> list[dict]:
     return rows
 
 
+#: The zoo's size limit per file.
+ZOO_LIMIT = 1_000_000
+
+
+def to_zoo(task: str, done: dict, rows: list[dict], args: Args) -> str:
+    """Copy ``task``'s learned model and sidecar into ``--zoo-dir``/<task>-bound/ with a card
+    (the training command and, per uncertainty mode, success and log10 bound of the learned
+    policy and the controller); returns what was done."""
+    model = Path(done["model"])
+    size = model.stat().st_size
+    if size >= ZOO_LIMIT:
+        return f"{model} is {size} bytes (>= {ZOO_LIMIT}): not copied"
+    dest = Path(args.zoo_dir) / f"{task}-bound"
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(model, dest / "model.zip")
+    shutil.copyfile(model.with_name("model.vicsek.json"), dest / "model.vicsek.json")
+    per_mode = {r["mode"]: {} for r in rows}
+    for r in rows:
+        if r["policy"] in ("learned", CONTROLLER[task]):
+            per_mode[r["mode"]][r["policy"]] = {"success": r["success"],
+                                                "log10_bound": r["log10_bound"]}
+    card = {"task": f"{task}-bound", "env_id": env_id(task), "algo": "ppo", "form": "shared",
+            "residual": CONTROLLER[task], "command": done["command"],
+            "benchmark_command": "python scripts/bound_objective.py "
+            f"--minutes {args.minutes:g} --seeds {args.seeds} --zoo",
+            "total_timesteps": done["timesteps"], "seed": args.seed,
+            "wall_s": round(done["train_s"], 1), "eval_seeds": args.seeds,
+            "eval": per_mode, "date": time.strftime("%Y-%m-%d")}
+    (dest / "card.json").write_text(json.dumps(card, indent=2, default=str) + "\n")
+    return f"copied to {dest} ({size} bytes)"
+
+
 def _f(v, fmt: str) -> str:
     return "" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
 
@@ -204,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     for task in args.tasks:
         done = train(task, args, out)
         results[task] = {**done, "rows": evaluate(task, done["model"], args.seeds)}
+        if args.zoo:
+            print(f"{task}: zoo: {to_zoo(task, done, results[task]['rows'], args)}")
         (out / "results.json").write_text(json.dumps(results, indent=2, default=str))
     write_doc(Path(args.doc), results, args, time.time() - t0)
     print(f"wrote {args.doc} and {out / 'results.json'}")

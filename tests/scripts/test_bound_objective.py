@@ -42,7 +42,8 @@ def test_tiny_run_writes_the_report(tmp_path):
     doc, out = tmp_path / "bound.md", tmp_path / "out"
     argv = ["--tasks", "disorder", "--minutes", "0.05", "--timesteps", "2000", "--seeds", "20",
             "--out", str(out), "--doc", str(doc)]
-    assert mod.main(argv) == 0
+    zoo = tmp_path / "zoo"
+    assert mod.main([*argv, "--zoo", "--zoo-dir", str(zoo)]) == 0
     res = json.loads((out / "results.json").read_text())["disorder"]
     modes = {r["mode"] for r in res["rows"]}
     assert modes == set(mod.MODES)
@@ -54,6 +55,13 @@ def test_tiny_run_writes_the_report(tmp_path):
     assert side["env_id"] == "vicsek/disorder-bound-v2"
     learned = [r for r in res["rows"] if r["policy"] == "learned" and r["mode"] == "uniform"]
     assert learned[0]["success"] == 1.0
+    card = json.loads((zoo / "disorder-bound" / "card.json").read_text())
+    assert card["env_id"] == "vicsek/disorder-bound-v2" and card["residual"] == "lem3"
+    assert set(card["eval"]) == set(mod.MODES) and card["eval"]["uniform"]["lem3"]["success"] == 1
+    assert (zoo / "disorder-bound" / "model.zip").stat().st_size < 1_000_000
+    from agents import zoo as zoo_mod
+    assert zoo_mod.resolve("disorder-bound", root=zoo) == zoo / "disorder-bound" / "model.zip"
+    assert zoo_mod.resolve("disorder-bound-v2", root=zoo) == zoo / "disorder-bound" / "model.zip"
     text = doc.read_text()
     assert "| adversary | lem3 | 1.00" in text and "learned" in text
     # a rerun reuses the model instead of training again
