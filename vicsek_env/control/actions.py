@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.core.params import VicsekParams
@@ -56,6 +57,27 @@ def action_bounds(cfg: ControlConfig, params: VicsekParams) -> tuple[np.ndarray,
     return np.array([-m, cfg.delta_min]), np.array([m, eta])
 
 
+@njit(cache=True)
+def _all_finite(a: np.ndarray) -> bool:
+    """np.isfinite(a).all() of a 3-d array in one compiled pass (no boolean temporary)."""
+    for b in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            for k in range(a.shape[2]):
+                if not np.isfinite(a[b, i, k]):
+                    return False
+    return True
+
+
+@njit(cache=True)
+def _within(x: np.ndarray, lo: float, hi: float) -> bool:
+    """lo <= x.min() and x.max() <= hi for a (B, n) array, in one compiled pass."""
+    for b in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            if not (lo <= x[b, i] <= hi):
+                return False
+    return True
+
+
 def _default_label(index: tuple[int, ...]) -> str:
     return f"actions[{', '.join(map(str, index))}]"
 
@@ -74,7 +96,7 @@ def check_actions(actions: Any, B: int, n: int, action_dim: int,
     if a.shape != (B, n, action_dim):
         raise ValueError(f"actions have shape {a.shape}: expected {(B, n, action_dim)}")
     a = a.astype(np.float64, copy=False)
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         bad = tuple(int(x) for x in np.argwhere(~np.isfinite(a))[0])
         raise ValueError(
             f"{label(bad)} = {a[bad]!r} is invalid: it contains NaN or inf (must be finite)"

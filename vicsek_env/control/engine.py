@@ -36,7 +36,13 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from vicsek_env.control.actions import CLIP_TOL, action_bounds, check_actions, clip_actions
+from vicsek_env.control.actions import (
+    CLIP_TOL,
+    _within,
+    action_bounds,
+    check_actions,
+    clip_actions,
+)
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.observations import (
     _push_nearest,
@@ -203,13 +209,21 @@ def _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4):
 
 
 @njit(cache=True, inline="always")
+def _min_image_sel(d, L, half):
+    """``_kernels._min_image`` as two selects: bitwise the same value (d - L * 1.0 is d - L,
+    d - L * -1.0 is d + L, d - L * 0.0 is d), and a form LLVM turns into SIMD blends."""
+    d = d - L if d > half else d
+    return d + L if d < -half else d
+
+
+@njit(cache=True, inline="always")
 def _sq_dists(xs, ys, xi, yi, L, half, periodic, D):
     """D[j] = |X_j - X_i|^2 (minimal image) for every j: the distance of ``_visit_dense``,
-    the same operations, in a loop with no carried sum, so it runs in SIMD lanes."""
+    bitwise, in a loop with no carried sum, so it runs in SIMD lanes."""
     if periodic:
         for j in range(xs.shape[0]):
-            dx = _min_image(xs[j] - xi, L, half)
-            dy = _min_image(ys[j] - yi, L, half)
+            dx = _min_image_sel(xs[j] - xi, L, half)
+            dy = _min_image_sel(ys[j] - yi, L, half)
             D[j] = dx * dx + dy * dy
     else:
         for j in range(xs.shape[0]):
@@ -219,20 +233,36 @@ def _sq_dists(xs, ys, xi, yi, L, half, periodic, D):
 
 
 @njit(cache=True, inline="always")
+def _rank_of(hd, ko, e):
+    """(#{f: hd[f] < hd[e]}, #{f: hd[f] == hd[e]}) over the ko candidates: two counts in
+    one loop with no branch (it runs in SIMD lanes)."""
+    de = hd[e]
+    lo = 0
+    eq = 0
+    for f in range(ko):
+        lo += hd[f] < de
+        eq += hd[f] == de
+    return lo, eq
+
+
+@njit(cache=True, inline="always")
 def _k_nearest_of(hd, hj, ko, K, bd, be):
     """The K nearest of the ko candidates (hd distances, hj indices, in list order) into bd,
     be, nearest first, ties in list order: what ``_push_nearest`` offered them in turn
     keeps, i.e. the first K of a stable sort by distance. Few candidates: each one's rank
-    counted branch-free; many: the insertion. Returns the number kept."""
-    if ko <= 24:
+    counted (the equal ones before it added where there is a tie); many: the insertion.
+    Returns the number kept."""
+    if ko <= 32:
         for e in range(ko):
-            de = hd[e]
-            rank = 0
-            for f in range(ko):
-                df = hd[f]
-                rank += (df < de) | ((df == de) & (f < e))
+            rank, eq = _rank_of(hd, ko, e)
             if rank < K:
-                bd[rank] = de
+                if eq > 1:
+                    de = hd[e]
+                    for f in range(e):
+                        rank += hd[f] == de
+                    if rank >= K:
+                        continue
+                bd[rank] = hd[e]
                 be[rank] = hj[e]
         return min(ko, K)
     m = 0
@@ -278,13 +308,13 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
         ko = 0
         for j in range(i):
             hj[ko] = j
-            hd[ko] = D[j]
             ko += D[j] <= r2
         kb = ko
         for j in range(i + 1, n):
             hj[ko] = j
-            hd[ko] = D[j]
             ko += D[j] <= r2
+        for e in range(ko):
+            hd[e] = D[hj[e]]
         # The sums of ``_kernels._visit_dense`` over every j with weights 0 or 1 in index
         # order, taken over the neighbours only: bitwise the same, since adding a zero
         # product leaves a sum unchanged (a round-to-nearest sum started at +0.0 is never
@@ -629,17 +659,11 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
                         ko += (d2 <= r2) & (q != p)
                 i = order[p]
                 m = min(ko, K)
-                if ko <= 24:
+                if ko <= 32:
                     for e in range(ko):
-                        de = cd[e]
-                        rank = 0
-                        ties = 0
-                        for f in range(ko):
-                            df = cd[f]
-                            rank += (df < de) | ((df == de) & (f < e))
-                            ties += df == de
+                        rank, eq = _rank_of(cd, ko, e)
                         if rank < K:
-                            if ties > 1:
+                            if eq > 1:
                                 return False
                             sel[rank] = e
                 else:
@@ -919,7 +943,12 @@ class ControlledVicsek:
         self._delta_fixed = np.full((B, n), self.config.delta)
         self._lp_fixed = log_prob_agents(params.noise, np.zeros((B, n)), self._delta_fixed)
         self._lp_fixed_sum = self._lp_fixed.sum(axis=1)
-        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed, self._lp_fixed_sum):
+        self._neg_delta = -self._delta_fixed
+        self._two_delta = self._delta_fixed + self._delta_fixed
+        unc = self.config.uncertainty
+        self._uniform_fixed = isinstance(unc, str) and unc == "uniform"
+        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed, self._lp_fixed_sum,
+                    self._neg_delta, self._two_delta):
             arr.flags.writeable = False
         self.action_low, self.action_high = action_bounds(self.config, params)
         self.state: VicsekState | None = None
@@ -1005,7 +1034,8 @@ class ControlledVicsek:
                    float(box or 0.0), box is not None, p.system == "I", self._plan.use_cells,
                    self._plan.max_cells_per_axis, cfg.K, bool(cfg.egocentric), *out)
             obs, self.aligned, self._phi, self._d_theta, self._max_abs = out
-            extra_columns(obs, s, cfg, p, self.t)
+            if cfg.obs_position or cfg.obs_time:
+                extra_columns(obs, s, cfg, p, self.t)
             self.obs = obs.reshape(B, n, -1)
         else:
             self._phi = np.empty(B)
@@ -1079,8 +1109,9 @@ class ControlledVicsek:
         new = hit & ~self.reached
         if not isinstance(which, slice):
             new &= which
-        self.first_hit[new] = self.t[new]
-        self.reached |= new
+        if new.any():  # most steps hit nothing new: skip the masked writes
+            self.first_hit[new] = self.t[new]
+            self.reached |= new
         return hit
 
     def reset(self, rng: np.random.Generator, which: np.ndarray | None = None) -> np.ndarray:
@@ -1145,11 +1176,11 @@ class ControlledVicsek:
             raw = a[..., 0]
             m = p.eta - cfg.delta
             if cfg.action_scale == "absolute":
-                if raw.min() >= -m and raw.max() <= m:
+                if _within(raw, -m, m):
                     u, clipped = raw.astype(float, copy=False), self._no_clip
                 else:
                     u, _, clipped = clip_actions(a, cfg, p, self.clip_tol)
-            elif raw.min() >= -1.0 and raw.max() <= 1.0:
+            elif _within(raw, -1.0, 1.0):
                 u, clipped = raw * m, self._no_clip  # = denormalize_actions, bitwise
             else:
                 u, _, clipped = clip_actions(a, cfg, p, self.clip_tol)
@@ -1190,9 +1221,17 @@ class ControlledVicsek:
              else check_actions(actions, self.B, self.n, self.action_dim, label))
         cfg, p = self.config, self.params
         u, delta, clipped, lp_agents = self._controls(a)
-        b = sample_uncertainty(cfg.uncertainty, p, rng, self.state, u, delta, self.adversary)
+        if (delta is self._delta_fixed and self._uniform_fixed
+                and isinstance(rng, np.random.Generator)):
+            # ``uncertainty``'s uniform draw, -delta + (delta + delta) * U[0, 1), with the
+            # constant delta's two terms computed once: the same operations, bitwise.
+            b = self._neg_delta + self._two_delta * rng.random((self.B, self.n))
+        else:
+            b = sample_uncertainty(cfg.uncertainty, p, rng, self.state, u, delta,
+                                   self.adversary)
         threads = self.threads.pick()
-        t0 = time.perf_counter()
+        timed = self.threads.mode == "auto"  # only the timed choice reads the step time
+        t0 = time.perf_counter() if timed else 0.0
         inc = u + b
         new = self._fused_update(inc, threads) if self._fused else None
         if new is None:
@@ -1208,7 +1247,8 @@ class ControlledVicsek:
         self.log_prob = self.log_prob + lp
         self.log_prob_agents = self.log_prob_agents + lp_agents
         self._refresh(threads)
-        self.threads.record(threads, time.perf_counter() - t0)
+        if timed:
+            self.threads.record(threads, time.perf_counter() - t0)
         hit = self.hit = self._mark()
         self.phi_sum += self._phi
         rew = (self.reward_task.reward(cfg.reward_scope, self.snapshot) if self.observing

@@ -32,7 +32,6 @@ __all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "a
 _NDARRAY = {np.ndarray}
 _DTYPE = operator.attrgetter("dtype")
 _NDIM = operator.attrgetter("ndim")
-_ONE = {1}
 
 
 def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> VicsekState:
@@ -332,13 +331,17 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         # Fast path, C-level passes only: arrays of one numeric dtype, each of shape (a,),
         # joined byte for byte (a non-contiguous one makes the join raise TypeError).
         # Anything else goes through the checks that name the bad agent.
+        # Counting in lists, not sets: hashing a dtype costs more than comparing one (the
+        # same object, as a rule, which list.count takes at once).
         try:
-            dts = set(map(_DTYPE, values))
-            if (len(dts) == 1 and next(iter(dts)).kind in "fiu"
-                    and set(map(_NDIM, values)) == _ONE and set(map(len, values)) == {ad}):
+            k = len(values)
+            dt = values[0].dtype
+            if (dt.kind in "fiu" and list(map(_DTYPE, values)).count(dt) == k
+                    and list(map(_NDIM, values)).count(1) == k
+                    and list(map(len, values)).count(ad) == k):
                 buf = bytearray().join(values)
-                return np.frombuffer(buf, next(iter(dts))).reshape(1, len(values), ad)
-        except (AttributeError, TypeError):
+                return np.frombuffer(buf, dt).reshape(1, k, ad)
+        except (AttributeError, TypeError, IndexError):
             pass
         # Mixed dtypes, array-likes: numpy arrays of numeric dtypes stacking to (n, a).
         if set(map(type, values)) == _NDARRAY and all(

@@ -5,7 +5,7 @@ agent i of copy b. Every slot sees its own local observation (the PettingZoo env
 observation of that agent), acts with its own (u_i[, delta_i]) and gets its own reward, so
 one SB3 policy trained on this env is a policy shared by all agents (parameter sharing).
 A step is one batched call of ``ControlledVicsek(batch=B)``: no per-agent Python loop, the
-observation, reward and done buffers are preallocated and reused.
+observations, rewards and dones of a step are fresh arrays, returned without copies.
 
     venv = VicsekVecEnv("vicsek/order-v1", num_copies=64, n=20)   # 64 * 20 = 1280 slots
     venv.seed(0); obs = venv.reset()                               # (1280, obs_dim) float32
@@ -124,8 +124,6 @@ class VicsekVecEnv(VecEnv):
         N, a = self.num_envs, self.core.action_dim
         self.action_dim = a
         self._obs = np.zeros((N, self.core.obs_dim), np.float32)
-        self._rew = np.zeros(N, np.float32)
-        self._done = np.zeros(N, bool)
         self._actions: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
         self._next_seed: int | None = None if seed is None else check_seed("seed", seed)
@@ -190,10 +188,12 @@ class VicsekVecEnv(VecEnv):
         r = self.core.step(a, self._rng, label=self._label)
         self.last_result = r
         N = self.num_envs
-        np.copyto(self._obs, r.obs.reshape(N, -1))
-        np.copyto(self._rew, r.rewards.reshape(N))
+        # The engine's obs, rewards and the dones are fresh arrays every step (no later step
+        # writes into them), so they are returned as they are: no copy into a buffer and out.
+        obs = r.obs.reshape(N, -1)
+        rew = r.rewards.reshape(N).astype(np.float32)
         ended = r.terminated | r.truncated  # (B,)
-        np.copyto(self._done, np.repeat(ended, self.n))
+        done = np.repeat(ended, self.n)
         infos: list[dict] = list(map(dict.copy, self._empty))
         if ended.any():
             copies = np.flatnonzero(ended)
@@ -206,15 +206,13 @@ class VicsekVecEnv(VecEnv):
                           "d_theta": float(r.d_theta[b]),
                           "log_path_prob": float(self.core.log_prob[b])}
                 base = b * self.n
-                term_obs = self._obs[base: base + self.n].copy()
+                term_obs = obs[base: base + self.n].copy()
                 for i in range(self.n):  # only at the end of an episode: SB3 needs one dict each
                     d = infos[base + i]
                     d.update(common)
                     d["terminal_observation"] = term_obs[i]
-            which = ended
-            obs = self.core.reset(self._rng, which=which)
-            self._obs[:] = obs.reshape(N, -1)
-        return self._obs.copy(), self._rew.copy(), self._done.copy(), infos
+            obs = self.core.reset(self._rng, which=ended).reshape(N, -1)
+        return obs, rew, done, infos
 
     def close(self) -> None:
         """Release the renderer; the env refuses reset and step afterwards."""
