@@ -69,7 +69,6 @@ from vicsek_env.core._kernels import (
     _arc,
     _cell_order,
     _grid,
-    _min_image,
     _move,
     _neighbour_cell,
     _sums_half_shell,
@@ -218,18 +217,23 @@ def _min_image_sel(d, L, half):
 
 @njit(cache=True, inline="always")
 def _sq_dists(xs, ys, xi, yi, L, half, periodic, D):
-    """D[j] = |X_j - X_i|^2 (minimal image) for every j: the distance of ``_visit_dense``,
-    bitwise, in a loop with no carried sum, so it runs in SIMD lanes."""
+    """D[0, j], D[1, j] = X_j - X_i (minimal image) and D[2, j] its squared length, for
+    every j: the displacement and distance of ``_visit_dense``, bitwise, in a loop with no
+    carried sum, so it runs in SIMD lanes."""
     if periodic:
         for j in range(xs.shape[0]):
             dx = _min_image_sel(xs[j] - xi, L, half)
             dy = _min_image_sel(ys[j] - yi, L, half)
-            D[j] = dx * dx + dy * dy
+            D[0, j] = dx
+            D[1, j] = dy
+            D[2, j] = dx * dx + dy * dy
     else:
         for j in range(xs.shape[0]):
             dx = xs[j] - xi
             dy = ys[j] - yi
-            D[j] = dx * dx + dy * dy
+            D[0, j] = dx
+            D[1, j] = dy
+            D[2, j] = dx * dx + dy * dy
 
 
 @njit(cache=True, inline="always")
@@ -243,6 +247,34 @@ def _rank_of(hd, ko, e):
         lo += hd[f] < de
         eq += hd[f] == de
     return lo, eq
+
+
+@njit(cache=True, inline="always")
+def _ranked_nearest(hd, ko, K, sel, seen, rank):
+    """The K nearest of ko candidates with distinct distances by counting ranks: sel[k] = the
+    candidate of rank k < min(ko, K). Returns False (sel unfinished) when two of rank < K
+    tie: equal distances share their count of nearer ones, so a tie that would decide
+    which comes first (or which is kept) shows as a rank taken twice. Scratch: rank (ko,),
+    sel and seen (K + 1,) int."""
+    for e in range(ko):
+        rank[e] = 0
+    # rank[e] = #{f: hd[f] < hd[e]}, one candidate f at a time over all e: element-wise
+    # updates with no branch, which run in SIMD lanes.
+    for f in range(ko):
+        df = hd[f]
+        for e in range(ko):
+            rank[e] += df < hd[e]
+    # Branch-free placing (a rank >= K goes to the spare slot K), then the tie test.
+    for k in range(K + 1):
+        seen[k] = 0
+    for e in range(ko):
+        r = min(rank[e], K)
+        sel[r] = e
+        seen[r] += 1
+    for k in range(min(ko, K)):
+        if seen[k] != 1:
+            return False
+    return True
 
 
 @njit(cache=True, inline="always")
@@ -290,7 +322,7 @@ def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf):
 @njit(cache=True, inline="always")
 def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
                   max_abs, w4, D, hj, hd, bd, be, buf):
-    """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: D (n,), hj, hd
+    """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: D (3, n), hj, hd
     (n + 1,), bd, be (K,), buf (2 n)."""
     n = TH.shape[1]
     half = 0.5 * L
@@ -303,18 +335,19 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
         yi = ys[i]
         r2 = R[b, i] * R[b, i]
         _sq_dists(xs, ys, xi, yi, L, half, periodic, D)
+        D2 = D[2]
         # The other agents inside r_i, in index order (branch-free: a rejected j is
         # overwritten by the next); i itself (distance 0) always is one.
         ko = 0
         for j in range(i):
             hj[ko] = j
-            ko += D[j] <= r2
+            ko += D2[j] <= r2
         kb = ko
         for j in range(i + 1, n):
             hj[ko] = j
-            ko += D[j] <= r2
+            ko += D2[j] <= r2
         for e in range(ko):
-            hd[e] = D[hj[e]]
+            hd[e] = D2[hj[e]]
         # The sums of ``_kernels._visit_dense`` over every j with weights 0 or 1 in index
         # order, taken over the neighbours only: bitwise the same, since adding a zero
         # product leaves a sum unchanged (a round-to-nearest sum started at +0.0 is never
@@ -359,12 +392,7 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
         inv = 1.0 / R[b, i] if R[b, i] > 0 else 0.0
         for k in range(m):
             j = be[k]
-            dx = xs[j] - xi
-            dy = ys[j] - yi
-            if periodic:
-                dx = _min_image(dx, L, half)
-                dy = _min_image(dy, L, half)
-            _write_slot(obs, r, k, dx * inv, dy * inv, cs[j], ss[j], ci, si, ego)
+            _write_slot(obs, r, k, D[0, j] * inv, D[1, j] * inv, cs[j], ss[j], ci, si, ego)
         _zero_slots(obs, r, m, K)
     _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf)
 
@@ -621,10 +649,22 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
                      e2)
     for p in range(n):
         tilde[b, order[p]] = _aligned_from_sums(out[p], system_one)
+    # A cell's candidates (the agents of its 3 x 3 block, at most n) gathered once with
+    # their segment's shift; per agent then its squared distances to all of them in a loop
+    # with no carried value (SIMD lanes), and the neighbours picked out of those.
+    qx = np.empty(n)
+    qy = np.empty(n)
+    qsx = np.empty(n)
+    qsy = np.empty(n)
+    qi = np.empty(n, np.int64)
+    dd = np.empty(n)
     cd = np.empty(n + 1)
     cj = np.empty(n + 1, np.int64)
     kk = max(K, 1)
-    sel = np.empty(kk, np.int64)
+    sel = np.empty(K + 1, np.int64)
+    seen = np.empty(K + 1, np.int64)
+    qrank = np.empty(n + 1, np.int64)
+    bd = np.empty(kk)
     seg_lo = np.empty(9, np.int64)
     seg_hi = np.empty(9, np.int64)
     seg_sx = np.empty(9)
@@ -641,37 +681,40 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
                 if ncx >= 0:
                     nseg = _add_column(start, ncx * my, gy, my, sx, periodic, L, seg_lo,
                                        seg_hi, seg_sx, seg_sy, nseg)
+            nq = 0
+            for g in range(nseg):
+                for q in range(seg_lo[g], seg_hi[g]):
+                    qx[nq] = xs[q]
+                    qy[nq] = ys[q]
+                    qsx[nq] = seg_sx[g]
+                    qsy[nq] = seg_sy[g]
+                    qi[nq] = q
+                    nq += 1
             for p in range(start[c0], start[c0 + 1]):
                 xi = xs[p]
                 yi = ys[p]
                 r2 = rs[p] * rs[p]
-                ko = 0
+                for c in range(nq):
+                    dx = (qx[c] - xi) - qsx[c]
+                    dy = (qy[c] - yi) - qsy[c]
+                    dd[c] = dx * dx + dy * dy
                 # The other agents inside r_i (branch-free: a rejected one is overwritten).
-                for g in range(nseg):
-                    sx = seg_sx[g]
-                    sy = seg_sy[g]
-                    for q in range(seg_lo[g], seg_hi[g]):
-                        dx = (xs[q] - xi) - sx
-                        dy = (ys[q] - yi) - sy
-                        d2 = dx * dx + dy * dy
-                        cd[ko] = d2
-                        cj[ko] = 16 * q + g  # the agent and its segment (for its shift)
-                        ko += (d2 <= r2) & (q != p)
+                ko = 0
+                for c in range(nq):
+                    cj[ko] = c
+                    ko += (dd[c] <= r2) & (qi[c] != p)
+                for e in range(ko):
+                    cd[e] = dd[cj[e]]
                 i = order[p]
                 m = min(ko, K)
-                if ko <= 32:
-                    for e in range(ko):
-                        rank, eq = _rank_of(cd, ko, e)
-                        if rank < K:
-                            if eq > 1:
-                                return False
-                            sel[rank] = e
-                else:
-                    bd = np.empty(kk)
-                    mm = 0
-                    for e in range(ko):
-                        mm = _push_nearest(bd, sel, mm, K, cd[e], e)
-                    if m > 0:
+                if m > 0:
+                    if ko <= 32:
+                        if not _ranked_nearest(cd, ko, K, sel, seen, qrank):
+                            return False
+                    else:
+                        mm = 0
+                        for e in range(ko):
+                            mm = _push_nearest(bd, sel, mm, K, cd[e], e)
                         # A tie decides iff two of the kept are equal or one left out equals
                         # the farthest kept.
                         for k in range(m - 1):
@@ -688,10 +731,10 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
                 _write_head(obs, r, ci, si, tilde[b, i], ko + 1, inv_n, ego)
                 inv = 1.0 / Rb[i] if Rb[i] > 0 else 0.0
                 for k in range(m):
-                    q, g = divmod(cj[sel[k]], 16)
-                    dx = (xs[q] - xi) - seg_sx[g]  # the distance pass's offset, bitwise
-                    dy = (ys[q] - yi) - seg_sy[g]
-                    j = order[q]
+                    c = cj[sel[k]]
+                    dx = (qx[c] - xi) - qsx[c]  # the distance pass's offset, bitwise
+                    dy = (qy[c] - yi) - qsy[c]
+                    j = order[qi[c]]
                     _write_slot(obs, r, k, dx * inv, dy * inv, C[j], S[j], ci, si, ego)
                 _zero_slots(obs, r, m, K)
     _measures_of(b, Tb, C, S, phi, d_theta, max_abs, buf)
@@ -700,10 +743,10 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
 
 @njit(cache=True, inline="always")
 def _copy_buffers(n, K):
-    """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the squared
-    distances of a row, the candidate neighbours (index, squared distance), the K nearest
-    (distance, index), the arc buffer."""
-    return (np.empty((4, n)), np.empty(n), np.empty(n + 1, np.int64), np.empty(n + 1),
+    """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the displacements
+    and squared distances of a row, the candidate neighbours (index, squared distance), the
+    K nearest (distance, index), the arc buffer."""
+    return (np.empty((4, n)), np.empty((3, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
             np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
 
 
