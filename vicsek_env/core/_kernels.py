@@ -70,6 +70,63 @@ def _wrap_pos(x, L):
 # ---- dense path ------------------------------------------------------------------------------
 
 
+@njit(cache=True, inline="always")
+def _min_image_sel(d, L, half):
+    """``_min_image`` as two selects: bitwise the same value (d - L * 1.0 is d - L,
+    d - L * -1.0 is d + L, d - L * 0.0 is d), a form LLVM vectorises (in a loop with no
+    carried value; in the summing loop the arithmetic form pipelines better)."""
+    d = d - L if d > half else d
+    return d + L if d < -half else d
+
+
+@njit(cache=True)
+def _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc):
+    """The summing modes of ``_visit_dense`` without records, in three passes per row: the
+    squared distances to every j (no carried value: SIMD lanes), the neighbours collected
+    branch-free in index order, then the sums over them only. Bitwise the 0/1-weighted sums
+    over every j: a zero product leaves a round-to-nearest sum started at +0.0 unchanged
+    (it is never -0.0), and cos, sin and the headings are finite."""
+    n = xs.shape[0]
+    half = 0.5 * L
+    D = np.empty(n)
+    hj = np.empty(n, np.int64)
+    for i in range(n):
+        xi = xs[i]
+        yi = ys[i]
+        r2 = R[b, i] * R[b, i]
+        if periodic:
+            for j in range(n):
+                dx = _min_image_sel(xs[j] - xi, L, half)
+                dy = _min_image_sel(ys[j] - yi, L, half)
+                D[j] = dx * dx + dy * dy
+        else:
+            for j in range(n):
+                dx = xs[j] - xi
+                dy = ys[j] - yi
+                D[j] = dx * dx + dy * dy
+        k = 0
+        for j in range(n):
+            hj[k] = j
+            k += D[j] <= r2
+        sc = 0.0
+        sn = 0.0
+        st = 0.0
+        cnt = 0.0
+        if mode != MODE_SUM_II:
+            for e in range(k):
+                j = hj[e]
+                sc += cs[j]
+                sn += ss[j]
+        if mode != MODE_SUM_I:
+            for e in range(k):
+                st += ts[hj[e]]
+                cnt += 1.0
+        acc[b, i, 0] = sc
+        acc[b, i, 1] = sn
+        acc[b, i, 2] = st
+        acc[b, i, 3] = cnt
+
+
 @njit(cache=True)
 def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, idx, off,
                  rec, kr):
@@ -88,6 +145,9 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
         cs = C[b].copy()
         ss = S[b].copy()
         ts = TH[b].copy()
+        if not rec:
+            _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc)
+            return kr
     else:
         cs = ss = ts = xs
     for i in range(n):
