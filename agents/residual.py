@@ -17,8 +17,16 @@ Copies of a batch end their episodes at different steps (``terminate_on_target``
 paper's controllers plan per episode (groups by height at their reset, phase times), so
 ``CopyBases`` keeps one controller per copy, reset with its copy, each acting on its own clock.
 At evaluation (``agents.sb3_policy.LearnedPolicy`` with a sidecar ``"residual"`` entry) the
-copies run in step, and one controller acts for the batch. The adversarial uncertainty works
-against the controller's goal (``Policy.adverse_sign`` of the base).
+copies run in step, and one controller acts for the batch.
+
+The adversarial uncertainty of a corrected controller is b_i = s_i delta_i with s_i the
+controller's tie sign (``Policy._set_goal``: -sign(goal_i), towards heading 0 in the
+controller's frame, the side its proof fights: for `lem3` the two halves pushed towards each
+other, for `lem3_new` the groups pushed back together). It is what the controller's own
+adversary (``Policy.adverse_sign``: away from the goal) does whenever its nominal heading is on
+its goal, as `lem3`'s is while it separates the halves; "away from the goal" would be no
+adversary for a correction, whose nominal heading may sit beyond the goal, where that sign
+pushes it on.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ import numpy as np
 from agents.base import Policy
 from vicsek_env.control.actions import normalize_actions
 from vicsek_env.control.config import ControlConfig
-from vicsek_env.core.dynamics import VicsekState, wrap_angle
+from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.params import VicsekParams
 
 __all__ = ["make_base", "residual_actions", "check_residual", "CopyBases", "residual_vec_env",
@@ -106,10 +114,10 @@ class CopyBases:
         return u, d
 
     def adverse_sign(self, aligned: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """(B, n) in {-1, +1}: the sign of b against each copy's controller goal, as
-        ``Policy.adverse_sign`` (for the "adversary" uncertainty while training)."""
-        diff = wrap_angle(aligned + u - self.goal)
-        return np.where(np.abs(diff) > 1e-9, np.sign(diff), self.tie)
+        """(B, n) in {-1, +1}: the "adversary" uncertainty of a corrected controller (while
+        training; ``adverse_sign`` at evaluation): each controller's tie sign, the side it
+        fights (module docstring)."""
+        return self.tie.copy()
 
     def normalized(self, state: VicsekState, aligned: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The controllers' actions as normalised env actions: (B, n, action_dim)."""

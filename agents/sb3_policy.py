@@ -25,7 +25,8 @@ that common part (sidecar, observation, clip), shared with ``agents.rllib_policy
 A sidecar with a ``"residual"`` entry ({"base": NAME, "scale": s}, ``train_sb3.py
 --residual``) is a correction of the controller NAME (``agents.residual``): the action is
 clip(a_base + s a, -1, 1) in normalised actions, a_base the controller's own action, planned
-on the evaluated episode's start; the adversarial uncertainty works against its goal.
+on the evaluated episode's start; the adversarial uncertainty pushes to the side the
+controller fights (its tie sign, ``agents.residual``).
 
 A model saved with plain SB3 (no sidecar) loads only with an env: ``load(path, env_id=ID,
 overrides=...)`` (``vicsek evaluate --policy sb3:PATH --env ID``) builds the metadata from that
@@ -354,6 +355,14 @@ class LearnedPolicy(Policy):
         delta = np.minimum(delta, self.params.eta * (1 - 1e-9))
         m = self.params.eta - delta
         return np.clip(u, -m, m), delta
+
+
+    def adverse_sign(self, aligned: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """A correction of a controller (``residual``): the controller's tie sign, the side it
+        fights (``agents.residual``); otherwise ``Policy.adverse_sign``."""
+        if self.base is not None:
+            return np.array(self._tie, dtype=float, copy=True)
+        return super().adverse_sign(aligned, u)
 
 
 class SB3Policy(LearnedPolicy):

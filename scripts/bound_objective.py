@@ -81,12 +81,17 @@ class Args:
             raise ValueError(f"--timesteps = {self.timesteps} is invalid: must be >= 1")
 
 
-#: The training copies' uncertainty, one mode per copy (16 copies): the systematic
-#: extremes and the adversary (b against the controller's goal) next to the uniform draw, so
-#: the correction learns margins that hold for each.
-TRAIN_MODES = ("uniform", "plus", "minus", "extreme", "adversary", "adversary", "uniform",
-               "plus", "minus", "extreme", "adversary", "adversary", "uniform", "plus",
-               "minus", "adversary")
+#: The training copies' uncertainty, one mode per copy (16 copies): half of them the
+#: adversary (b against the controller's goal, the mode that breaks a correction which only
+#: widens delta_i), the rest the systematic extremes and the uniform draw, so the correction
+#: learns margins that hold for each.
+TRAIN_MODES = ("adversary", "uniform", "adversary", "plus", "adversary", "minus", "adversary",
+               "extreme") * 2
+#: The training's bound weight (the id's is 0.05): the term is each agent's own while
+#: training, and a failure costs every agent the shared bonus, so each agent's pull towards a
+#: wider delta_i is weighed against a bonus it barely sees itself lose; a smaller weight keeps
+#: the correction on the side where every uncertainty mode still reaches the target.
+TRAIN_BOUND_WEIGHT = 0.02
 
 
 def env_id(task: str) -> str:
@@ -100,7 +105,8 @@ def train_argv(task: str, args: Args, runs: Path) -> list[str]:
     learned correction), the bound term per agent (``reward_scope`` local: each agent's own
     log P, so its delta_i is credited to it, not averaged over n), the clock in the
     observation (the controller's phases are timed), uncertainty modes per copy."""
-    overrides = {"obs_time": True, "reward_scope": "local", "uncertainty": list(TRAIN_MODES)}
+    overrides = {"obs_time": True, "reward_scope": "local", "bound_weight": TRAIN_BOUND_WEIGHT,
+                 "uncertainty": list(TRAIN_MODES)}
     return ["--env-id", env_id(task), "--exp-name", "residual", "--seed", str(args.seed),
             "--residual", CONTROLLER[task], "--total-timesteps", str(args.timesteps),
             "--max-minutes", str(args.minutes), "--num-copies", str(len(TRAIN_MODES)),

@@ -104,17 +104,20 @@ def test_copies_end_apart_and_are_replanned():
     assert len({eps[0][0] for eps in ends.values()}) > 1, ends
 
 
-def test_adversary_works_against_the_goal():
+def test_adversary_pushes_to_the_side_the_controller_fights():
     venv = VicsekVecEnv(ENV, 1, seed=0, n=10)
     bases = CopyBases("lem3", venv.params, venv.config, 1)
     venv.reset()
     bases.reset(venv.core.state)
     u, d = bases.act(venv.core.state, venv.core.aligned, np.zeros(1, int))
     s = bases.adverse_sign(venv.core.aligned, u)
-    # b = s delta moves each heading away from its goal (or, on the goal, by the tie sign)
-    after = venv.core.aligned + u + s * d
-    before = venv.core.aligned + u
-    assert np.all(np.abs(after - bases.goal) >= np.abs(before - bases.goal) - 1e-12)
+    # lem3 separates the halves at +-3 eta / 8: the adversary pushes each towards heading 0
+    # (the other half), whatever a correction does to u
+    assert np.array_equal(s, -np.sign(bases.goal)) and set(np.unique(s)) == {-1.0, 1.0}
+    assert np.array_equal(bases.adverse_sign(venv.core.aligned, u + 0.1), s)
+    # on the goal it is the controller's own adversary (Policy.adverse_sign)
+    pol = bases.policies[0]
+    assert np.array_equal(pol.adverse_sign(venv.core.aligned, u), s)
 
 
 def test_refuses_absolute_actions():
