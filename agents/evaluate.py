@@ -908,7 +908,7 @@ class EvaluateConfig:
     max_steps: int = 5000
     """cap on the horizon (the env's max_steps raised to the largest lemma bound on it)"""
     uncertainty: Literal[UNCERTAINTIES] = "uniform"
-    """the engine's b: uniform, zero, plus, minus, extreme (+-delta), noise, or adversary (each step the sign against the policy's goal)"""
+    """the engine's b: uniform, zero, plus, minus, extreme (+-delta), noise, or adversary (each step the sign against the policy's goal; a residual learned policy: the side its controller fights)"""
     pairing: Literal["task", "all"] = "task"
     """task: each task policy on the ids of its task; all: every pair"""
     gif: str = ""

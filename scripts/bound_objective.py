@@ -197,7 +197,9 @@ def write_doc(path: Path, results: dict, args: Args, wall: float) -> None:
     lines = ["# The probability bound as the objective", "",
              "Written by `python scripts/bound_objective.py "
              f"--minutes {args.minutes:g} --seeds {args.seeds}` on a 2-core machine "
-             f"({wall / 60:.0f} min in all; the machine was shared with other jobs).", "",
+             f"(this run: {wall / 60:.0f} min, the training of a reused model not counted; "
+             "each task's training time is below; the machine was shared with other jobs).",
+             "",
              "PPO (SB3, shared policy, normalised actions, a 64-64 MLP) trained on "
              "`vicsek/<task>-bound-v2` (adaptive delta; the episode ends on the target; "
              "reward 100 on reaching it + 0.05 x each step's log P(xi_i in [u_i - delta_i, "
