@@ -65,13 +65,15 @@ def test_fused_step_is_the_list_path_bit_for_bit(pkw, ckw, B):
         np.testing.assert_array_equal(getattr(nf, f), getattr(nr, f))
 
 
-def test_fused_threads_are_the_serial_kernel():
-    params, cfg = VicsekParams(n=40, L=5.0), ControlConfig()
-    serial, _ = _pair(params, cfg, 40)
-    threaded, _ = _pair(params, cfg, 40, threads=True)
+@pytest.mark.parametrize(("n", "L", "B"), [(40, 5.0, 40), (200, 10.0, 8)])
+def test_fused_threads_are_the_serial_kernel(n, L, B):
+    params, cfg = VicsekParams(n=n, L=L), ControlConfig()
+    serial, _ = _pair(params, cfg, B)
+    threaded, _ = _pair(params, cfg, B, threads=True)
+    assert serial._plan.use_cells.all() == (n > 64)
     rng_a, rng_b = np.random.default_rng(2), np.random.default_rng(2)
     for _ in range(10):
-        a = np.full((40, 40, 1), 0.05)
+        a = np.full((B, n, 1), 0.05)
         ra, rb = serial.step(a, rng_a), threaded.step(a, rng_b)
         np.testing.assert_array_equal(ra.obs, rb.obs)
         np.testing.assert_array_equal(serial.state.positions, threaded.state.positions)

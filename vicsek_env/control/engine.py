@@ -11,11 +11,12 @@ the admissible set, draw b (``uncertainty``), add the Lemma `robust` log-probabi
 the engine computes the new state's ``Neighbourhood`` once (thetã and the neighbour lists)
 and serves the observations, rewards and target test from it, so the thetã an agent observes
 is bitwise the thetã the next step applies. The cell plan depends on the radii and the box
-only, so it is built once per reset. Where every copy takes the dense neighbour path, the
-weights are the default ones and the task reads no lists (probed once: the order, disorder,
-spread and turn tasks with shared rewards), one kernel does the update, thetã, the
-observations and the measures (``_dense_step_kernel``): no lists are built, and they are
-built on demand, the same ones, when something asks (``neighbors``, ``snapshot.nb``).
+only, so it is built once per reset. Where the weights are the default ones and the task
+reads no lists (probed once: the order, disorder, spread and turn tasks with shared
+rewards), one kernel does the update, thetã, the observations and the measures
+(``_dense_step_kernel``), each copy on its own path, dense or cell list (``_observe_any``):
+no lists are built, and they are built on demand, the same ones, when something asks
+(``neighbors``, ``snapshot.nb``).
 
 Random stream (one ``np.random.Generator``, owned by the caller): ``reset`` draws
 ``initial_state(params, rng, B)`` exactly as ``VicsekModel.reset`` does (then, with

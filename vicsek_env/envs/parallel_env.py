@@ -300,7 +300,9 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         if core.agent_totals_equal:
             base["clipped"] = int(core.clip_counts[0, 0])
             base["log_path_prob_agent"] = float(core.log_prob_agents[0, 0])
-            return dict(zip(agents, map(dict.copy, repeat(base, len(agents)))))
+            out = self._false.copy()  # the agents' keys first: the update then rehashes none
+            out.update(zip(agents, map(dict.copy, repeat(base, len(agents)))))
+            return out
         out = {}
         copy_ = base.copy
         for a, c, la in zip(agents, core.clip_counts[0].tolist(),
