@@ -35,7 +35,7 @@ from agents.spread import Lem3New, Lem4New
 from agents.turn import BifurcateMerge, Turn, Vortex
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["make", "available", "Policy", "Sequence", "POLICY_LOADERS", "POLICY_META",
+__all__ = ["make", "available", "target_kwargs", "Policy", "Sequence", "POLICY_LOADERS", "POLICY_META",
            "POLICY_CHECKS", "LOADER_MODULES", "register_loader", "load_policy", "policy_meta",
            "check_policy", "describe"]
 
@@ -184,6 +184,33 @@ def check_policy(spec: str, env_given: bool = True) -> None:
             fn(rest, env_given)
             return
     load_policy(spec)
+
+
+def target_kwargs(name: str, config: Any) -> dict[str, Any]:
+    """The env's own target parameters for the policies that take them: eps for the disorder
+    task's controllers, alpha for the order task's (``config``: a resolved ``ControlConfig``);
+    ``{}`` for learned specs and the rest. ``vicsek evaluate`` and ``agents.residual`` make
+    a task's controllers with them."""
+    import inspect
+
+    from vicsek_env.tasks import TASKS
+
+    if ":" in name:
+        return {}
+    last = name.split("+")[-1]
+    try:
+        pol = make(last)
+    except ValueError:
+        return {}
+    task_of = {b: t.name for t in TASKS.values() for b in t.baselines}
+    cls = getattr(pol, "open_cls", type(pol))  # the aliases disorder, spread, disconnect
+    sig = inspect.signature(cls.__init__).parameters
+    kw: dict[str, Any] = {}
+    if "eps" in sig and task_of.get(last) == "disorder":
+        kw["eps"] = config.eps
+    if "alpha" in sig and task_of.get(last) == "order":
+        kw["alpha"] = config.alpha
+    return kw
 
 
 def describe(name: str) -> str:

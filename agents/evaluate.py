@@ -115,7 +115,7 @@ import numpy as np
 from tyro.conf import FlagCreatePairsOff, UseAppendAction
 
 import agents
-from agents import load_policy, make, policy_meta
+from agents import load_policy, policy_meta
 from agents.base import Policy
 from agents.figures import file_stem, plot_env, plot_policy, plot_summary
 from agents.rollout import UNCERTAINTIES, drive, policy_engine
@@ -189,25 +189,6 @@ class EpisodeResult:
         return self.hit is not None and self.hit <= self.bound
 
 
-def _policy_kwargs(name: str, config) -> dict[str, Any]:
-    """The env's own target parameters for the policies that take them (eps, alpha)."""
-    if ":" in name:
-        return {}
-    last = name.split("+")[-1]
-    try:
-        pol = make(last)
-    except ValueError:
-        return {}
-    cls = getattr(pol, "open_cls", type(pol))  # the aliases disorder, spread, disconnect
-    sig = inspect.signature(cls.__init__).parameters
-    kw: dict[str, Any] = {}
-    if "eps" in sig and TASK_OF.get(last) == "disorder":
-        kw["eps"] = config.eps
-    if "alpha" in sig and TASK_OF.get(last) == "order":
-        kw["alpha"] = config.alpha
-    return kw
-
-
 def _loader_kwargs(spec: str, env_id: str, overrides: dict[str, Any]) -> dict[str, Any]:
     """For a learned spec whose loader takes them: the env it is evaluated on (a model
     without a sidecar builds its metadata from it)."""
@@ -229,7 +210,7 @@ def _loader_kwargs(spec: str, env_id: str, overrides: dict[str, Any]) -> dict[st
 def _load(spec: str, env_id: str, params, cfg, overrides) -> Policy:
     if ":" in spec:
         return load_policy(spec, **_loader_kwargs(spec, env_id, overrides))
-    return load_policy(spec, **_policy_kwargs(spec, cfg))
+    return load_policy(spec, **agents.target_kwargs(spec, cfg))
 
 
 @dataclass
@@ -296,7 +277,7 @@ def _plan_pair(spec: str, env_id: str, seeds, overrides: dict[str, Any] | None) 
             raise ValueError(f"{spec}: seeds {[seeds[b] for b in np.flatnonzero(~inside)]} "
                              "start outside its starting set")
         pre = f"order+{spec}"
-        pol2 = load_policy(pre, **_policy_kwargs(pre, cfg))
+        pol2 = load_policy(pre, **agents.target_kwargs(pre, cfg))
         pol2.check(params)
         groups.append(_Group(np.flatnonzero(~inside), pre, pol2, pol2.bound(params),
                              "start outside the starting set: order prelude"))

@@ -31,7 +31,6 @@ pushes it on.
 
 from __future__ import annotations
 
-import inspect
 from typing import Any
 
 import numpy as np
@@ -47,16 +46,18 @@ __all__ = ["make_base", "residual_actions", "check_residual", "CopyBases", "resi
 
 
 def check_residual(spec: Any, where: str = "residual") -> dict:
-    """The validated residual entry {"base": NAME, "scale": s}: ValueError naming the field."""
+    """The validated residual entry {"base": NAME, "scale": s}: ValueError naming the field.
+    NAME is an ``agents.make`` name, or a chain "a+b" of them."""
     import agents
 
     if not isinstance(spec, dict):
         raise ValueError(f"{where} = {spec!r} is invalid: must be an object "
                          "{'base': NAME, 'scale': S}")
     base = spec.get("base")
-    if not isinstance(base, str) or base not in agents.available():
+    if not isinstance(base, str) or not base \
+            or any(part not in agents.available() for part in base.split("+")):
         raise ValueError(f"{where}.base = {base!r} is invalid: must be one of "
-                         f"{agents.available()}")
+                         f"{agents.available()} or a chain 'a+b' of them")
     scale = spec.get("scale", 1.0)
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) \
             or not (0 < float(scale) <= 2):
@@ -65,15 +66,12 @@ def check_residual(spec: Any, where: str = "residual") -> dict:
 
 
 def make_base(name: str, config: ControlConfig) -> Policy:
-    """A fresh controller ``name`` with the env's target parameters (eps, alpha) where it
-    takes them, as ``vicsek evaluate`` gives a task's controllers."""
+    """A fresh controller ``name`` with the env's target parameters where it takes them
+    (``agents.target_kwargs``: eps for disorder's controllers, alpha for order's), as
+    ``vicsek evaluate`` makes a task's controllers."""
     import agents
 
-    pol = agents.make(name)
-    sig = inspect.signature(type(pol).__init__).parameters
-    kw = {k: getattr(config, k) for k in ("eps", "alpha")
-          if k in sig and getattr(config, k, None) is not None}
-    return agents.make(name, **kw) if kw else pol
+    return agents.make(name, **agents.target_kwargs(name, config))
 
 
 def residual_actions(a_base: np.ndarray, a_res: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -128,13 +126,13 @@ class CopyBases:
 _WRAPPER: type | None = None
 
 
-def inner_uncertainty(modes: Any) -> Any:
-    """The per-copy modes ``modes`` with "adversary" as "uniform": what the wrapped env is
-    built with (its constructor needs an adversary function, which ``ResidualVecEnv``
-    installs with the real modes once the controllers exist)."""
-    if isinstance(modes, (list, tuple)):
-        return ["uniform" if m == "adversary" else m for m in modes]
-    return "uniform" if modes == "adversary" else modes
+def inner_uncertainty(modes: Any, B: int) -> list[str]:
+    """The modes ``modes`` (one, or one per copy) as B per-copy modes with "adversary" as
+    "uniform": what the wrapped env is built with (its constructor needs an adversary
+    function, which ``ResidualVecEnv`` installs with the real modes once the controllers
+    exist; per-copy modes keep the engine on its general uncertainty path)."""
+    per_copy = list(modes) if isinstance(modes, (list, tuple)) else [modes] * int(B)
+    return ["uniform" if m == "adversary" else m for m in per_copy]
 
 
 def residual_vec_env(venv: Any, base: str, scale: float = 1.0, uncertainty: Any = None) -> Any:
@@ -167,17 +165,23 @@ def residual_vec_env(venv: Any, base: str, scale: float = 1.0, uncertainty: Any 
                 self.scale = spec["scale"]
                 self.bases = CopyBases(spec["base"], venv.params, cfg, venv.B)
                 if uncertainty is not None:
-                    modes = (tuple(uncertainty) if isinstance(uncertainty, (list, tuple))
-                             else uncertainty)
                     core = venv.core
-                    core.config = core.config.replace(uncertainty=modes)  # validates them
-                    if isinstance(modes, tuple) and len(modes) != venv.B:
-                        raise ValueError(f"uncertainty has {len(modes)} per-copy modes: "
-                                         f"expected one per copy, B = {venv.B}")
+                    modes = (tuple(uncertainty) if isinstance(uncertainty, (list, tuple))
+                             else (uncertainty,) * venv.B)
+                    if len(modes) != venv.B:
+                        raise ValueError(f"uncertainty = {list(modes)!r} has {len(modes)} "
+                                         f"per-copy modes: expected one per copy, B = {venv.B}")
+                    if not isinstance(core.config.uncertainty, tuple):
+                        # the engine chose its fast path for one mode at construction
+                        raise ValueError("residual_vec_env: the env's uncertainty = "
+                                         f"{core.config.uncertainty!r} is invalid with "
+                                         "uncertainty=...: build it with per-copy modes, "
+                                         "uncertainty=inner_uncertainty(modes, B)")
+                    config = core.config.replace(uncertainty=modes)  # validates them
                     bases = self.bases
                     core.adversary = lambda state, u, delta: (
                         bases.adverse_sign(core.aligned, u) * delta)
-                    venv.config = core.config
+                    core.config = venv.config = config
 
             def reset(self) -> np.ndarray:
                 obs = self.venv.reset()
@@ -190,6 +194,8 @@ def residual_vec_env(venv: Any, base: str, scale: float = 1.0, uncertainty: Any 
                 core = env.core
                 a_base = self.bases.normalized(core.state, core.aligned, core.t)
                 a = residual_actions(a_base, a_res, self.scale)
+                # float32, as SB3 hands actions to any VecEnv (evaluation stays in float64:
+                # the two differ by float32 rounding only)
                 self.venv.step_async(a.reshape(env.num_envs, env.action_dim).astype(np.float32))
 
             def step_wait(self):

@@ -318,7 +318,9 @@ class LearnedPolicy(Policy):
 
             # The controller the network corrects, planned on this episode's start; the
             # adversary works against its goal (its adverse_sign).
-            self.base = make_base(self.residual["base"], self.cfg)
+            # its target parameters (eps, alpha) as it had them in training
+            self.base = make_base(self.residual["base"],
+                                  self.train_config.replace(uncertainty="uniform").resolved(params))
             self.base.reset(params, state, strict=False)
 
     def observation(self, state: VicsekState, aligned: np.ndarray, t: int) -> np.ndarray:

@@ -15,8 +15,9 @@ where the margins allow. The bound term is each agent's own (``reward_scope`` lo
 training copies draw b under the uniform, +delta, -delta, +-delta and adversarial modes, and
 the clock is in the observation. It then runs ``agents.evaluate`` on the same id with the
 learned policy, the controller and ``zero``, over ``--seeds`` seeds, under each uncertainty
-mode (uniform, plus, minus, extreme, adversary: b = +-delta_i against the controller's goal,
-which the learned policy shares). It writes ``--doc`` (docs/bound_objective.md): per task and
+mode (uniform, plus, minus, extreme, adversary: for the controller b = +-delta_i away from its
+goal (``Policy.adverse_sign``), for the learned correction the controller's tie sign, the side
+the controller fights (``agents.residual``)). It writes ``--doc`` (docs/bound_objective.md): per task and
 mode, success with its 95% interval, the steps to the target and log10 of the bound at the
 first hit, and the gap in orders of magnitude between the learned policy and the
 controller. A learned policy counts as better only where it succeeds in every episode under
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import shutil
 import sys
 import time
@@ -79,11 +81,13 @@ class Args:
             raise ValueError(f"--seeds = {self.seeds} is invalid: must be >= 20")
         if self.timesteps < 1:
             raise ValueError(f"--timesteps = {self.timesteps} is invalid: must be >= 1")
+        if self.zoo and Path(self.zoo_dir).exists() and not Path(self.zoo_dir).is_dir():
+            raise ValueError(f"--zoo-dir = {self.zoo_dir!r} is invalid: not a directory")
 
 
 #: The training copies' uncertainty, one mode per copy (16 copies): half of them the
-#: adversary (b against the controller's goal, the mode that breaks a correction which only
-#: widens delta_i), the rest the systematic extremes and the uniform draw, so the correction
+#: adversary (the controller's tie sign, the mode that breaks a correction which only widens
+#: delta_i), the rest the systematic extremes and the uniform draw, so the correction
 #: learns margins that hold for each.
 TRAIN_MODES = ("adversary", "uniform", "adversary", "plus", "adversary", "minus", "adversary",
                "extreme") * 2
@@ -116,6 +120,15 @@ def train_argv(task: str, args: Args, runs: Path) -> list[str]:
             "--no-vicsek-evaluate", "--no-progress", "--overrides", json.dumps(overrides)]
 
 
+def _setup(command: str) -> list[str]:
+    """A training command without its --runs-dir (where it ran, not what it trained)."""
+    words = shlex.split(command)
+    if "--runs-dir" in words:
+        k = words.index("--runs-dir")
+        del words[k:k + 2]
+    return words
+
+
 def train(task: str, args: Args, out: Path, log=print) -> dict:
     """Train (or reuse) the model of ``task`` for ``minutes``: a residual over the paper's
     controller, which reaches the target from the first episode, so the bound objective
@@ -123,13 +136,17 @@ def train(task: str, args: Args, out: Path, log=print) -> dict:
     these ids never reached the target within 15 minutes.) Returns {"model", "train_s",
     "timesteps", "command"}."""
     record = out / f"{task}.json"
-    if record.exists() and not args.retrain:
-        done = json.loads(record.read_text())
-        if Path(done["model"]).exists():
-            log(f"{task}: reusing {done['model']}")
-            return done
     argv = train_argv(task, args, out / "runs")
     command = train_sb3.command_line("train_sb3.py", argv)
+    if record.exists() and not args.retrain:
+        done = json.loads(record.read_text())
+        if not Path(done.get("model", "")).exists():
+            log(f"{task}: {record}'s model is missing: training again")
+        elif _setup(done.get("command", "")) != _setup(command):
+            log(f"{task}: {record} was trained with another set-up: training again")
+        else:
+            log(f"{task}: reusing {done['model']}")
+            return done
     log(f"{task} ({args.minutes:g} min): {command}")
     summary = train_sb3.train(train_sb3.parse_args(argv), command)
     done = {"model": summary["model"], "train_s": summary["train_s"],
@@ -165,6 +182,9 @@ def to_zoo(task: str, done: dict, rows: list[dict], args: Args) -> str:
     """Copy ``task``'s learned model and sidecar into ``--zoo-dir``/<task>-bound/ with a card
     (the training command and, per uncertainty mode, success and log10 bound of the learned
     policy and the controller); returns what was done."""
+    failing = sorted({r["mode"] for r in rows if r["policy"] == "learned" and r["success"] < 1})
+    if failing:
+        return f"not copied: the learned policy fails some episodes under {failing}"
     model = Path(done["model"])
     size = model.stat().st_size
     if size >= ZOO_LIMIT:
@@ -208,12 +228,13 @@ def write_doc(path: Path, results: dict, args: Args, wall: float) -> None:
              "the network's correction (`agents.residual`), so every episode reaches the "
              "target from the start and the objective widens delta_i where the margins "
              "allow. The training copies draw b uniformly, at +delta, -delta, +-delta, and "
-             "against the controller's goal. `log10_bound` is log10 of the Lemma `robust` "
+             "adversarially (half of them). `log10_bound` is log10 of the Lemma `robust` "
              "lower bound on the probability that the uncontrolled noisy model follows the "
              "controlled path up to the first hit (mean over successful episodes; more is "
              "better). Uncertainty modes: b uniform, +delta, -delta, +-delta at random, and "
-             "the adversary's sign against the controller's goal (the learned policy's "
-             "too).", ""]
+             "the adversary: for the controller +-delta_i away from its goal, for the "
+             "learned correction the controller's tie sign (the side the controller fights: "
+             "towards heading 0 in its frame; `agents.residual`).", ""]
     for task, res in results.items():
         rows = res["rows"]
         lines += [f"## {task}", "", f"Training: `{res['command']}` "

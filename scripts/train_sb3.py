@@ -213,18 +213,41 @@ def parse_args(argv: list[str] | None = None) -> Args:
     if args.init_model is not None and not Path(args.init_model).is_file():
         fail("train_sb3.py", f"--init-model {args.init_model!r} is invalid: no such file")
     args = resolve_args(args, argv, "sb3", "train_sb3.py")
-    if args.residual is not None:
-        from agents.residual import check_residual
-
-        try:
-            check_residual({"base": args.residual, "scale": args.residual_scale}, "--residual")
-        except ValueError as exc:
-            fail("train_sb3.py", str(exc))
-        if args.form != "shared" or args.action_scale != "normalized":
-            fail("train_sb3.py", f"--residual {args.residual!r} is invalid with --form "
-                 f"{args.form} --action-scale {args.action_scale}: needs the shared form and "
-                 "normalized actions")
+    check_residual_args(args)
     return args
+
+
+def check_residual_args(args: Args) -> None:
+    """Refuse (one line, exit 2) a bad --residual / --residual-scale before any work: an
+    unknown name, a scale outside (0, 2], a scale without --residual, the central form or
+    absolute actions, or a controller whose preconditions fail on the env's parameters."""
+    prog = "train_sb3.py"
+    if args.residual is None:
+        if args.residual_scale != 1.0:
+            fail(prog, f"--residual-scale {args.residual_scale} is invalid without --residual")
+        return
+    from agents.residual import check_residual, make_base
+
+    try:
+        check_residual({"base": args.residual})
+    except ValueError as exc:
+        fail(prog, f"--residual {args.residual!r} is invalid: {str(exc).split(': ', 1)[1]}")
+    try:
+        check_residual({"base": args.residual, "scale": args.residual_scale})
+    except ValueError:
+        fail(prog, f"--residual-scale {args.residual_scale} is invalid: must be a number in "
+             "(0, 2]")
+    if args.form != "shared" or args.action_scale != "normalized":
+        fail(prog, f"--residual {args.residual!r} is invalid with --form {args.form} "
+             f"--action-scale {args.action_scale}: needs the shared form and normalized "
+             "actions")
+    from vicsek_env.registry import resolve
+
+    try:
+        params, config = resolve(args.env_id, **env_overrides(args))
+        make_base(args.residual, config).check(params)
+    except ValueError as exc:
+        fail(prog, f"--residual {args.residual!r} is invalid on {args.env_id}: {exc}")
 
 
 def command_line(script: str, argv: list[str] | None) -> str:
@@ -266,7 +289,8 @@ def build_env(args: Args, overrides: dict[str, Any]):
         # The residual form may train against the adversary of its controller's goal: the
         # env is built without it and the wrapper installs it (agents.residual).
         modes = overrides.get("uncertainty")
-        kw = {**overrides, **({} if modes is None else {"uncertainty": inner_uncertainty(modes)})}
+        kw = {**overrides, **({} if modes is None
+                              else {"uncertainty": inner_uncertainty(modes, args.num_copies)})}
         venv = VicsekVecEnv(args.env_id, args.num_copies, seed=args.seed, **kw)
         venv = residual_vec_env(venv, args.residual, args.residual_scale, modes)
         return VecMonitor(venv), venv.venv.params, venv.venv.config

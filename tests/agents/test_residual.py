@@ -55,6 +55,7 @@ def test_residual_actions_clip_into_the_box():
 def test_make_base_takes_the_env_eps():
     _, cfg = resolve(ENV, eps=0.2)
     assert make_base("lem3", cfg).eps == 0.2
+    assert make_base("order+lem3", cfg).name == "order+lem3"
     assert make_base("lem3_new", cfg).name == "lem3_new"  # no eps argument: as made
 
 
@@ -72,7 +73,8 @@ def test_zero_correction_is_the_controller_bit_for_bit():
                                             core.state.headings[b:b + 1],
                                             core.state.radii[b:b + 1]))
     N = plain.num_envs
-    for _ in range(60):
+    ended = 0
+    for _ in range(300):  # past the first episodes' end: the controllers are re-planned
         a = np.concatenate([normalize_actions(*pol.act(
             VicsekState(core.state.positions[b:b + 1], core.state.headings[b:b + 1],
                         core.state.radii[b:b + 1]), core.aligned[b:b + 1], int(core.t[b])),
@@ -81,11 +83,17 @@ def test_zero_correction_is_the_controller_bit_for_bit():
         _, r2, d2, _ = plain.step(a.astype(np.float32))
         assert np.array_equal(wrapped.venv.core.state.headings, core.state.headings)
         assert np.array_equal(r1, r2) and np.array_equal(d1, d2)
+        for b in np.flatnonzero(d2[::plain.n]):  # the hand-driven controllers, re-planned
+            ended += 1
+            pols[b].reset(plain.params, VicsekState(core.state.positions[b:b + 1],
+                                                    core.state.headings[b:b + 1],
+                                                    core.state.radii[b:b + 1]))
+    assert ended >= 2
 
 
 def test_copies_end_apart_and_are_replanned():
     modes = ["uniform", "plus", "adversary"]
-    venv = VicsekVecEnv(ENV, 3, seed=3, uncertainty=inner_uncertainty(modes))
+    venv = VicsekVecEnv(ENV, 3, seed=3, uncertainty=inner_uncertainty(modes, 3))
     env = residual_vec_env(venv, "lem3", uncertainty=modes)
     assert venv.core.config.uncertainty == tuple(modes)
     env.reset()
@@ -111,18 +119,73 @@ def test_adversary_pushes_to_the_side_the_controller_fights():
     bases.reset(venv.core.state)
     u, d = bases.act(venv.core.state, venv.core.aligned, np.zeros(1, int))
     s = bases.adverse_sign(venv.core.aligned, u)
-    # lem3 separates the halves at +-3 eta / 8: the adversary pushes each towards heading 0
-    # (the other half), whatever a correction does to u
-    assert np.array_equal(s, -np.sign(bases.goal)) and set(np.unique(s)) == {-1.0, 1.0}
-    assert np.array_equal(bases.adverse_sign(venv.core.aligned, u + 0.1), s)
-    # on the goal it is the controller's own adversary (Policy.adverse_sign)
-    pol = bases.policies[0]
-    assert np.array_equal(pol.adverse_sign(venv.core.aligned, u), s)
+    # lem3 separates the halves at +-3 eta / 8: the adversary pushes both halves towards
+    # heading 0 (each towards the other), and on the goal it is the controller's own
+    # adversary (Policy.adverse_sign)
+    top = bases.goal > 0
+    assert top.any() and (~top).any()
+    assert np.all(s[top] == -1) and np.all(s[~top] == 1)
+    assert np.array_equal(bases.policies[0].adverse_sign(venv.core.aligned, u), s)
 
 
 def test_refuses_absolute_actions():
     with pytest.raises(ValueError, match="action_scale"):
         residual_vec_env(VicsekVecEnv(ENV, 1, action_scale="absolute"), "lem3")
+
+
+def test_bad_modes_are_refused_and_leave_the_env_untouched():
+    venv = VicsekVecEnv(ENV, 2, uncertainty=inner_uncertainty("plus", 2))
+    before = venv.core.config
+    with pytest.raises(ValueError, match="expected one per copy, B = 2"):
+        residual_vec_env(venv, "lem3", uncertainty=["plus", "minus", "adversary"])
+    assert venv.core.config is before and venv.core.adversary is None
+    # one mode for every copy, the env built with one mode: the engine's fast path for it
+    # was chosen at construction, so the wrapper refuses instead of being ignored
+    single = VicsekVecEnv(ENV, 2, action_mode="fixed", action_scale="normalized")
+    with pytest.raises(ValueError, match="per-copy modes"):
+        residual_vec_env(single, "lem3", uncertainty="adversary")
+
+
+@pytest.mark.parametrize("mode", ["adversary", "plus"])
+def test_fixed_mode_gets_the_modes_it_is_given(mode):
+    # action_mode fixed with one mode for every copy: b is +-delta, not the uniform draw
+    venv = VicsekVecEnv(ENV, 2, seed=0, n=8, action_mode="fixed",
+                        uncertainty=inner_uncertainty(mode, 2))
+    env = residual_vec_env(venv, "lem3", uncertainty=mode)
+    env.reset()
+    for _ in range(5):
+        env.step(np.zeros((env.num_envs, 1), np.float32))
+        r = venv.last_result
+        np.testing.assert_allclose(np.abs(r.b), r.delta, rtol=1e-12)
+
+
+def test_training_and_evaluation_act_alike_with_a_correction():
+    # a non-zero correction that reads the observation (its clock column included), b = +delta
+    # in both: the wrapper's trajectory is the evaluated LearnedPolicy's, up to the float32
+    # rounding of SB3's actions
+    venv = VicsekVecEnv(ENV, 2, seed=11, n=10, obs_time=True, uncertainty="plus")
+    env = residual_vec_env(venv, "lem3")
+    obs = env.reset()
+    params, start = venv.params, venv.core.state.copy()
+
+    def correction(o):
+        return np.stack((0.3 * np.sin(7 * o[:, 0] + 3 * o[:, -1]),
+                         0.2 * np.cos(5 * o[:, 1])), axis=1).astype(np.float32)
+
+    heads = [venv.core.state.headings.copy()]
+    for _ in range(100):
+        obs, *_ = env.step(correction(obs))
+        heads.append(venv.core.state.headings.copy())
+
+    class Fn(LearnedPolicy):
+        def _raw(self, o):
+            return correction(o)
+
+    ro = rollout(Fn(_meta(residual={"base": "lem3", "scale": 1.0})), params, start, 100,
+                 "plus", np.random.default_rng(0))
+    np.testing.assert_allclose(ro.headings, np.array(heads), rtol=0, atol=1e-6)
+    ref = rollout(agents.make("lem3"), params, start, 100, "plus", np.random.default_rng(0))
+    assert np.abs(ro.headings - ref.headings).max() > 1e-3  # the correction did act
 
 
 class _Zero(LearnedPolicy):
@@ -158,10 +221,13 @@ def test_sidecar_residual_is_validated(tmp_path):
 
 
 @pytest.mark.parametrize("argv, what", [
-    (["--residual", "nope"], "--residual.base"),
-    (["--residual", "lem3", "--residual-scale", "5"], "--residual.scale"),
+    (["--residual", "nope"], "--residual 'nope' is invalid"),
+    (["--residual", "lem3", "--residual-scale", "5"], "--residual-scale 5.0 is invalid"),
+    (["--residual-scale", "0.5"], "--residual-scale 0.5 is invalid without --residual"),
     (["--residual", "lem3", "--action-scale", "absolute"], "normalized"),
     (["--residual", "lem3", "--form", "central"], "shared form"),
+    # lem1 orders System II only: its preconditions fail on this System I env
+    (["--residual", "lem1"], "--residual 'lem1' is invalid on vicsek/disorder-bound-v2"),
 ])
 def test_train_sb3_refuses_bad_residual(argv, what, tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_sb3.py"), "--env-id", ENV,

@@ -55,15 +55,34 @@ def test_tiny_run_writes_the_report(tmp_path):
     assert side["env_id"] == "vicsek/disorder-bound-v2"
     learned = [r for r in res["rows"] if r["policy"] == "learned" and r["mode"] == "uniform"]
     assert learned[0]["success"] == 1.0
-    card = json.loads((zoo / "disorder-bound" / "card.json").read_text())
+    # --zoo ships the model only when it reaches the target in every episode of every mode
+    robust = all(r["success"] == 1.0 for r in res["rows"] if r["policy"] == "learned")
+    assert (zoo / "disorder-bound" / "card.json").exists() == robust
+    done = {k: res[k] for k in ("model", "train_s", "timesteps", "command")}
+    rows = [{**r, "success": 1.0} if r["policy"] == "learned" else r for r in res["rows"]]
+    args = mod.Args(tasks=["disorder"], minutes=0.05, seeds=20, zoo=True,
+                    zoo_dir=str(tmp_path / "zoo2"))
+    assert "copied" in mod.to_zoo("disorder", done, rows, args)
+    card = json.loads((tmp_path / "zoo2" / "disorder-bound" / "card.json").read_text())
     assert card["env_id"] == "vicsek/disorder-bound-v2" and card["residual"] == "lem3"
     assert set(card["eval"]) == set(mod.MODES) and card["eval"]["uniform"]["lem3"]["success"] == 1
-    assert (zoo / "disorder-bound" / "model.zip").stat().st_size < 1_000_000
+    assert (tmp_path / "zoo2" / "disorder-bound" / "model.zip").stat().st_size < 1_000_000
     from agents import zoo as zoo_mod
-    assert zoo_mod.resolve("disorder-bound", root=zoo) == zoo / "disorder-bound" / "model.zip"
-    assert zoo_mod.resolve("disorder-bound-v2", root=zoo) == zoo / "disorder-bound" / "model.zip"
+    entry = tmp_path / "zoo2" / "disorder-bound" / "model.zip"
+    assert zoo_mod.resolve("disorder-bound", root=tmp_path / "zoo2") == entry
+    assert zoo_mod.resolve("disorder-bound-v2", root=tmp_path / "zoo2") == entry
+    rows[0] = {**rows[0], "policy": "learned", "success": 0.95}
+    assert "not copied" in mod.to_zoo("disorder", done, rows, mod.Args(
+        tasks=["disorder"], minutes=0.05, seeds=20, zoo=True, zoo_dir=str(tmp_path / "zoo3")))
+    assert not (tmp_path / "zoo3").exists()
     text = doc.read_text()
     assert "| adversary | lem3 | 1.00" in text and "learned" in text
-    # a rerun reuses the model instead of training again
+    # a rerun reuses the model instead of training again; another set-up trains again
     mtime = Path(res["model"]).stat().st_mtime
     assert mod.main(argv) == 0 and Path(res["model"]).stat().st_mtime == mtime
+    record = json.loads((out / "disorder.json").read_text())
+    assert mod._setup(record["command"]) == mod._setup(
+        record["command"].replace(str(out), "elsewhere"))
+    (out / "disorder.json").write_text(json.dumps({**record, "command": "python x --seed 9"}))
+    assert mod.main(argv) == 0
+    assert json.loads((out / "disorder.json").read_text())["model"] != record["model"]

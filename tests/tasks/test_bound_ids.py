@@ -3,8 +3,6 @@ normalised actions, reaches the target within its bound, the episode ends there
 (terminated), and its return is the bonus plus bound_weight / n x the log path-probability
 bound; the uncontrolled model earns 0; the v1 ids are retired with their successor named."""
 
-import math
-
 import numpy as np
 import pytest
 
@@ -58,13 +56,13 @@ def test_uncontrolled_model_earns_nothing(env_id):
     assert total == 0.0 and info["log_path_prob"] == 0.0
 
 
-def test_bonus_outweighs_the_controllers_bound():
-    # the return of the paper's controller (n = 40, its bound) is positive: reaching the
-    # target beats the uncontrolled model's 0, whatever the controller's delta
-    for env_id, eta_frac, steps in (("vicsek/disorder-bound-v2", 1 / 8, 138),
-                                    ("vicsek/spread-bound-v2", 1 / 8, 546)):
-        _, cfg = resolve(env_id)
-        assert cfg.target_bonus + cfg.bound_weight * steps * math.log(eta_frac) > 0
+@pytest.mark.parametrize("env_id, name", [("vicsek/disorder-bound-v2", "lem3"),
+                                          ("vicsek/spread-bound-v2", "lem3_new")])
+def test_bonus_outweighs_the_controllers_bound(env_id, name):
+    # at the id's own n = 40: the paper's controller, with its fixed delta and its full
+    # time, earns more than the uncontrolled model's 0
+    total, t, term, trunc, info = _run(make(env_id), agents.make(name), seed=1)
+    assert info["success"] and total > 0
 
 
 def test_bound_term_favours_wider_delta():
