@@ -65,13 +65,14 @@ from vicsek_env.control.uncertainty import (
 from vicsek_env.core._kernels import (
     MODE_SUM_I,
     MODE_SUM_II,
-    _add_column,
     _aligned_from_sums,
     _arc,
+    _block_segments,
     _cell_order,
+    _forward_segments,
+    _gather_sorted,
     _grid,
     _move,
-    _neighbour_cell,
     _sums_half_shell,
 )
 from vicsek_env.core.dynamics import (
@@ -438,20 +439,7 @@ def _cells_observe_copy(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
     Rb = R[b]
     x0, y0, h, mx, my = _grid(X, Y, Rb, L, periodic, max_cells_per_axis)
     order, start = _cell_order(X, Y, x0, y0, h, mx, my)
-    xs = np.empty(n)
-    ys = np.empty(n)
-    rs = np.empty(n)
-    cs = np.empty(n)
-    ss = np.empty(n)
-    ts = np.empty(n)
-    for p in range(n):
-        o = order[p]
-        xs[p] = X[o]
-        ys[p] = Y[o]
-        rs[p] = Rb[o]
-        cs[p] = C[o]
-        ss[p] = S[o]
-        ts[p] = Tb[o]
+    xs, ys, rs, cs, ss, ts = _gather_sorted(order, X, Y, Rb, C, S, Tb)
     kk = max(K, 1)
     BD = np.empty((n, kk))
     BE = np.empty((n, kk), np.int64)
@@ -529,18 +517,8 @@ def _cells_observe_copy(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
                         a3[k] += wk
                         a2[j] += wj * bt[k]
                         a3[j] += wj
-            nseg = 0
-            ncx, sx = _neighbour_cell(cx, 1, mx, periodic, L)
-            if ncx >= 0:
-                nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi,
-                                   seg_sx, seg_sy, nseg)
-            ncy, sy = _neighbour_cell(cy, 1, my, periodic, L)
-            if ncy >= 0:
-                seg_lo[nseg] = start[cx * my + ncy]
-                seg_hi[nseg] = start[cx * my + ncy + 1]
-                seg_sx[nseg] = 0.0
-                seg_sy[nseg] = sy
-                nseg += 1
+            nseg = _forward_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
+                                     seg_sy)
             for g in range(nseg):
                 sx = seg_sx[g]
                 sy = seg_sy[g]
@@ -628,20 +606,7 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
     Rb = R[b]
     x0, y0, h, mx, my = _grid(X, Y, Rb, L, periodic, max_cells_per_axis)
     order, start = _cell_order(X, Y, x0, y0, h, mx, my)
-    xs = np.empty(n)
-    ys = np.empty(n)
-    rs = np.empty(n)
-    cs = np.empty(n)
-    ss = np.empty(n)
-    ts = np.empty(n)
-    for p in range(n):
-        o = order[p]
-        xs[p] = X[o]
-        ys[p] = Y[o]
-        rs[p] = Rb[o]
-        cs[p] = C[o]
-        ss[p] = S[o]
-        ts[p] = Tb[o]
+    xs, ys, rs, cs, ss, ts = _gather_sorted(order, X, Y, Rb, C, S, Tb)
     out = np.empty((n, 4))
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
@@ -676,12 +641,8 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
             c0 = gx * my + gy
             if start[c0] == start[c0 + 1]:
                 continue
-            nseg = 0
-            for ddx in range(-1, 2):
-                ncx, sx = _neighbour_cell(gx, ddx, mx, periodic, L)
-                if ncx >= 0:
-                    nseg = _add_column(start, ncx * my, gy, my, sx, periodic, L, seg_lo,
-                                       seg_hi, seg_sx, seg_sy, nseg)
+            nseg = _block_segments(start, gx, gy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
+                                   seg_sy)
             nq = 0
             for g in range(nseg):
                 for q in range(seg_lo[g], seg_hi[g]):

@@ -304,6 +304,60 @@ def _add_column(start, base, cy, my, sx, periodic, L, seg_lo, seg_hi, seg_sx, se
 
 
 @njit(cache=True, inline="always")
+def _forward_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx, seg_sy):
+    """The forward half of cell (cx, cy)'s 3 x 3 stencil (column cx + 1, and (cx, cy + 1)) as
+    at most 4 contiguous segments of the sorted order with their periodic shifts (the
+    half-shell visit: each pair of cells once). Returns the segment count."""
+    nseg = 0
+    ncx, sx = _neighbour_cell(cx, 1, mx, periodic, L)
+    if ncx >= 0:
+        nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi, seg_sx,
+                           seg_sy, nseg)
+    ncy, sy = _neighbour_cell(cy, 1, my, periodic, L)
+    if ncy >= 0:
+        seg_lo[nseg] = start[cx * my + ncy]
+        seg_hi[nseg] = start[cx * my + ncy + 1]
+        seg_sx[nseg] = 0.0
+        seg_sy[nseg] = sy
+        nseg += 1
+    return nseg
+
+
+@njit(cache=True, inline="always")
+def _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx, seg_sy):
+    """Cell (cx, cy)'s whole 3 x 3 stencil as at most 9 contiguous segments of the sorted
+    order with their periodic shifts. Returns the segment count."""
+    nseg = 0
+    for ddx in range(-1, 2):
+        ncx, sx = _neighbour_cell(cx, ddx, mx, periodic, L)
+        if ncx >= 0:
+            nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi,
+                               seg_sx, seg_sy, nseg)
+    return nseg
+
+
+@njit(cache=True)
+def _gather_sorted(order, X, Y, R, C, S, T):
+    """The per-agent arrays X, Y, R, C, S, T (each (n,)) in cell order: six (n,) arrays."""
+    n = order.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    rs = np.empty(n)
+    cs = np.empty(n)
+    ss = np.empty(n)
+    ts = np.empty(n)
+    for p in range(n):
+        o = order[p]
+        xs[p] = X[o]
+        ys[p] = Y[o]
+        rs[p] = R[o]
+        cs[p] = C[o]
+        ss[p] = S[o]
+        ts[p] = T[o]
+    return xs, ys, rs, cs, ss, ts
+
+
+@njit(cache=True, inline="always")
 def _record(s_row, s_idx, s_off, kr, last, row, j, dx, dy, hit):
     """Branch-free record of (row, j, dx, dy) at slot kr, kept when ``hit``: new kr."""
     kw = min(kr, last)
@@ -408,18 +462,8 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
                         a2[j] += wj * bt[k]
                         a3[j] += wj
             # The forward half of the stencil as at most 4 contiguous segments.
-            nseg = 0
-            ncx, sx = _neighbour_cell(cx, 1, mx, periodic, L)
-            if ncx >= 0:
-                nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi,
-                                   seg_sx, seg_sy, nseg)
-            ncy, sy = _neighbour_cell(cy, 1, my, periodic, L)
-            if ncy >= 0:
-                seg_lo[nseg] = start[cx * my + ncy]
-                seg_hi[nseg] = start[cx * my + ncy + 1]
-                seg_sx[nseg] = 0.0
-                seg_sy[nseg] = sy
-                nseg += 1
+            nseg = _forward_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
+                                     seg_sy)
             for g in range(nseg):
                 sx = seg_sx[g]
                 sy = seg_sy[g]
@@ -492,12 +536,8 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                 continue
             # The candidate cells as at most 9 contiguous segments of the sorted order with
             # their periodic shifts; computed once per cell, shared by its agents.
-            nseg = 0
-            for ddx in range(-1, 2):
-                ncx, sx = _neighbour_cell(cx, ddx, mx, periodic, L)
-                if ncx >= 0:
-                    nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi,
-                                       seg_sx, seg_sy, nseg)
+            nseg = _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
+                                   seg_sy)
             p0 = start[c0]
             p1 = start[c0 + 1]
             for p in range(p0, p1):
@@ -532,20 +572,7 @@ def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, ac
     x0, y0, h, mx, my = _grid(X[b], Y[b], R[b], L, periodic, max_cells_per_axis)
     order, start = _cell_order(X[b], Y[b], x0, y0, h, mx, my)
     # Sorted copies: the inner loop then streams through contiguous memory.
-    xs = np.empty(n)
-    ys = np.empty(n)
-    rs = np.empty(n)
-    cs = np.empty(n)
-    ss = np.empty(n)
-    ts = np.empty(n)
-    for p in range(n):
-        o = order[p]
-        xs[p] = X[b, o]
-        ys[p] = Y[b, o]
-        rs[p] = R[b, o]
-        cs[p] = C[b, o]
-        ss[p] = S[b, o]
-        ts[p] = TH[b, o]
+    xs, ys, rs, cs, ss, ts = _gather_sorted(order, X[b], Y[b], R[b], C[b], S[b], TH[b])
     out = np.empty((n, 4))
     kr = 0
     if rec:
