@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import Policy
-from vicsek_env.control.actions import normalize_actions
+from vicsek_env.control.actions import clip_normalized, normalize_actions
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.params import VicsekParams
@@ -75,8 +75,9 @@ def make_base(name: str, config: ControlConfig) -> Policy:
 
 
 def residual_actions(a_base: np.ndarray, a_res: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """clip(a_base + scale a_res, -1, 1): (B, n, action_dim) normalised actions."""
-    return np.clip(a_base + scale * np.asarray(a_res, float), -1.0, 1.0)
+    """clip(a_base + scale clip(a_res), -1, 1): (B, n, action_dim) normalised actions (the
+    correction is read inside the box, as the env reads any action)."""
+    return clip_normalized(a_base + scale * clip_normalized(np.asarray(a_res, float)))
 
 
 def _copy(state: VicsekState, b: int) -> VicsekState:

@@ -316,9 +316,8 @@ class LearnedPolicy(Policy):
         if self.residual is not None:
             from agents.residual import make_base
 
-            # The controller the network corrects, planned on this episode's start; the
-            # adversary works against its goal (its adverse_sign).
-            # its target parameters (eps, alpha) as it had them in training
+            # The controller the network corrects, planned on this episode's start, with
+            # its target parameters (eps, alpha) as it had them in training.
             self.base = make_base(self.residual["base"],
                                   self.train_config.replace(uncertainty="uniform").resolved(params))
             self.base.reset(params, state, strict=False)
@@ -348,7 +347,7 @@ class LearnedPolicy(Policy):
 
             u0, d0 = self.base.act(state, aligned, t)
             a_base = normalize_actions(u0, d0, self.cfg, self.params)
-            a = residual_actions(a_base, np.clip(a, -1.0, 1.0), self.residual["scale"])
+            a = residual_actions(a_base, a, self.residual["scale"])
             self._goal, self._tie = self.base._goal, self.base._tie
         # clip_actions reads the training layout: fixed/adaptive, absolute or normalised
         # ([-1, 1] components denormalised at the evaluated eta).
@@ -357,7 +356,6 @@ class LearnedPolicy(Policy):
         delta = np.minimum(delta, self.params.eta * (1 - 1e-9))
         m = self.params.eta - delta
         return np.clip(u, -m, m), delta
-
 
     def adverse_sign(self, aligned: np.ndarray, u: np.ndarray) -> np.ndarray:
         """A correction of a controller (``residual``): the controller's tie sign, the side it

@@ -30,8 +30,8 @@ from numba import njit
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["CLIP_TOL", "action_bounds", "check_actions", "clip_actions", "stack_agent_actions",
-           "normalize_actions", "denormalize_actions"]
+__all__ = ["CLIP_TOL", "action_bounds", "check_actions", "clip_actions", "clip_normalized",
+           "stack_agent_actions", "normalize_actions", "denormalize_actions"]
 
 #: An action component counts as clipped only if it lies outside its bound by more than this
 #: fraction of eta: float32 action spaces round their bounds, which is not a real violation.
@@ -172,6 +172,12 @@ def normalize_actions(u: np.ndarray, delta: np.ndarray | None, cfg: ControlConfi
     return np.stack((a0, a1), axis=-1)
 
 
+def clip_normalized(a: np.ndarray) -> np.ndarray:
+    """Normalised actions clipped into the box [-1, 1] (any shape): the box of
+    ``action_scale="normalized"``, before ``denormalize_actions`` maps it."""
+    return np.minimum(np.maximum(a, -1.0), 1.0)
+
+
 def clip_actions(
     actions: np.ndarray, cfg: ControlConfig, params: VicsekParams, tol: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,7 +193,7 @@ def clip_actions(
     tol = CLIP_TOL * eta if tol is None else tol
     if cfg.action_scale == "normalized":
         tol_n = tol / eta
-        a = np.minimum(np.maximum(actions, -1.0), 1.0)
+        a = clip_normalized(actions)
         clipped = (np.abs(actions) > 1.0 + tol_n).any(axis=-1)
         u, delta = denormalize_actions(a, cfg, params)
         return u, delta, clipped
