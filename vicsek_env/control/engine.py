@@ -153,17 +153,7 @@ class StepResult:
 @njit(cache=True, inline="always")
 def _measure_copy(b, theta, cos_t, sin_t, phi, d_theta, max_abs, buf):
     """Copy b of ``_measures_kernel``: phi, d_theta, max |theta| into phi[b], ..."""
-    n = theta.shape[1]
-    sc = 0.0
-    ss = 0.0
-    m = 0.0
-    for i in range(n):
-        sc += cos_t[b, i]
-        ss += sin_t[b, i]
-        m = max(m, abs(theta[b, i]))
-    phi[b] = math.sqrt(sc * sc + ss * ss) / n
-    max_abs[b] = m
-    d_theta[b] = _arc(theta[b], buf)
+    _measures_of(b, theta[b], cos_t[b], sin_t[b], phi, d_theta, max_abs, buf)
 
 
 @njit(cache=True)
@@ -307,7 +297,8 @@ def _k_nearest_of(hd, hj, ko, K, bd, be):
 
 @njit(cache=True, inline="always")
 def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf):
-    """phi, d_theta, max |theta| of copy b, as ``_measure_copy``."""
+    """phi, d_theta, max |theta| of copy b (its (n,) headings, cosines, sines) into phi[b],
+    d_theta[b], max_abs[b]."""
     n = ts.shape[0]
     tc = 0.0
     tsn = 0.0

@@ -123,7 +123,6 @@ class VicsekVecEnv(VecEnv):
         super().__init__(self.B * self.n, *agent_spaces(self.core))
         N, a = self.num_envs, self.core.action_dim
         self.action_dim = a
-        self._obs = np.zeros((N, self.core.obs_dim), np.float32)
         self._actions: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
         self._next_seed: int | None = None if seed is None else check_seed("seed", seed)
@@ -147,16 +146,15 @@ class VicsekVecEnv(VecEnv):
             raise RuntimeError(f"{what}() on a closed VicsekVecEnv: make a new one")
 
     def reset(self) -> np.ndarray:
-        """Reset every copy. Returns obs (B n, obs_dim) float32 (the internal buffer's copy)."""
+        """Reset every copy. Returns obs (B n, obs_dim) float32 (a copy of the engine's)."""
         self._open("reset")
         if self._next_seed is not None or self._rng is None:
             self._rng = np.random.default_rng(self._next_seed)
             self._next_seed = None
         self._reset_seeds()
         obs = self.core.reset(self._rng)
-        self._obs[:] = obs.reshape(self.num_envs, -1)
         self.last_result = None
-        return self._obs.copy()
+        return np.array(obs.reshape(self.num_envs, -1), dtype=np.float32)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._open("step")
