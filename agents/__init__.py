@@ -35,9 +35,9 @@ from agents.spread import Lem3New, Lem4New
 from agents.turn import BifurcateMerge, Turn, Vortex
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["make", "available", "target_kwargs", "Policy", "Sequence", "POLICY_LOADERS", "POLICY_META",
-           "POLICY_CHECKS", "LOADER_MODULES", "register_loader", "load_policy", "policy_meta",
-           "check_policy", "describe"]
+__all__ = ["make", "available", "target_kwargs", "Policy", "Sequence", "POLICY_LOADERS",
+           "POLICY_META", "POLICY_CHECKS", "LOADER_MODULES", "register_loader", "load_policy",
+           "policy_meta", "check_policy", "describe"]
 
 
 class _ByBoundary(Planned):

@@ -250,6 +250,13 @@ def check_residual_args(args: Args) -> None:
         fail(prog, f"--residual {args.residual!r} is invalid on {args.env_id}: {exc}")
 
 
+def residual_meta(args: Any) -> dict[str, Any]:
+    """The sidecar's residual entry of the run ({"residual": {...}}), or {} without one."""
+    if not getattr(args, "residual", None):
+        return {}
+    return {"residual": {"base": args.residual, "scale": args.residual_scale}}
+
+
 def command_line(script: str, argv: list[str] | None) -> str:
     """The shell command that reproduces this run (``python scripts/<script> ARGS``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -475,9 +482,8 @@ def save_model(model, path: Path, args: Args, overrides, params, config,
     from agents.sb3_policy import write_sidecar
 
     model.save(str(path))
-    extra = {"timesteps": int(model.num_timesteps), "task": args.task, "seed": args.seed}
-    if getattr(args, "residual", None):
-        extra["residual"] = {"base": args.residual, "scale": args.residual_scale}
+    extra = {"timesteps": int(model.num_timesteps), "task": args.task, "seed": args.seed,
+             **residual_meta(args)}
     if command is not None:
         extra["command"] = command
     write_sidecar(path, algo=args.algo, form=args.form, env_id=args.env_id,
@@ -537,9 +543,7 @@ def train(args: Args, command: str | None = None) -> dict:
                     args.eval_episodes, steps, eval_seed)
     meta = {"algo": args.algo, "form": args.form, "observation": args.observation,
             "env_id": args.env_id, "overrides": overrides,
-            "params": params.to_dict(), "config": config.to_dict()}
-    if args.residual:
-        meta["residual"] = {"base": args.residual, "scale": args.residual_scale}
+            "params": params.to_dict(), "config": config.to_dict(), **residual_meta(args)}
     rows: list[dict] = []
     csv_path = run_dir / "eval.csv"
     stats = EpisodeStats(n_slots)
