@@ -23,6 +23,16 @@ def _cases():
     yield rng.uniform(-pi, pi, (10, 2))
     yield np.linspace(-pi, pi, 101, endpoint=False)[None]  # equally spaced: every gap a tie
     yield -pi + 1e-13 * rng.integers(0, 5, (10, 50))  # a tiny range near -pi
+    # From K.ARC_TWO_LEVEL_N headings on, the coarse bins first (a counting sort).
+    big = K.ARC_TWO_LEVEL_N + 17
+    yield rng.uniform(-pi, pi, (2, big))
+    yield rng.normal(0.0, 1e-3, (2, big))  # a flock: most coarse bins empty
+    yield np.round(rng.uniform(-pi, pi, (2, big)), 3)  # ties across and inside bins
+    yield np.concatenate([rng.uniform(-pi, -3.1, (2, big // 2)),
+                          rng.uniform(3.1, np.nextafter(pi, 0), (2, big // 2))], axis=1)
+    yield np.concatenate([np.zeros((2, big)), np.full((2, 1), 2.0)], axis=1)  # one full bin
+    yield np.concatenate([rng.uniform(0.0, 1e-9, (2, big)), np.full((2, 1), -1.0)], axis=1)
+    yield np.linspace(-pi, pi, big, endpoint=False)[None]
 
 
 @pytest.mark.parametrize("th", list(_cases()))

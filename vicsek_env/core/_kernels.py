@@ -853,16 +853,57 @@ def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_
     return X2, Y2, TH2, tilde
 
 
+# From this many headings on, ``_arc`` buckets in two levels: the one-level buckets (two
+# arrays of n doubles) no longer fit in cache, and their random updates miss it.
+ARC_TWO_LEVEL_N = 1 << 15
+ARC_COARSE_BINS = 4096
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _inner_gap(v, lo, hi, gap, buf):
+    """max(gap, the largest difference of consecutive sorted values of v), v (m,) in [lo, hi]
+    with lo and hi attained, in O(m) without a sort. ``buf`` (>= 2 m,) is scratch.
+
+    [lo, hi] is cut into m buckets of width (hi - lo) / m, below the mean gap
+    (hi - lo) / (m - 1), so the largest gap is never inside a bucket: it is one between the
+    max of a non-empty bucket and the min of the next non-empty one. The bucket index is
+    monotone in the value, so these are differences of sorted neighbours, computed with the
+    same operations as after a sort: bitwise the sorted version's.
+    """
+    m = v.shape[0]
+    if m < 2 or not hi > lo:
+        return gap
+    bmin = buf[:m]
+    bmax = buf[m: 2 * m]
+    for k in range(m):
+        bmin[k] = np.inf
+        bmax[k] = -np.inf
+    scale = m / (hi - lo)
+    for i in range(m):
+        x = v[i]
+        k = min(int((x - lo) * scale), m - 1)
+        # Selects, not branches: the buckets are hit at random, so a branch mispredicts.
+        bmin[k] = min(bmin[k], x)
+        bmax[k] = max(bmax[k], x)
+    prev = bmax[0]  # bucket 0 holds lo
+    for k in range(1, m):
+        if bmin[k] <= bmax[k]:
+            gap = max(gap, bmin[k] - prev)
+            prev = bmax[k]
+    return gap
+
+
 @njit(cache=True, nogil=True)
 def _arc(th, buf):
     """d_theta of one copy: 2 pi minus the largest circular gap, in O(n) without a sort.
 
-    ``buf`` (2 n,) is scratch. The headings' range [lo, hi] is cut into n buckets of width
-    (hi - lo) / n, smaller than the mean gap (hi - lo) / (n - 1), so the largest gap is never
-    inside a bucket: it is the wrap-around gap or one between the max of a non-empty bucket
-    and the min of the next non-empty one. The bucket index is monotone in theta, so these
-    are differences of sorted neighbours, computed with the same operations as after a
-    sort: the result is bitwise the sorted version's.
+    ``buf`` (2 n,) is scratch. The largest gap is the wrap-around gap or the largest gap
+    between sorted neighbours (``_inner_gap``). From ``ARC_TWO_LEVEL_N`` headings on, they
+    are first counting-sorted into ``ARC_COARSE_BINS`` bins by a monotone index (so a bin's
+    values all lie below the next bin's: sequential passes, a histogram in L1), and the
+    largest gap is the largest inside a bin (``_inner_gap`` on the bin, in cache) or between
+    the max of a non-empty bin and the min of the next: the same differences of sorted
+    neighbours, so the result is bitwise the one-level (and the sorted) one.
     """
     n = th.shape[0]
     lo = th[0]
@@ -874,27 +915,46 @@ def _arc(th, buf):
         if x > hi:
             hi = x
     gap = lo + TWO_PI - hi
-    if hi > lo and n > 1:
-        bmin = buf[:n]
-        bmax = buf[n: 2 * n]
-        for k in range(n):
-            bmin[k] = np.inf
-            bmax[k] = -np.inf
-        scale = n / (hi - lo)
-        for i in range(n):
-            x = th[i]
-            k = min(int((x - lo) * scale), n - 1)
-            if x < bmin[k]:
-                bmin[k] = x
-            if x > bmax[k]:
-                bmax[k] = x
-        prev = bmax[0]  # bucket 0 holds lo
-        for k in range(1, n):
-            if bmin[k] <= bmax[k]:
-                g = bmin[k] - prev
-                if g > gap:
-                    gap = g
-                prev = bmax[k]
+    if n < ARC_TWO_LEVEL_N or not hi > lo:
+        return max(TWO_PI - _inner_gap(th, lo, hi, gap, buf), 0.0)
+    M = ARC_COARSE_BINS
+    scale = M / (hi - lo)
+    pos = np.zeros(M + 1, np.int64)
+    for i in range(n):
+        pos[min(int((th[i] - lo) * scale), M - 1) + 1] += 1
+    big = 0
+    for c in range(M):
+        big = max(big, pos[c + 1])
+        pos[c + 1] += pos[c]
+    if 2 * big > n:  # one bin holds most headings: its scratch would not fit in buf[n:]
+        return max(TWO_PI - _inner_gap(th, lo, hi, gap, buf), 0.0)
+    v = buf[:n]
+    fill = pos[:M].copy()
+    for i in range(n):
+        x = th[i]
+        c = min(int((x - lo) * scale), M - 1)
+        v[fill[c]] = x
+        fill[c] += 1
+    scratch = buf[n: 2 * n]
+    prev = lo
+    for c in range(M):
+        a = pos[c]
+        e = pos[c + 1]
+        if a == e:
+            continue
+        vmin = v[a]
+        vmax = v[a]
+        for k in range(a + 1, e):
+            x = v[k]
+            if x < vmin:
+                vmin = x
+            if x > vmax:
+                vmax = x
+        g = vmin - prev  # from the previous non-empty bin's max (bin 0: lo - lo = 0)
+        if g > gap:
+            gap = g
+        gap = _inner_gap(v[a:e], vmin, vmax, gap, scratch)
+        prev = vmax
     return max(TWO_PI - gap, 0.0)
 
 
