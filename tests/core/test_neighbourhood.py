@@ -111,7 +111,7 @@ def test_aligned_is_bitwise_the_steps(case):
 def test_default_method_and_plan_choice_agree():
     params = VicsekParams(n=200, L=8.0)
     state = VicsekModel(params, batch=2, seed=3).state
-    assert choose_cells(state.radii, params.box).all()  # the cell list, half stencil
+    assert choose_cells(state.radii, params.box).all()  # the cell list
     nb = neighbourhood(state, params, lists=True).lists
     assert_same_lists(nb, *two_pass_lists(state, params.box, np.ones(2, bool)))
 

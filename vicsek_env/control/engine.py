@@ -69,11 +69,10 @@ from vicsek_env.core._kernels import (
     _arc,
     _block_segments,
     _cell_order,
-    _forward_segments,
     _gather_sorted,
     _grid,
     _move,
-    _sums_half_shell,
+    _sums_block,
 )
 from vicsek_env.core.dynamics import (
     Plan,
@@ -242,34 +241,6 @@ def _rank_of(hd, ko, e):
 
 
 @njit(cache=True, inline="always")
-def _ranked_nearest(hd, ko, K, sel, seen, rank):
-    """The K nearest of ko candidates with distinct distances by counting ranks: sel[k] = the
-    candidate of rank k < min(ko, K). Returns False (sel unfinished) when two of rank < K
-    tie: equal distances share their count of nearer ones, so a tie that would decide
-    which comes first (or which is kept) shows as a rank taken twice. Scratch: rank (ko,),
-    sel and seen (K + 1,) int."""
-    for e in range(ko):
-        rank[e] = 0
-    # rank[e] = #{f: hd[f] < hd[e]}, one candidate f at a time over all e: element-wise
-    # updates with no branch, which run in SIMD lanes.
-    for f in range(ko):
-        df = hd[f]
-        for e in range(ko):
-            rank[e] += df < hd[e]
-    # Branch-free placing (a rank >= K goes to the spare slot K), then the tie test.
-    for k in range(K + 1):
-        seen[k] = 0
-    for e in range(ko):
-        r = min(rank[e], K)
-        sel[r] = e
-        seen[r] += 1
-    for k in range(min(ko, K)):
-        if seen[k] != 1:
-            return False
-    return True
-
-
-@njit(cache=True, inline="always")
 def _k_nearest_of(hd, hj, ko, K, bd, be):
     """The K nearest of the ko candidates (hd distances, hj indices, in list order) into bd,
     be, nearest first, ties in list order: what ``_push_nearest`` offered them in turn
@@ -390,207 +361,16 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
     _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf)
 
 
-@njit(cache=True, inline="always")
-def _offer(o, d, j, dx, dy, K, BD, BE, BX, BY, M):
-    """Offer neighbour j (squared distance d, offset (dx, dy)) to agent o's K nearest so far
-    (rows of BD, BE, BX, BY sorted nearest first, M[o] filled; ties keep the order offered):
-    ``_push_nearest`` on the row, carrying the offset."""
-    m = M[o]
-    if m < K:
-        pos = m
-        M[o] = m + 1
-    elif d < BD[o, K - 1]:
-        pos = K - 1
-    else:
-        return
-    while pos > 0 and BD[o, pos - 1] > d:
-        BD[o, pos] = BD[o, pos - 1]
-        BE[o, pos] = BE[o, pos - 1]
-        BX[o, pos] = BX[o, pos - 1]
-        BY[o, pos] = BY[o, pos - 1]
-        pos -= 1
-    BD[o, pos] = d
-    BE[o, pos] = j
-    BX[o, pos] = dx
-    BY[o, pos] = dy
-
-
 @njit(cache=True)
-def _cells_observe_copy(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
-                        tilde, phi, d_theta, max_abs, w4, buf):
-    """Copy b on the cell list, from its filled scratch w4: thetã, obs rows and measures
-    as ``_observe_copy``, with no neighbour lists. The traversal is
-    ``_kernels._sums_half_shell``'s (the same sums in the same order, so thetã is bitwise
-    ``neighbourhood``'s), and where it records a pair into the lists it offers the pair to
-    the agent's K nearest instead: the records of one row reach the lists in visit order
-    (a stable sort by row), so the offers come in the lists' order and pick the same K."""
-    n = TH.shape[1]
-    X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
-    Tb = TH[b]
-    Rb = R[b]
-    x0, y0, h, mx, my = _grid(X, Y, Rb, L, periodic, max_cells_per_axis)
-    order, start = _cell_order(X, Y, x0, y0, h, mx, my)
-    xs, ys, rs, cs, ss, ts = _gather_sorted(order, X, Y, Rb, C, S, Tb)
-    kk = max(K, 1)
-    BD = np.empty((n, kk))
-    BE = np.empty((n, kk), np.int64)
-    BX = np.empty((n, kk))
-    BY = np.empty((n, kk))
-    M = np.zeros(n, np.int64)
-    DEG = np.zeros(n, np.int64)
-    out = np.zeros((n, 4))
-    occ = 1
-    for c in range(mx * my):
-        occ = max(occ, start[c + 1] - start[c])
-    bx = np.empty(occ)
-    by = np.empty(occ)
-    br2 = np.empty(occ)
-    bc = np.empty(occ)
-    bs = np.empty(occ)
-    bt = np.empty(occ)
-    a0 = np.empty(occ)
-    a1 = np.empty(occ)
-    a2 = np.empty(occ)
-    a3 = np.empty(occ)
-    bo = np.empty(occ, np.int64)
-    seg_lo = np.empty(4, np.int64)
-    seg_hi = np.empty(4, np.int64)
-    seg_sx = np.empty(4)
-    seg_sy = np.empty(4)
-    sum_i = system_one
-    sum_ii = not system_one
-    for cx in range(mx):
-        for cy in range(my):
-            c0 = cx * my + cy
-            p0 = start[c0]
-            m = start[c0 + 1] - p0
-            if m == 0:
-                continue
-            for k in range(m):
-                p = p0 + k
-                bx[k] = xs[p]
-                by[k] = ys[p]
-                br2[k] = rs[p] * rs[p]
-                bc[k] = cs[p]
-                bs[k] = ss[p]
-                bt[k] = ts[p]
-                a0[k] = out[p, 0] + cs[p]
-                a1[k] = out[p, 1] + ss[p]
-                a2[k] = out[p, 2] + ts[p]
-                a3[k] = out[p, 3] + 1.0
-                bo[k] = order[p]
-                DEG[bo[k]] += 1  # the agent itself: in its count, not among the K
-            for k in range(m):
-                for j in range(k + 1, m):
-                    dx = bx[j] - bx[k]
-                    dy = by[j] - by[k]
-                    d2 = dx * dx + dy * dy
-                    hk = d2 <= br2[k]
-                    hj = d2 <= br2[j]
-                    wk = hk * 1.0
-                    wj = hj * 1.0
-                    if hk:
-                        DEG[bo[k]] += 1
-                        if K > 0:
-                            _offer(bo[k], d2, bo[j], dx, dy, K, BD, BE, BX, BY, M)
-                    if hj:
-                        DEG[bo[j]] += 1
-                        if K > 0:
-                            _offer(bo[j], d2, bo[k], 0.0 - dx, 0.0 - dy, K, BD, BE, BX, BY,
-                                   M)
-                    if sum_i:
-                        a0[k] += wk * bc[j]
-                        a1[k] += wk * bs[j]
-                        a0[j] += wj * bc[k]
-                        a1[j] += wj * bs[k]
-                    if sum_ii:
-                        a2[k] += wk * bt[j]
-                        a3[k] += wk
-                        a2[j] += wj * bt[k]
-                        a3[j] += wj
-            nseg = _forward_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
-                                     seg_sy)
-            for g in range(nseg):
-                sx = seg_sx[g]
-                sy = seg_sy[g]
-                for q in range(seg_lo[g], seg_hi[g]):
-                    xq = xs[q]
-                    yq = ys[q]
-                    r2q = rs[q] * rs[q]
-                    cq = cs[q]
-                    sq = ss[q]
-                    tq = ts[q]
-                    qc = 0.0
-                    qs = 0.0
-                    qt = 0.0
-                    qn = 0.0
-                    oq = order[q]
-                    for k in range(m):
-                        dx = (xq - bx[k]) - sx
-                        dy = (yq - by[k]) - sy
-                        d2 = dx * dx + dy * dy
-                        hk = d2 <= br2[k]
-                        hq = d2 <= r2q
-                        wk = hk * 1.0
-                        wq = hq * 1.0
-                        if hk:
-                            DEG[bo[k]] += 1
-                            if K > 0:
-                                _offer(bo[k], d2, oq, dx, dy, K, BD, BE, BX, BY, M)
-                        if hq:
-                            DEG[oq] += 1
-                            if K > 0:
-                                _offer(oq, d2, bo[k], 0.0 - dx, 0.0 - dy, K, BD, BE, BX, BY,
-                                       M)
-                        if sum_i:
-                            a0[k] += wk * cq
-                            a1[k] += wk * sq
-                            qc += wq * bc[k]
-                            qs += wq * bs[k]
-                        if sum_ii:
-                            a2[k] += wk * tq
-                            a3[k] += wk
-                            qt += wq * bt[k]
-                            qn += wq
-                    out[q, 0] += qc
-                    out[q, 1] += qs
-                    out[q, 2] += qt
-                    out[q, 3] += qn
-            for k in range(m):
-                out[p0 + k, 0] = a0[k]
-                out[p0 + k, 1] = a1[k]
-                out[p0 + k, 2] = a2[k]
-                out[p0 + k, 3] = a3[k]
-    sums = np.empty(4)
-    for p in range(n):
-        for k in range(4):
-            sums[k] = out[p, k]
-        tilde[b, order[p]] = _aligned_from_sums(sums, system_one)
-    inv_n = 1.0 / max(n - 1, 1)
-    for i in range(n):
-        r = b * n + i
-        ci = C[i]
-        si = S[i]
-        _write_head(obs, r, ci, si, tilde[b, i], DEG[i], inv_n, ego)
-        inv = 1.0 / Rb[i] if Rb[i] > 0 else 0.0
-        m = M[i]
-        for k in range(m):
-            j = BE[i, k]
-            _write_slot(obs, r, k, BX[i, k] * inv, BY[i, k] * inv, C[j], S[j], ci, si, ego)
-        _zero_slots(obs, r, m, K)
-    _measures_of(b, Tb, C, S, phi, d_theta, max_abs, buf)
-
-
-@njit(cache=True)
-def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
-                        tilde, phi, d_theta, max_abs, w4, buf):
-    """``_cells_observe_copy`` in two cheaper passes: the core's half-shell sums
-    (``_kernels._sums_half_shell``, so thetã is bitwise ``neighbourhood``'s), then per agent
-    its neighbours from the full 3 x 3 stencil (the offsets the lists hold, bitwise) and
-    their K nearest. Without ties in distance the K nearest do not depend on the order the
-    neighbours come in; where a tie would decide (two equal distances, one of them among the
-    K), it returns False having written part of copy b, and the caller runs
-    ``_cells_observe_copy``, which offers them in the lists' order."""
+def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
+                   tilde, phi, d_theta, max_abs, w4, buf):
+    """Copy b on the cell list, from its filled scratch w4: thetã, obs rows and measures as
+    ``_observe_copy``, with no neighbour lists. thetã from the core's block sums
+    (``_kernels._sums_block``: bitwise ``neighbourhood``'s); then per cell its 3 x 3 block
+    gathered once, and per agent its squared distances to all of it (a loop with no carried
+    value: SIMD lanes), its neighbours picked out in block order (the order the lists hold,
+    ``_kernels._records_block``) and their K nearest by ``_k_nearest_of`` (ties in that
+    order): the K the list path picks, with the offsets the lists hold, bitwise."""
     n = TH.shape[1]
     X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
     Tb = TH[b]
@@ -599,16 +379,10 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
     order, start = _cell_order(X, Y, x0, y0, h, mx, my)
     xs, ys, rs, cs, ss, ts = _gather_sorted(order, X, Y, Rb, C, S, Tb)
     out = np.empty((n, 4))
-    e1 = np.zeros(1, np.int64)
-    e2 = np.zeros((1, 2))
-    _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic,
-                     MODE_SUM_I if system_one else MODE_SUM_II, out, False, order, e1, e1,
-                     e2)
+    _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic,
+                MODE_SUM_I if system_one else MODE_SUM_II, out)
     for p in range(n):
         tilde[b, order[p]] = _aligned_from_sums(out[p], system_one)
-    # A cell's candidates (the agents of its 3 x 3 block, at most n) gathered once with
-    # their segment's shift; per agent then its squared distances to all of them in a loop
-    # with no carried value (SIMD lanes), and the neighbours picked out of those.
     qx = np.empty(n)
     qy = np.empty(n)
     qsx = np.empty(n)
@@ -618,10 +392,8 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
     cd = np.empty(n + 1)
     cj = np.empty(n + 1, np.int64)
     kk = max(K, 1)
-    sel = np.empty(K + 1, np.int64)
-    seen = np.empty(K + 1, np.int64)
-    qrank = np.empty(n + 1, np.int64)
     bd = np.empty(kk)
+    be = np.empty(kk, np.int64)
     seg_lo = np.empty(9, np.int64)
     seg_hi = np.empty(9, np.int64)
     seg_sx = np.empty(9)
@@ -659,39 +431,20 @@ def _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K
                 for e in range(ko):
                     cd[e] = dd[cj[e]]
                 i = order[p]
-                m = min(ko, K)
-                if m > 0:
-                    if ko <= 32:
-                        if not _ranked_nearest(cd, ko, K, sel, seen, qrank):
-                            return False
-                    else:
-                        mm = 0
-                        for e in range(ko):
-                            mm = _push_nearest(bd, sel, mm, K, cd[e], e)
-                        # A tie decides iff two of the kept are equal or one left out equals
-                        # the farthest kept.
-                        for k in range(m - 1):
-                            if bd[k] == bd[k + 1]:
-                                return False
-                        at = 0
-                        for e in range(ko):
-                            at += cd[e] <= bd[m - 1]
-                        if at > m:
-                            return False
+                m = _k_nearest_of(cd, cj, ko, K, bd, be) if K > 0 else 0
                 r = b * n + i
                 ci = C[i]
                 si = S[i]
                 _write_head(obs, r, ci, si, tilde[b, i], ko + 1, inv_n, ego)
                 inv = 1.0 / Rb[i] if Rb[i] > 0 else 0.0
                 for k in range(m):
-                    c = cj[sel[k]]
+                    c = be[k]
                     dx = (qx[c] - xi) - qsx[c]  # the distance pass's offset, bitwise
                     dy = (qy[c] - yi) - qsy[c]
                     j = order[qi[c]]
                     _write_slot(obs, r, k, dx * inv, dy * inv, C[j], S[j], ci, si, ego)
                 _zero_slots(obs, r, m, K)
     _measures_of(b, Tb, C, S, phi, d_theta, max_abs, buf)
-    return True
 
 
 @njit(cache=True, inline="always")
@@ -706,13 +459,10 @@ def _copy_buffers(n, K):
 @njit(cache=True, inline="always")
 def _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
                  obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf):
-    """Copy b on its own path (``use_cells[b]``): ``_cells_observe_copy`` or
-    ``_observe_copy``."""
+    """Copy b on its own path (``use_cells[b]``): ``_cells_observe`` or ``_observe_copy``."""
     if use_cells[b]:
-        if not _cells_observe_fast(b, TH, R, L, periodic, system_one, max_cells_per_axis, K,
-                                   ego, obs, tilde, phi, d_theta, max_abs, w4, buf):
-            _cells_observe_copy(b, TH, R, L, periodic, system_one, max_cells_per_axis, K,
-                                ego, obs, tilde, phi, d_theta, max_abs, w4, buf)
+        _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
+                       tilde, phi, d_theta, max_abs, w4, buf)
     else:
         _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
                       max_abs, w4, D, hj, hd, bd, be, buf)

@@ -4,11 +4,13 @@ Both visit, for every copy b and agent i, the agents j with |X_i - X_j| <= r_i (
 in the periodic box, i included) and do one thing with each pair, by ``mode``:
 MODE_SUM accumulates (sum cos, sum sin, sum theta, count); MODE_SUM_I / MODE_SUM_II only the
 half a step of System I / II needs; MODE_COUNT counts pairs; MODE_FILL writes j and the
-displacement X_j - X_i into CSR arrays. The summing modes can also record the accepted pairs as
-they go (``neighbourhood_all``: thetã and the lists from one traversal). Sharing one loop per
-path keeps the fused step and the explicit neighbour lists on the same distance test, and the
-two paths compute the displacement with the same operations (difference, then one shift of L),
-so their neighbour sets agree.
+displacement X_j - X_i into CSR arrays. ``neighbourhood_all`` gives thetã and the lists in one
+call (the dense path records the pairs as it sums; the cell list records them in a second pass
+over the same blocks in the same order). Every summing and listing loop uses the same distance
+test, and the two paths compute the displacement with the same operations (difference, then
+one shift of L), so their neighbour sets agree. On the cell list each sum and each list row
+runs over the agent's 3 x 3 block in segment order, so the sums, the two-pass lists and the
+recorded lists hold the neighbours in the same order.
 Arrays are (B, n) float64. Copies are independent, so the batched entry points run them on
 every core (``prange`` over copies, in the ``*_par`` twins of the serial loops; the caller
 picks by the amount of work): each copy's arithmetic is the serial one, written to its own
@@ -304,26 +306,6 @@ def _add_column(start, base, cy, my, sx, periodic, L, seg_lo, seg_hi, seg_sx, se
 
 
 @njit(cache=True, inline="always")
-def _forward_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx, seg_sy):
-    """The forward half of cell (cx, cy)'s 3 x 3 stencil (column cx + 1, and (cx, cy + 1)) as
-    at most 4 contiguous segments of the sorted order with their periodic shifts (the
-    half-shell visit: each pair of cells once). Returns the segment count."""
-    nseg = 0
-    ncx, sx = _neighbour_cell(cx, 1, mx, periodic, L)
-    if ncx >= 0:
-        nseg = _add_column(start, ncx * my, cy, my, sx, periodic, L, seg_lo, seg_hi, seg_sx,
-                           seg_sy, nseg)
-    ncy, sy = _neighbour_cell(cy, 1, my, periodic, L)
-    if ncy >= 0:
-        seg_lo[nseg] = start[cx * my + ncy]
-        seg_hi[nseg] = start[cx * my + ncy + 1]
-        seg_sx[nseg] = 0.0
-        seg_sy[nseg] = sy
-        nseg += 1
-    return nseg
-
-
-@njit(cache=True, inline="always")
 def _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx, seg_sy):
     """Cell (cx, cy)'s whole 3 x 3 stencil as at most 9 contiguous segments of the sorted
     order with their periodic shifts. Returns the segment count."""
@@ -358,62 +340,64 @@ def _gather_sorted(order, X, Y, R, C, S, T):
 
 
 @njit(cache=True, inline="always")
-def _record(s_row, s_idx, s_off, kr, last, row, j, dx, dy, hit):
-    """Branch-free record of (row, j, dx, dy) at slot kr, kept when ``hit``: new kr."""
-    kw = min(kr, last)
-    s_row[kw] = row
-    s_idx[kw] = j
-    s_off[kw, 0] = dx
-    s_off[kw, 1] = dy
-    return kr + hit
+def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br2, a0, a1,
+               seg_lo, seg_hi, seg_sx, seg_sy):
+    """The sums a0[k] = sum of ua[q], a1[k] = sum of ub[q] over the agents q of cell
+    (cx, cy)'s 3 x 3 block that lane k hears (squared distance <= br2[k]), in segment order,
+    from +0.0. Candidates are the outer loop, the m lanes the inner one: it carries no value
+    and runs in SIMD lanes, and a lane's arithmetic is the scalar one."""
+    for k in range(m):
+        a0[k] = 0.0
+        a1[k] = 0.0
+    nseg = _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx, seg_sy)
+    for g in range(nseg):
+        sx = seg_sx[g]
+        sy = seg_sy[g]
+        for q in range(seg_lo[g], seg_hi[g]):
+            xq = xs[q]
+            yq = ys[q]
+            uq = ua[q]
+            vq = ub[q]
+            for k in range(m):
+                dx = (xq - bx[k]) - sx
+                dy = (yq - by[k]) - sy
+                w = (dx * dx + dy * dy <= br2[k]) * 1.0
+                a0[k] += w * uq
+                a1[k] += w * vq
 
 
 @njit(cache=True)
-def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
-                     rec, orig, s_row, s_idx, s_off):
-    """Neighbour sums over agents in cell order, each unordered pair visited once.
+def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
+    """Neighbour sums over agents in cell order (xs, ... sorted, (n,)): out[p] = (sum cos,
+    sum sin, sum theta, count) over the agents q with |X_q - X_p| <= r_p, p included; only
+    the half ``mode`` asks for (the other two columns are 0).
 
-    A pair's squared distance is computed once and tested against both radii (r_p and r_q
-    may differ: the relation is directed), so the work is half the full stencil's. Pairs:
-    within a cell, and with the forward half of the 3 x 3 stencil, (cx+1, cy-1..cy+1) and
-    (cx, cy+1); with m >= 3 cells per periodic axis no cell pair is visited twice. The
-    reverse displacement is the exact negative (IEEE subtraction is antisymmetric), so both
-    agents see the distance the dense path computes. The cell's own agents sit in small
-    contiguous buffers (``b*``, sums ``a*``), a candidate's sums in registers: no aliasing.
-
-    With ``rec`` each accepted directed pair is also recorded as it is tested: (row orig[p],
-    agent orig[q], X_q - X_p) in s_row/s_idx/s_off, in visit order (rows unsorted), the
-    reverse offset as 0.0 - d: the full stencil's value exactly (a zero as +0.0). Returns the
-    number of records; writes are clamped to the last slot (overflow iff >= len(s_idx)).
+    Each sum runs over p's 3 x 3 block in segment order (``_block_segments``) from +0.0, the
+    order the lists hold, so it depends only on the cell order. A cell's agents are the SIMD
+    lanes of the inner loop, padded to a multiple of 4 with lanes at NaN that hear no one
+    (a NaN distance fails the test). The displacement is the dense path's (difference, then
+    one shift of L), so both paths have the same neighbour sets.
     """
     n = xs.shape[0]
-    for p in range(n):
-        out[p, 0] = 0.0
-        out[p, 1] = 0.0
-        out[p, 2] = 0.0
-        out[p, 3] = 0.0
     occ = 1
     for c in range(mx * my):
         occ = max(occ, start[c + 1] - start[c])
-    bx = np.empty(occ)
-    by = np.empty(occ)
-    br2 = np.empty(occ)
-    bc = np.empty(occ)
-    bs = np.empty(occ)
-    bt = np.empty(occ)
-    a0 = np.empty(occ)
-    a1 = np.empty(occ)
-    a2 = np.empty(occ)
-    a3 = np.empty(occ)
-    seg_lo = np.empty(4, np.int64)
-    seg_hi = np.empty(4, np.int64)
-    seg_sx = np.empty(4)
-    seg_sy = np.empty(4)
-    bo = np.empty(occ, np.int64)
+    room = occ + 4
+    bx = np.empty(room)
+    by = np.empty(room)
+    br2 = np.empty(room)
+    a0 = np.empty(room)
+    a1 = np.empty(room)
+    seg_lo = np.empty(9, np.int64)
+    seg_hi = np.empty(9, np.int64)
+    seg_sx = np.empty(9)
+    seg_sy = np.empty(9)
     sum_i = mode != MODE_SUM_II
     sum_ii = mode != MODE_SUM_I
-    kr = 0
-    last = s_idx.shape[0] - 1
+    ones = np.ones(n if sum_ii else 0)
+    for p in range(n):
+        for k in range(4):
+            out[p, k] = 0.0
     for cx in range(mx):
         for cy in range(my):
             c0 = cx * my + cy
@@ -421,95 +405,66 @@ def _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
             m = start[c0 + 1] - p0
             if m == 0:
                 continue
+            mp = (m + 3) // 4 * 4
             for k in range(m):
-                p = p0 + k
-                bx[k] = xs[p]
-                by[k] = ys[p]
-                br2[k] = rs[p] * rs[p]
-                bc[k] = cs[p]
-                bs[k] = ss[p]
-                bt[k] = ts[p]
-                # Sums so far (from cells visited before) plus the agent itself.
-                a0[k] = out[p, 0] + cs[p]
-                a1[k] = out[p, 1] + ss[p]
-                a2[k] = out[p, 2] + ts[p]
-                a3[k] = out[p, 3] + 1.0
-                if rec:
-                    bo[k] = orig[p]
-                    kr = _record(s_row, s_idx, s_off, kr, last, bo[k], bo[k], 0.0, 0.0, True)
-            # Pairs within the cell (no shift).
-            for k in range(m):
-                for j in range(k + 1, m):
-                    dx = bx[j] - bx[k]
-                    dy = by[j] - by[k]
-                    d2 = dx * dx + dy * dy
-                    hk = d2 <= br2[k]
-                    hj = d2 <= br2[j]
-                    wk = hk * 1.0
-                    wj = hj * 1.0
-                    if rec:
-                        kr = _record(s_row, s_idx, s_off, kr, last, bo[k], bo[j], dx, dy, hk)
-                        kr = _record(s_row, s_idx, s_off, kr, last, bo[j], bo[k], 0.0 - dx,
-                                     0.0 - dy, hj)
-                    if sum_i:
-                        a0[k] += wk * bc[j]
-                        a1[k] += wk * bs[j]
-                        a0[j] += wj * bc[k]
-                        a1[j] += wj * bs[k]
-                    if sum_ii:
-                        a2[k] += wk * bt[j]
-                        a3[k] += wk
-                        a2[j] += wj * bt[k]
-                        a3[j] += wj
-            # The forward half of the stencil as at most 4 contiguous segments.
-            nseg = _forward_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
-                                     seg_sy)
-            for g in range(nseg):
-                sx = seg_sx[g]
-                sy = seg_sy[g]
-                for q in range(seg_lo[g], seg_hi[g]):
-                    xq = xs[q]
-                    yq = ys[q]
-                    r2q = rs[q] * rs[q]
-                    cq = cs[q]
-                    sq = ss[q]
-                    tq = ts[q]
-                    qc = 0.0
-                    qs = 0.0
-                    qt = 0.0
-                    qn = 0.0
-                    oq = orig[q] if rec else 0
-                    for k in range(m):
-                        dx = (xq - bx[k]) - sx
-                        dy = (yq - by[k]) - sy
-                        d2 = dx * dx + dy * dy
-                        hk = d2 <= br2[k]  # the cell's agent hears q
-                        hq = d2 <= r2q  # q hears the cell's agent
-                        wk = hk * 1.0
-                        wq = hq * 1.0
-                        if rec:
-                            kr = _record(s_row, s_idx, s_off, kr, last, bo[k], oq, dx, dy, hk)
-                            kr = _record(s_row, s_idx, s_off, kr, last, oq, bo[k], 0.0 - dx,
-                                         0.0 - dy, hq)
-                        if sum_i:
-                            a0[k] += wk * cq
-                            a1[k] += wk * sq
-                            qc += wq * bc[k]
-                            qs += wq * bs[k]
-                        if sum_ii:
-                            a2[k] += wk * tq
-                            a3[k] += wk
-                            qt += wq * bt[k]
-                            qn += wq
-                    out[q, 0] += qc
-                    out[q, 1] += qs
-                    out[q, 2] += qt
-                    out[q, 3] += qn
-            for k in range(m):
-                out[p0 + k, 0] = a0[k]
-                out[p0 + k, 1] = a1[k]
-                out[p0 + k, 2] = a2[k]
-                out[p0 + k, 3] = a3[k]
+                bx[k] = xs[p0 + k]
+                by[k] = ys[p0 + k]
+                br2[k] = rs[p0 + k] * rs[p0 + k]
+            for k in range(m, mp):
+                bx[k] = np.nan
+                by[k] = np.nan
+                br2[k] = -1.0
+            if sum_i:
+                _lane_sums(xs, ys, cs, ss, start, cx, cy, mx, my, periodic, L, mp, bx, by, br2,
+                           a0, a1, seg_lo, seg_hi, seg_sx, seg_sy)
+                for k in range(m):
+                    out[p0 + k, 0] = a0[k]
+                    out[p0 + k, 1] = a1[k]
+            if sum_ii:
+                _lane_sums(xs, ys, ts, ones, start, cx, cy, mx, my, periodic, L, mp, bx, by,
+                           br2, a0, a1, seg_lo, seg_hi, seg_sx, seg_sy)
+                for k in range(m):
+                    out[p0 + k, 2] = a0[k]
+                    out[p0 + k, 3] = a1[k]
+
+
+@njit(cache=True)
+def _records_block(xs, ys, rs, start, mx, my, L, periodic, orig, s_row, s_idx, s_off):
+    """Every accepted directed pair of a copy in cell order, as (row orig[p], agent orig[q],
+    X_q - X_p) in s_row/s_idx/s_off: per agent p its 3 x 3 block in segment order (the order
+    of ``_sums_block``'s sums and of the two-pass lists), p itself included. Returns the
+    number of records; writes are clamped to the last slot (overflow iff >= len(s_idx))."""
+    seg_lo = np.empty(9, np.int64)
+    seg_hi = np.empty(9, np.int64)
+    seg_sx = np.empty(9)
+    seg_sy = np.empty(9)
+    kr = 0
+    last = s_idx.shape[0] - 1
+    for cx in range(mx):
+        for cy in range(my):
+            c0 = cx * my + cy
+            if start[c0] == start[c0 + 1]:
+                continue
+            nseg = _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
+                                   seg_sy)
+            for p in range(start[c0], start[c0 + 1]):
+                xi = xs[p]
+                yi = ys[p]
+                r2 = rs[p] * rs[p]
+                op = orig[p]
+                for g in range(nseg):
+                    sx = seg_sx[g]
+                    sy = seg_sy[g]
+                    for q in range(seg_lo[g], seg_hi[g]):
+                        dx = (xs[q] - xi) - sx
+                        dy = (ys[q] - yi) - sy
+                        # Branch-free: a rejected pair is overwritten by the next one.
+                        kw = min(kr, last)
+                        s_row[kw] = op
+                        s_idx[kw] = orig[q]
+                        s_off[kw, 0] = dx
+                        s_off[kw, 1] = dy
+                        kr += dx * dx + dy * dy <= r2
     return kr
 
 
@@ -518,12 +473,11 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                  row0, orig, counts, indptr, idx, off):
     """The cell-list loop over agents stored in cell order (xs, ys, ... sorted, (n,)).
 
-    Sums go to out[p] (p = sorted position; see ``_sums_half_shell``); counts and CSR rows,
-    from the full 3 x 3 stencil, to row0 + orig[p].
+    Sums go to out[p] (p = sorted position; see ``_sums_block``); counts and CSR rows,
+    from the same 3 x 3 block in the same order, to row0 + orig[p].
     """
     if mode == MODE_SUM_I or mode == MODE_SUM_II or mode == MODE_SUM:
-        _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
-                         False, orig, counts, idx, off)
+        _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out)
         return
     seg_lo = np.empty(9, np.int64)
     seg_hi = np.empty(9, np.int64)
@@ -566,8 +520,8 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
 @njit(cache=True)
 def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, acc, counts,
                  indptr, idx, off, rec, s_row, s_idx, s_off):
-    """One copy on the cell list. With ``rec`` (summing modes) the pairs are recorded in the
-    scratch s_* (see ``_sums_half_shell``); returns their number (0 when not recording)."""
+    """One copy on the cell list. With ``rec`` (summing modes) the pairs are also recorded in
+    the scratch s_* (see ``_records_block``); returns their number (0 when not recording)."""
     n = X.shape[1]
     x0, y0, h, mx, my = _grid(X[b], Y[b], R[b], L, periodic, max_cells_per_axis)
     order, start = _cell_order(X[b], Y[b], x0, y0, h, mx, my)
@@ -576,8 +530,8 @@ def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, ac
     out = np.empty((n, 4))
     kr = 0
     if rec:
-        kr = _sums_half_shell(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
-                              True, order, s_row, s_idx, s_off)
+        _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out)
+        kr = _records_block(xs, ys, rs, start, mx, my, L, periodic, order, s_row, s_idx, s_off)
     else:
         _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, b * n,
                      order, counts, indptr, idx, off)
@@ -685,7 +639,9 @@ def _rows_to_csr(s_row, s_idx, s_off, nrec, row0, n, k0, counts, idx, off):
 def neighbourhood_all(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, cap,
                       s_row, s_idx, s_off):
     """thetã (B, n) of B copies, positions P (B, n, 2), and with cap > 0 their neighbour
-    lists, recorded in the same traversal as the sums (the sums are ``align_all``'s, bitwise).
+    lists (dense copies: recorded in the summing traversal; cell-list copies: in a second
+    pass over the same blocks, in the order of the sums). The sums are ``align_all``'s,
+    bitwise.
 
     Returns (thetã, indptr (B*n + 1,), idx (cap,), off (cap, 2), nnz, most records of one
     cell-list copy). The lists are idx[:nnz], off[:nnz]; they are complete iff nnz < cap and
