@@ -81,52 +81,68 @@ def _min_image_sel(d, L, half):
     return d + L if d < -half else d
 
 
+@njit(cache=True, inline="always")
+def _dense_lanes(xs, ys, ua, ub, r2, L, half, periodic, a0, a1):
+    """a0[i] = sum over j of w_ij ua[j], a1[i] = sum of w_ij ub[j] (w_ij = 1 iff
+    |X_j - X_i| <= r_i, else 0), j in index order from +0.0. The agents j are the outer
+    loop and the agents i the SIMD lanes of the inner one, which carries no value."""
+    n = xs.shape[0]
+    for i in range(n):
+        a0[i] = 0.0
+        a1[i] = 0.0
+    for j in range(n):
+        xj = xs[j]
+        yj = ys[j]
+        uj = ua[j]
+        vj = ub[j]
+        if periodic:
+            for i in range(n):
+                dx = _min_image_sel(xj - xs[i], L, half)
+                dy = _min_image_sel(yj - ys[i], L, half)
+                w = (dx * dx + dy * dy <= r2[i]) * 1.0
+                a0[i] += w * uj
+                a1[i] += w * vj
+        else:
+            for i in range(n):
+                dx = xj - xs[i]
+                dy = yj - ys[i]
+                w = (dx * dx + dy * dy <= r2[i]) * 1.0
+                a0[i] += w * uj
+                a1[i] += w * vj
+
+
 @njit(cache=True)
 def _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc):
-    """The summing modes of ``_visit_dense`` without records, in three passes per row: the
-    squared distances to every j (no carried value: SIMD lanes), the neighbours collected
-    branch-free in index order, then the sums over them only. Bitwise the 0/1-weighted sums
-    over every j: a zero product leaves a round-to-nearest sum started at +0.0 unchanged
-    (it is never -0.0), and cos, sin and the headings are finite."""
+    """The summing modes of ``_visit_dense`` without records: the same 0/1-weighted sums
+    over every j in index order, with the agents i as SIMD lanes (``_dense_lanes``), so
+    bitwise ``_visit_dense``'s and the engine's (which sums over the neighbours only: a zero
+    product leaves a round-to-nearest sum started at +0.0 unchanged, as it is never -0.0,
+    and cos, sin and the headings are finite)."""
     n = xs.shape[0]
     half = 0.5 * L
-    D = np.empty(n)
-    hj = np.empty(n, np.int64)
+    r2 = np.empty(n)
     for i in range(n):
-        xi = xs[i]
-        yi = ys[i]
-        r2 = R[b, i] * R[b, i]
-        if periodic:
-            for j in range(n):
-                dx = _min_image_sel(xs[j] - xi, L, half)
-                dy = _min_image_sel(ys[j] - yi, L, half)
-                D[j] = dx * dx + dy * dy
-        else:
-            for j in range(n):
-                dx = xs[j] - xi
-                dy = ys[j] - yi
-                D[j] = dx * dx + dy * dy
-        k = 0
-        for j in range(n):
-            hj[k] = j
-            k += D[j] <= r2
-        sc = 0.0
-        sn = 0.0
-        st = 0.0
-        cnt = 0.0
-        if mode != MODE_SUM_II:
-            for e in range(k):
-                j = hj[e]
-                sc += cs[j]
-                sn += ss[j]
-        if mode != MODE_SUM_I:
-            for e in range(k):
-                st += ts[hj[e]]
-                cnt += 1.0
-        acc[b, i, 0] = sc
-        acc[b, i, 1] = sn
-        acc[b, i, 2] = st
-        acc[b, i, 3] = cnt
+        r2[i] = R[b, i] * R[b, i]
+    a0 = np.empty(n)
+    a1 = np.empty(n)
+    if mode != MODE_SUM_II:
+        _dense_lanes(xs, ys, cs, ss, r2, L, half, periodic, a0, a1)
+        for i in range(n):
+            acc[b, i, 0] = a0[i]
+            acc[b, i, 1] = a1[i]
+    else:
+        for i in range(n):
+            acc[b, i, 0] = 0.0
+            acc[b, i, 1] = 0.0
+    if mode != MODE_SUM_I:
+        _dense_lanes(xs, ys, ts, np.ones(n), r2, L, half, periodic, a0, a1)
+        for i in range(n):
+            acc[b, i, 2] = a0[i]
+            acc[b, i, 3] = a1[i]
+    else:
+        for i in range(n):
+            acc[b, i, 2] = 0.0
+            acc[b, i, 3] = 0.0
 
 
 @njit(cache=True)
