@@ -72,6 +72,7 @@ from vicsek_env.core._kernels import (
     _gather_sorted,
     _grid,
     _move,
+    _segment_buffers,
     _sums_block,
 )
 from vicsek_env.core.dynamics import (
@@ -369,7 +370,7 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     (``_kernels._sums_block``: bitwise ``neighbourhood``'s); then per cell its 3 x 3 block
     gathered once, and per agent its squared distances to all of it (a loop with no carried
     value: SIMD lanes), its neighbours picked out in block order (the order the lists hold,
-    ``_kernels._records_block``) and their K nearest by ``_k_nearest_of`` (ties in that
+    ``_kernels._scan_sorted``) and their K nearest by ``_k_nearest_of`` (ties in that
     order): the K the list path picks, with the offsets the lists hold, bitwise."""
     n = TH.shape[1]
     X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
@@ -394,10 +395,7 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     kk = max(K, 1)
     bd = np.empty(kk)
     be = np.empty(kk, np.int64)
-    seg_lo = np.empty(9, np.int64)
-    seg_hi = np.empty(9, np.int64)
-    seg_sx = np.empty(9)
-    seg_sy = np.empty(9)
+    seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     inv_n = 1.0 / max(n - 1, 1)
     for gx in range(mx):
         for gy in range(my):

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit, prange
 
 MODE_SUM, MODE_COUNT, MODE_FILL = 0, 1, 2
+MODE_RECORD = 5  # the cell list's pairs as (row, agent, offset) records (``_scan_sorted``)
 # The step needs only half the sums: (sum cos, sum sin) for System I, (sum theta, count) for II.
 MODE_SUM_I, MODE_SUM_II = 3, 4
 PI = np.pi
@@ -125,24 +126,17 @@ def _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc):
         r2[i] = R[b, i] * R[b, i]
     a0 = np.empty(n)
     a1 = np.empty(n)
-    if mode != MODE_SUM_II:
-        _dense_lanes(xs, ys, cs, ss, r2, L, half, periodic, a0, a1)
+    for col in (0, 2):  # (sum cos, sum sin), then (sum theta, count)
+        if col == 0 and mode != MODE_SUM_II:
+            _dense_lanes(xs, ys, cs, ss, r2, L, half, periodic, a0, a1)
+        elif col == 2 and mode != MODE_SUM_I:
+            _dense_lanes(xs, ys, ts, np.ones(n), r2, L, half, periodic, a0, a1)
+        else:  # a half the mode does not ask for
+            a0[:] = 0.0
+            a1[:] = 0.0
         for i in range(n):
-            acc[b, i, 0] = a0[i]
-            acc[b, i, 1] = a1[i]
-    else:
-        for i in range(n):
-            acc[b, i, 0] = 0.0
-            acc[b, i, 1] = 0.0
-    if mode != MODE_SUM_I:
-        _dense_lanes(xs, ys, ts, np.ones(n), r2, L, half, periodic, a0, a1)
-        for i in range(n):
-            acc[b, i, 2] = a0[i]
-            acc[b, i, 3] = a1[i]
-    else:
-        for i in range(n):
-            acc[b, i, 2] = 0.0
-            acc[b, i, 3] = 0.0
+            acc[b, i, col] = a0[i]
+            acc[b, i, col + 1] = a1[i]
 
 
 @njit(cache=True)
@@ -334,6 +328,12 @@ def _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx, 
     return nseg
 
 
+@njit(cache=True, inline="always")
+def _segment_buffers():
+    """Scratch of ``_block_segments``: (lo, hi, x shift, y shift) of at most 9 segments."""
+    return np.empty(9, np.int64), np.empty(9, np.int64), np.empty(9), np.empty(9)
+
+
 @njit(cache=True)
 def _gather_sorted(order, X, Y, R, C, S, T):
     """The per-agent arrays X, Y, R, C, S, T (each (n,)) in cell order: six (n,) arrays."""
@@ -404,10 +404,7 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
     br2 = np.empty(room)
     a0 = np.empty(room)
     a1 = np.empty(room)
-    seg_lo = np.empty(9, np.int64)
-    seg_hi = np.empty(9, np.int64)
-    seg_sx = np.empty(9)
-    seg_sy = np.empty(9)
+    seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     sum_i = mode != MODE_SUM_II
     sum_ii = mode != MODE_SUM_I
     ones = np.ones(n if sum_ii else 0)
@@ -445,60 +442,23 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
 
 
 @njit(cache=True)
-def _records_block(xs, ys, rs, start, mx, my, L, periodic, orig, s_row, s_idx, s_off):
-    """Every accepted directed pair of a copy in cell order, as (row orig[p], agent orig[q],
-    X_q - X_p) in s_row/s_idx/s_off: per agent p its 3 x 3 block in segment order (the order
-    of ``_sums_block``'s sums and of the two-pass lists), p itself included. Returns the
-    number of records; writes are clamped to the last slot (overflow iff >= len(s_idx))."""
-    seg_lo = np.empty(9, np.int64)
-    seg_hi = np.empty(9, np.int64)
-    seg_sx = np.empty(9)
-    seg_sy = np.empty(9)
-    kr = 0
-    last = s_idx.shape[0] - 1
-    for cx in range(mx):
-        for cy in range(my):
-            c0 = cx * my + cy
-            if start[c0] == start[c0 + 1]:
-                continue
-            nseg = _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
-                                   seg_sy)
-            for p in range(start[c0], start[c0 + 1]):
-                xi = xs[p]
-                yi = ys[p]
-                r2 = rs[p] * rs[p]
-                op = orig[p]
-                for g in range(nseg):
-                    sx = seg_sx[g]
-                    sy = seg_sy[g]
-                    for q in range(seg_lo[g], seg_hi[g]):
-                        dx = (xs[q] - xi) - sx
-                        dy = (ys[q] - yi) - sy
-                        # Branch-free: a rejected pair is overwritten by the next one.
-                        kw = min(kr, last)
-                        s_row[kw] = op
-                        s_idx[kw] = orig[q]
-                        s_off[kw, 0] = dx
-                        s_off[kw, 1] = dy
-                        kr += dx * dx + dy * dy <= r2
-    return kr
-
-
-@njit(cache=True)
 def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                  row0, orig, counts, indptr, idx, off):
     """The cell-list loop over agents stored in cell order (xs, ys, ... sorted, (n,)).
 
-    Sums go to out[p] (p = sorted position; see ``_sums_block``); counts and CSR rows,
-    from the same 3 x 3 block in the same order, to row0 + orig[p].
+    Sums go to out[p] (p = sorted position; see ``_sums_block``). The listing modes run per
+    agent p over its 3 x 3 block in segment order (the order of the sums), p included:
+    MODE_COUNT and MODE_FILL write counts and CSR rows to row0 + orig[p]; MODE_RECORD
+    writes every accepted directed pair as (row orig[p], agent orig[q], X_q - X_p) into
+    counts / idx / off in turn, clamped to the last slot, and returns their number
+    (overflow iff >= len(idx)).
     """
     if mode == MODE_SUM_I or mode == MODE_SUM_II or mode == MODE_SUM:
         _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out)
-        return
-    seg_lo = np.empty(9, np.int64)
-    seg_hi = np.empty(9, np.int64)
-    seg_sx = np.empty(9)
-    seg_sy = np.empty(9)
+        return 0
+    seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
+    kr = 0
+    last = idx.shape[0] - 1
     for cx in range(mx):
         for cy in range(my):
             c0 = cx * my + cy
@@ -508,13 +468,12 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
             # their periodic shifts; computed once per cell, shared by its agents.
             nseg = _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx,
                                    seg_sy)
-            p0 = start[c0]
-            p1 = start[c0 + 1]
-            for p in range(p0, p1):
+            for p in range(start[c0], start[c0 + 1]):
                 xi = xs[p]
                 yi = ys[p]
                 r2 = rs[p] * rs[p]
-                k = indptr[row0 + orig[p]] if mode == MODE_FILL else 0
+                op = orig[p]
+                k = indptr[row0 + op] if mode == MODE_FILL else 0
                 cnt = 0
                 for g in range(nseg):
                     sx = seg_sx[g]
@@ -522,7 +481,16 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                     for q in range(seg_lo[g], seg_hi[g]):
                         dx = (xs[q] - xi) - sx
                         dy = (ys[q] - yi) - sy
-                        if dx * dx + dy * dy <= r2:
+                        hit = dx * dx + dy * dy <= r2
+                        if mode == MODE_RECORD:
+                            # Branch-free: a rejected pair is overwritten by the next one.
+                            kw = min(kr, last)
+                            counts[kw] = op
+                            idx[kw] = orig[q]
+                            off[kw, 0] = dx
+                            off[kw, 1] = dy
+                            kr += hit
+                        elif hit:
                             if mode == MODE_FILL:
                                 idx[k] = orig[q]
                                 off[k, 0] = dx
@@ -530,14 +498,16 @@ def _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                                 k += 1
                             cnt += 1
                 if mode == MODE_COUNT:
-                    counts[row0 + orig[p]] = cnt
+                    counts[row0 + op] = cnt
+    return kr
 
 
 @njit(cache=True)
 def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, acc, counts,
                  indptr, idx, off, rec, s_row, s_idx, s_off):
     """One copy on the cell list. With ``rec`` (summing modes) the pairs are also recorded in
-    the scratch s_* (see ``_records_block``); returns their number (0 when not recording)."""
+    the scratch s_* (``_scan_sorted``'s MODE_RECORD); returns their number (0 when not
+    recording)."""
     n = X.shape[1]
     x0, y0, h, mx, my = _grid(X[b], Y[b], R[b], L, periodic, max_cells_per_axis)
     order, start = _cell_order(X[b], Y[b], x0, y0, h, mx, my)
@@ -545,12 +515,12 @@ def _visit_cells(b, X, Y, TH, C, S, R, L, periodic, max_cells_per_axis, mode, ac
     xs, ys, rs, cs, ss, ts = _gather_sorted(order, X[b], Y[b], R[b], C[b], S[b], TH[b])
     out = np.empty((n, 4))
     kr = 0
+    _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, b * n, order,
+                 counts, indptr, idx, off)
+    kr = 0
     if rec:
-        _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out)
-        kr = _records_block(xs, ys, rs, start, mx, my, L, periodic, order, s_row, s_idx, s_off)
-    else:
-        _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, b * n,
-                     order, counts, indptr, idx, off)
+        kr = _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, MODE_RECORD, out,
+                          0, order, s_row, indptr, s_idx, s_off)
     if mode != MODE_COUNT and mode != MODE_FILL:
         for p in range(n):
             for k in range(4):
