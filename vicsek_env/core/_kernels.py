@@ -953,6 +953,7 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
     ss2 = np.empty(n)
     perm2 = np.empty(n, np.int64)
     out = np.empty((n, 4))
+    inc = np.empty(n)
     buf = np.empty(2 * n)
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
@@ -992,11 +993,17 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
         perm, perm2 = perm2, perm
         _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, 0, perm,
                      e1, e1, e1, e2)
+        # The increments in slot order, gathered in a loop of loads only: at large n each is
+        # a cache miss, and this loop keeps many in flight (the update loop, long with its
+        # trig, would wait for them one or two at a time).
+        row = INCS[t, b]
+        for p in range(n):
+            inc[p] = row[perm[p]]
         sc = 0.0
         sn = 0.0
         for p in range(n):
-            _, th, c, s, x, y = _update_agent(out[p], INCS[t, b, perm[p]], xs[p], ys[p], v, L,
-                                              periodic, system_one)
+            _, th, c, s, x, y = _update_agent(out[p], inc[p], xs[p], ys[p], v, L, periodic,
+                                              system_one)
             ts[p] = th
             cs[p] = c
             ss[p] = s
