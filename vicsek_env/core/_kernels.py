@@ -829,9 +829,10 @@ def _inner_gap(v, lo, hi, gap, buf):
         bmax[k] = max(bmax[k], x)
     prev = bmax[0]  # bucket 0 holds lo
     for k in range(1, m):
-        if bmin[k] <= bmax[k]:
-            gap = max(gap, bmin[k] - prev)
-            prev = bmax[k]
+        # Selects again: about a third of the buckets are empty, at random.
+        filled = bmin[k] <= bmax[k]
+        gap = max(gap, bmin[k] - prev if filled else gap)
+        prev = bmax[k] if filled else prev
     return gap
 
 
