@@ -41,3 +41,26 @@ def test_bucketed_arc_is_the_sorted_arc_bitwise(th):
     fast = K.arc_all(th, False)
     assert np.array_equal(fast, K.arc_all(th, True))
     assert np.array_equal(fast, covering_arc(th))
+
+
+def _tiny_ranges():
+    big = K.ARC_TWO_LEVEL_N + 17
+    rng = np.random.default_rng(1)
+    yield np.array([0.0, 5e-324, 0.0])  # a range too small to bucket (its scale overflows)
+    yield np.array([0.0, 1e-307, 0.0, 1e-307])
+    th = np.zeros(big)
+    th[-1] = 1e-306
+    yield th  # the same at the two-level size
+    h = big // 2
+    # A normal range whose coarse bin around 0 holds a range too small to bucket.
+    yield np.concatenate([rng.uniform(1, 3, h - 1), [-3.0], np.zeros(big - h - 3),
+                          np.full(3, 5e-324)])
+
+
+@pytest.mark.parametrize("th", list(_tiny_ranges()))
+def test_ranges_too_small_to_bucket_stay_in_bounds_and_exact(th):
+    n = th.size
+    guard = np.full(2 * n + 8, -7.0)
+    fast = K._arc(th, guard[: 2 * n])
+    assert (guard[2 * n:] == -7.0).all()  # nothing written past the scratch
+    assert fast == K._arc_sorted(th, np.empty(n))

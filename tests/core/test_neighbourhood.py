@@ -1,5 +1,6 @@
-"""neighbourhood(..., lists=True): one traversal gives thetã (bitwise the step's) and the
-neighbour lists (the sets and offsets of the two-pass count/fill search)."""
+"""neighbourhood(..., lists=True): one call gives thetã (bitwise the step's) and the
+neighbour lists (the sets and offsets of the two-pass count/fill search; on the cell list
+also their order, the order of the sums)."""
 
 from __future__ import annotations
 
@@ -90,6 +91,21 @@ def test_lists_are_the_two_pass_sets_and_offsets(case):
     assert_same_lists(nb, *two_pass_lists(state, params.box, plan.use_cells))
     ref = neighbor_lists(state.positions, state.radii, params.box, method)
     assert_same_lists(nb, ref.indptr, ref.indices, ref.offsets)
+
+
+@SETTINGS
+@given(states())
+def test_cell_lists_hold_the_two_pass_order(case):
+    # Cell-list copies sum each agent's neighbours in its 3 x 3 block's order, record them
+    # in that order, and the two-pass search fills them in it: the same arrays, unsorted.
+    state, params, _ = case
+    plan = Plan.of(state.radii, params, "cells")
+    nb = neighbourhood(state, params, plan, lists=True, method="cells").lists
+    indptr, idx, off = two_pass_lists(state, params.box, plan.use_cells)
+    assert np.array_equal(nb.indptr, indptr)
+    cells = np.repeat(np.repeat(plan.use_cells, state.n), np.diff(indptr))
+    assert np.array_equal(nb.indices[cells], idx[cells])
+    assert np.array_equal(nb.offsets[cells].view(np.uint64), off[cells].view(np.uint64))
 
 
 @SETTINGS

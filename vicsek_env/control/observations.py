@@ -111,12 +111,9 @@ def k_nearest(nb: Neighbors, K: int) -> tuple[np.ndarray, np.ndarray]:
     D[rows, col] = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]
     E = np.full((R, width), -1, np.int64)
     E[rows, col] = keep
-    if width > K:
-        part = np.argpartition(D, K - 1, axis=1)[:, :K]
-        order = np.argsort(np.take_along_axis(D, part, axis=1), axis=1, kind="stable")
-        sel = np.take_along_axis(part, order, axis=1)
-    else:
-        sel = np.argsort(D, axis=1, kind="stable")
+    # A stable sort of each row (argpartition is not stable: a tie at the K-th distance
+    # could keep a later entry).
+    sel = np.argsort(D, axis=1, kind="stable")[:, :K]
     chosen = np.take_along_axis(E, sel, axis=1)
     entry[:, : chosen.shape[1]] = chosen
     return entry, cnt

@@ -815,12 +815,17 @@ def _inner_gap(v, lo, hi, gap, buf):
     m = v.shape[0]
     if m < 2 or not hi > lo:
         return gap
+    scale = m / (hi - lo)
+    if not scale < np.inf:
+        # hi - lo is below m / DBL_MAX (1e-300 and less), so are all its gaps: less than the
+        # gap passed in (the callers' start at the wrap-around gap, >= 4e-16 for headings in
+        # [-pi, pi)). The buckets would take an infinite scale to a garbage index.
+        return gap
     bmin = buf[:m]
     bmax = buf[m: 2 * m]
     for k in range(m):
         bmin[k] = np.inf
         bmax[k] = -np.inf
-    scale = m / (hi - lo)
     for i in range(m):
         x = v[i]
         k = min(int((x - lo) * scale), m - 1)
@@ -862,6 +867,8 @@ def _arc(th, buf):
         return max(TWO_PI - _inner_gap(th, lo, hi, gap, buf), 0.0)
     M = ARC_COARSE_BINS
     scale = M / (hi - lo)
+    if not scale < np.inf:  # a range below 1e-300: its gaps cannot beat the wrap-around one
+        return max(TWO_PI - gap, 0.0)
     pos = np.zeros(M + 1, np.int64)
     for i in range(n):
         pos[min(int((th[i] - lo) * scale), M - 1) + 1] += 1

@@ -291,8 +291,9 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
     ``Plan`` (built here from the radii when None). ``threads``: run the copies on every core
     where ``use_threads`` allows (None: serial); the result is bitwise the same either way.
 
-    Default weights: one traversal per state, the sums of ``_kernels.align_all`` (bitwise)
-    with the lists recorded from the same accepted pairs. Other weights: the numpy path.
+    Default weights: the sums of ``_kernels.align_all`` (bitwise) with the lists recorded
+    from the same distance tests (dense copies in the summing pass, cell-list copies in a
+    second pass in the sums' order). Other weights: the numpy path.
     """
     plan = Plan.of(state.radii, params, method) if plan is None else plan
     box = params.box

@@ -167,7 +167,9 @@ def sums_and_lists(
     use_cells: np.ndarray, max_cells_per_axis: int, ws: Workspace | None = None,
     threads: bool = False,
 ) -> tuple[np.ndarray, Neighbors]:
-    """thetã (B, n) and the neighbour lists from one traversal (``K.neighbourhood_all``).
+    """thetã (B, n) and the neighbour lists from one call (``K.neighbourhood_all``: dense
+    copies record the pairs as they sum, cell-list copies in a second pass over the same
+    blocks, in the order of the sums).
 
     P: (B, n, 2), TH, R: (B, n), contiguous float64. ``ws`` sizes the buffers from the last
     call; when they overflow they grow and the pass is redone (the sums are the same).
@@ -223,8 +225,9 @@ def neighbor_lists(
     """All neighbour lists of B copies. positions: (B, n, 2); radii: (B, n).
 
     Two passes (count, then fill the exact-size CSR); ``dynamics.neighbourhood(...,
-    lists=True)`` records the same sets and offsets in its one pass with the sums. One pass
-    alone is not cheaper here at large n (its records go through a scratch and a sort).
+    lists=True)`` records the same sets and offsets with the sums (on the cell list also in
+    the same order). Recording alone is not cheaper here at large n (its records go through
+    a scratch and a sort).
     """
     B, n = radii.shape
     X, Y = _split(positions)
