@@ -70,3 +70,30 @@ def test_threaded_dense_pass_is_the_serial_pass(system_one, box):
                                           system_one, 0, 1, np.zeros(1, np.int64),
                                           np.zeros((1, 2)))[0]
     assert np.array_equal(ref, sums_only)
+
+
+def test_pip_tbb_is_the_threading_layer():
+    # numba's tbb layer links libtbb by name only; vicsek_env loads pip's copy by its path so
+    # the layer loads (numba then prefers it to omp, whose calls stall under foreign load).
+    import importlib.metadata
+    import os
+    import platform
+    import subprocess
+    import sys
+
+    if not (sys.platform.startswith("linux") and platform.machine() == "x86_64"):
+        pytest.skip("the tbb dependency is Linux x86-64 only")
+    try:
+        importlib.metadata.version("tbb")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("tbb not installed: pip install -e .")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    code = ("import numba, numpy as np\n"
+            "from vicsek_env.core import _kernels as K\n"
+            "P = np.random.rand(4, 20, 2) * 3.0\n"
+            "K.neighbourhood_dense_par(P, np.zeros((4, 20)), np.ones((4, 20)), 3.0, True, True,"
+            " 0, 1, np.zeros(1, np.int64), np.zeros((1, 2)))\n"
+            "print(numba.threading_layer())\n")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=600)
+    assert out.stdout.strip().splitlines()[-1] == "tbb"

@@ -22,6 +22,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from vicsek_env.core.threading_layer import preload_tbb
+
+preload_tbb()  # before any parallel call picks numba's threading layer
+
 MODE_SUM, MODE_COUNT, MODE_FILL = 0, 1, 2
 MODE_RECORD = 5  # the cell list's pairs as (row, agent, offset) records (``_scan_sorted``)
 # The step needs only half the sums: (sum cos, sum sin) for System I, (sum theta, count) for II.
