@@ -338,17 +338,10 @@ def _segment_buffers():
     return np.empty(9, np.int64), np.empty(9, np.int64), np.empty(9), np.empty(9)
 
 
-@njit(cache=True)
-def _gather_sorted(order, X, Y, R, C, S, T):
-    """The per-agent arrays X, Y, R, C, S, T (each (n,)) in cell order: six (n,) arrays."""
-    n = order.shape[0]
-    xs = np.empty(n)
-    ys = np.empty(n)
-    rs = np.empty(n)
-    cs = np.empty(n)
-    ss = np.empty(n)
-    ts = np.empty(n)
-    for p in range(n):
+@njit(cache=True, inline="always")
+def _permute_into(order, X, Y, R, C, S, T, xs, ys, rs, cs, ss, ts):
+    """xs[p] = X[order[p]], and so on for the six (n,) per-agent arrays."""
+    for p in range(order.shape[0]):
         o = order[p]
         xs[p] = X[o]
         ys[p] = Y[o]
@@ -356,6 +349,19 @@ def _gather_sorted(order, X, Y, R, C, S, T):
         cs[p] = C[o]
         ss[p] = S[o]
         ts[p] = T[o]
+
+
+@njit(cache=True)
+def _gather_sorted(order, X, Y, R, C, S, T):
+    """The per-agent arrays X, Y, R, C, S, T (each (n,)) in cell order: six new (n,) arrays."""
+    n = order.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    rs = np.empty(n)
+    cs = np.empty(n)
+    ss = np.empty(n)
+    ts = np.empty(n)
+    _permute_into(order, X, Y, R, C, S, T, xs, ys, rs, cs, ss, ts)
     return xs, ys, rs, cs, ss, ts
 
 
@@ -987,15 +993,9 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
                     order[j + 1] = order[j]
                     j -= 1
                 order[j + 1] = o
+        _permute_into(order, xs, ys, rs, cs, ss, ts, xs2, ys2, rs2, cs2, ss2, ts2)
         for p in range(n):
-            o = order[p]
-            xs2[p] = xs[o]
-            ys2[p] = ys[o]
-            ts2[p] = ts[o]
-            rs2[p] = rs[o]
-            cs2[p] = cs[o]
-            ss2[p] = ss[o]
-            perm2[p] = perm[o]
+            perm2[p] = perm[order[p]]
         xs, xs2 = xs2, xs
         ys, ys2 = ys2, ys
         ts, ts2 = ts2, ts
