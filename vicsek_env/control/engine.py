@@ -71,10 +71,11 @@ from vicsek_env.core._kernels import (
     _cell_order,
     _gather_sorted,
     _grid,
-    _move,
     _segment_buffers,
     _sums_block,
+    _update_copy,
 )
+from vicsek_env.core._trig import cos_sin, sin_cos
 from vicsek_env.core.dynamics import (
     Plan,
     VicsekState,
@@ -179,24 +180,7 @@ def _fill_copy(b, P, TH, w4):
     for i in range(TH.shape[1]):
         w4[0, i] = P[b, i, 0]
         w4[1, i] = P[b, i, 1]
-        w4[2, i] = np.cos(TH[b, i])
-        w4[3, i] = np.sin(TH[b, i])
-
-
-@njit(cache=True, inline="always")
-def _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4):
-    """Copy b of ``_kernels.update_state`` (its ``_move`` per agent) into P2[b], TH2[b],
-    keeping the new x, y, cos, sin in w4 (the cos and sin the move computed anyway)."""
-    for i in range(TILDE.shape[1]):
-        th, c, sn, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
-                                periodic)
-        TH2[b, i] = th
-        P2[b, i, 0] = x
-        P2[b, i, 1] = y
-        w4[0, i] = x
-        w4[1, i] = y
-        w4[2, i] = c
-        w4[3, i] = sn
+        w4[3, i], w4[2, i] = sin_cos(TH[b, i])
 
 
 @njit(cache=True, inline="always")
@@ -449,9 +433,10 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
 def _copy_buffers(n, K):
     """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the displacements
     and squared distances of a row, the candidate neighbours (index, squared distance), the
-    K nearest (distance, index), the arc buffer."""
+    K nearest (distance, index), the arc buffer, the move's flags."""
     return (np.empty((4, n)), np.empty((3, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
-            np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n))
+            np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n),
+            np.empty(n, np.bool_))
 
 
 @njit(cache=True, inline="always")
@@ -475,7 +460,7 @@ def _dense_kernel(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_ax
     bitwise ``observe``'s from the lists, phi, d_theta, max |theta| (B,) bitwise
     ``_measures_kernel``'s. No neighbour lists are built."""
     n = TH.shape[1]
-    w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
+    w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
     for b in range(TH.shape[0]):
         _fill_copy(b, P, TH, w4)
         _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
@@ -488,7 +473,7 @@ def _dense_kernel_par(P, TH, R, L, periodic, system_one, use_cells, max_cells_pe
     """``_dense_kernel`` with the copies spread over the threads (bitwise the same)."""
     n = TH.shape[1]
     for b in prange(TH.shape[0]):
-        w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
+        w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
         _fill_copy(b, P, TH, w4)
         _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
                      obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
@@ -503,9 +488,9 @@ def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
     if not np.isfinite(INC).all():
         return False
     n = TILDE.shape[1]
-    w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
+    w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
     for b in range(TILDE.shape[0]):
-        _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
+        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad)
         _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
                      ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
     return True
@@ -520,8 +505,8 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cel
         return False
     n = TILDE.shape[1]
     for b in prange(TILDE.shape[0]):
-        w4, D, hj, hd, bd, be, buf = _copy_buffers(n, K)
-        _move_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4)
+        w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
+        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad)
         _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
                      ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
     return True
@@ -790,7 +775,7 @@ class ControlledVicsek:
             self.aligned = nbh.aligned
             lists = nbh.lists
             headings = np.ascontiguousarray(s.headings, float)
-            cos_t, sin_t = np.cos(headings), np.sin(headings)
+            cos_t, sin_t = cos_sin(headings)
             if self.observing:
                 self.obs = observe(s, self.aligned, lists, cfg, p, self.t, cos_t, sin_t,
                                    threads)

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from vicsek_env.control.config import ControlConfig
+from vicsek_env.core._trig import cos_sin, sin_cos
 from vicsek_env.core.dynamics import VicsekState, use_threads
 from vicsek_env.core.neighbors import Neighbors
 from vicsek_env.core.params import VicsekParams
@@ -161,8 +162,7 @@ def _push_nearest(bd, be, m, K, d, e):
 @njit(cache=True, inline="always")
 def _write_head(out, r, ci, si, tilde_r, deg, inv_n, ego):
     """Columns 0-4 of row r: own heading, thetã (rotated when ego), (deg - 1) / (n - 1)."""
-    ct = math.cos(tilde_r)
-    sn = math.sin(tilde_r)
+    sn, ct = sin_cos(tilde_r)
     if ego:
         ct, sn = ct * ci + sn * si, sn * ci - ct * si
     out[r, 0] = ci
@@ -273,7 +273,7 @@ def observe(
     R = B * n
     if cos_t is None or sin_t is None:
         theta = np.ascontiguousarray(state.headings, float)
-        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        cos_t, sin_t = cos_sin(theta)
     out = np.empty((R, obs_dim(cfg)), np.float32)
     threads = bool(threads) and use_threads(B, R)
     fn = _obs_kernel_par if threads else _obs_kernel

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from vicsek_env.core._trig import cos_sin
 from vicsek_env.core.neighbors import Neighbors
 
 __all__ = ["local_order", "local_covering_arc", "row_sums"]
@@ -24,8 +25,9 @@ def row_sums(nb: Neighbors, values: np.ndarray) -> np.ndarray:
 
 def local_order(headings: np.ndarray, nb: Neighbors) -> np.ndarray:
     """phi of each neighbourhood N_i (self included): (B, n) in [0, 1]."""
-    sc = row_sums(nb, np.cos(headings))
-    ss = row_sums(nb, np.sin(headings))
+    c, s = cos_sin(headings)
+    sc = row_sums(nb, c)
+    ss = row_sums(nb, s)
     cnt = np.maximum(nb.counts, 1)
     return np.clip(np.hypot(sc, ss) / cnt, 0.0, 1.0)
 

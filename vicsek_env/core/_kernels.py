@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from vicsek_env.core._trig import atan2_finite, sin_cos, sin_cos_small
 from vicsek_env.core.threading_layer import preload_tbb
 
 preload_tbb()  # before any parallel call picks numba's threading layer
@@ -566,9 +567,11 @@ def periodic_grid_size(R, L, max_cells_per_axis):
 @njit(cache=True, inline="always")
 def _aligned_from_sums(sums, system_one):
     """thetã from the neighbour sums (sum cos, sum sin, sum theta, count): System I atan2
-    (pi mapped to -pi), System II the mean kept below pi."""
+    (pi mapped to -pi), System II the mean kept below pi. Sums of finite headings are
+    finite, so ``atan2_finite`` (no call: SIMD lanes in a loop)."""
     if system_one:
-        return _wrap_angle(np.arctan2(sums[1], sums[0]))
+        a = atan2_finite(sums[1], sums[0])
+        return -PI if a >= PI else a  # _wrap_angle of a value in [-pi, pi]
     # A mean of headings in [-pi, pi) can round just outside that interval at either end.
     return min(max(sums[2] / sums[3], -PI), _BELOW_PI)
 
@@ -577,8 +580,7 @@ def _aligned_from_sums(sums, system_one):
 def _move(a, inc, x, y, v, L, periodic):
     """New heading wrap(thetã + increment) and the move with it: (theta, cos, sin, x, y)."""
     th = _wrap_angle(a + inc)
-    c = np.cos(th)
-    s = np.sin(th)
+    s, c = sin_cos_small(th)  # th in [-pi, pi)
     x = x + v * c
     y = y + v * s
     if periodic:
@@ -588,11 +590,99 @@ def _move(a, inc, x, y, v, L, periodic):
 
 
 @njit(cache=True, inline="always")
-def _update_agent(sums, inc, x, y, v, L, periodic, system_one):
-    """thetã from the sums, new heading, move: (thetã, theta, cos, sin, x, y)."""
-    a = _aligned_from_sums(sums, system_one)
-    th, c, s, x, y = _move(a, inc, x, y, v, L, periodic)
-    return a, th, c, s, x, y
+def _shift_once(x, lo, hi, period):
+    """x moved by one period towards [lo, hi), as the first shift of ``_wrap_angle`` and
+    ``_wrap_pos``, in selects: (value, whether it is in [lo, hi), i.e. final)."""
+    w = x - period if x >= hi else x
+    w = w + period if x < lo else w
+    return w, (w >= lo) & (w < hi)
+
+
+@njit(cache=True, inline="always")
+def _move_lanes(a, inc, x, y, v, L, periodic):
+    """``_move`` where one shift wraps the heading and the position (always, but for an
+    increment beyond 2 pi or a step beyond L): bitwise ``_move`` where ok, no call and no
+    branch (SIMD lanes). Returns (theta, cos, sin, x, y, ok)."""
+    th, ok = _shift_once(a + inc, -PI, PI, TWO_PI)
+    s, c = sin_cos_small(th)
+    x = x + v * c
+    y = y + v * s
+    if periodic:
+        x, okx = _shift_once(x, 0.0, L, L)
+        y, oky = _shift_once(y, 0.0, L, L)
+        ok = ok & okx & oky
+    return th, c, s, x, y, ok
+
+
+@njit(cache=True, inline="always")
+def _move_row(tilde, inc, px, py, v, L, periodic, th_out, c_out, s_out, x_out, y_out, bad):
+    """``_move`` of every agent of one copy ((n,) contiguous rows, as a strided one keeps the
+    loop scalar; the outputs may be the inputs px, py): a loop of ``_move_lanes``, which
+    keeps x, y where a lane is not ok, then ``_move`` itself for those (flagged in ``bad``
+    (n,) bool). Bitwise ``_move`` per agent."""
+    nbad = 0
+    for p in range(tilde.shape[0]):
+        x0 = px[p]
+        y0 = py[p]
+        th, c, s, x, y, ok = _move_lanes(tilde[p], inc[p], x0, y0, v, L, periodic)
+        th_out[p] = th
+        c_out[p] = c
+        s_out[p] = s
+        x_out[p] = x if ok else x0
+        y_out[p] = y if ok else y0
+        bad[p] = not ok
+        nbad += not ok
+    if nbad:
+        for p in range(tilde.shape[0]):
+            if bad[p]:
+                th, c, s, x, y = _move(tilde[p], inc[p], x_out[p], y_out[p], v, L, periodic)
+                th_out[p] = th
+                c_out[p] = c
+                s_out[p] = s
+                x_out[p] = x
+                y_out[p] = y
+
+
+@njit(cache=True, inline="always")
+def _aligned_row(sums, system_one, out, buf):
+    """thetã (n,) of one copy's sums (n, 4), bitwise ``_aligned_from_sums``: the two columns
+    it needs copied into ``buf`` (>= 2 n,) first, as a loop over rows of four stays scalar."""
+    n = sums.shape[0]
+    u = buf[:n]
+    w = buf[n: 2 * n]
+    k = 1 if system_one else 2
+    for p in range(n):
+        u[p] = sums[p, k]
+        w[p] = sums[p, k - 1] if system_one else sums[p, 3]
+    if system_one:
+        for p in range(n):
+            a = atan2_finite(u[p], w[p])
+            out[p] = -PI if a >= PI else a
+    else:
+        for p in range(n):
+            out[p] = min(max(u[p] / w[p], -PI), _BELOW_PI)
+
+
+@njit(cache=True, inline="always")
+def _cos_sin_rows(TH):
+    """cos and sin of headings (B, n), as the step computes them."""
+    C = np.empty_like(TH)
+    S = np.empty_like(TH)
+    for b in range(TH.shape[0]):
+        for i in range(TH.shape[1]):
+            S[b, i], C[b, i] = sin_cos(TH[b, i])
+    return C, S
+
+
+@njit(cache=True, inline="always")
+def _order(cs, ss):
+    """phi of one copy from its cosines and sines (n,), summed in agent (slot) order."""
+    sc = 0.0
+    sn = 0.0
+    for p in range(cs.shape[0]):
+        sc += cs[p]
+        sn += ss[p]
+    return np.sqrt(sc * sc + sn * sn) / cs.shape[0]
 
 
 @njit(cache=True)
@@ -605,11 +695,12 @@ def align_all(X, Y, TH, R, L, periodic, system_one, use_cells, max_cells_per_axi
     e1 = np.zeros(1, np.int64)  # placeholders for the CSR arguments the sums do not use
     e2 = np.zeros((1, 2))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
-    visit_all(X, Y, TH, np.cos(TH), np.sin(TH), R, L, periodic, use_cells, max_cells_per_axis,
-              mode, acc, e1, e1, e1, e2)
+    C, S = _cos_sin_rows(TH)
+    visit_all(X, Y, TH, C, S, R, L, periodic, use_cells, max_cells_per_axis, mode, acc, e1, e1,
+              e1, e2)
+    buf = np.empty(2 * n)
     for b in range(B):
-        for i in range(n):
-            tilde[b, i] = _aligned_from_sums(acc[b, i], system_one)
+        _aligned_row(acc[b], system_one, tilde[b], buf)
     return tilde
 
 
@@ -657,8 +748,7 @@ def neighbourhood_all(P, TH, R, L, periodic, system_one, use_cells, max_cells_pe
     off = np.empty((room, 2))
     counts = np.zeros(B * n, np.int64)
     acc = np.empty((B, n, 4))
-    C = np.cos(TH)
-    S = np.sin(TH)
+    C, S = _cos_sin_rows(TH)
     mode = MODE_SUM_I if system_one else MODE_SUM_II
     k = 0
     most = 0
@@ -674,9 +764,9 @@ def neighbourhood_all(P, TH, R, L, periodic, system_one, use_cells, max_cells_pe
             k = _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, counts, idx,
                              off, rec, k)
     tilde = np.empty((B, n))
+    buf = np.empty(2 * n)
     for b in range(B):
-        for i in range(n):
-            tilde[b, i] = _aligned_from_sums(acc[b, i], system_one)
+        _aligned_row(acc[b], system_one, tilde[b], buf)
     indptr = np.zeros(B * n + 1, np.int64)
     if rec:
         for r in range(B * n):
@@ -711,14 +801,12 @@ def neighbourhood_dense_par(P, TH, R, L, periodic, system_one, cap, dcap, d_idx,
         for i in range(n):
             X[b, i] = P[b, i, 0]
             Y[b, i] = P[b, i, 1]
-            C[b, i] = np.cos(TH[b, i])
-            S[b, i] = np.sin(TH[b, i])
+            S[b, i], C[b, i] = sin_cos(TH[b, i])
         lo = b * dcap if rec else 0
         hi = lo + dcap if rec else 1
         nrec[b] = _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, counts,
                                d_idx[lo:hi], d_off[lo:hi], rec, 0)
-        for i in range(n):
-            tilde[b, i] = _aligned_from_sums(acc[b, i], system_one)
+        _aligned_row(acc[b], system_one, tilde[b], np.empty(2 * n))
     indptr = np.zeros(B * n + 1, np.int64)
     idx = np.empty(room, np.int64)
     off = np.empty((room, 2))
@@ -749,24 +837,29 @@ def update_all(X, Y, TILDE, INC, v, L, periodic):
     X2 = np.empty_like(X)
     Y2 = np.empty_like(Y)
     TH2 = np.empty_like(TILDE)
+    c = np.empty(n)
+    s = np.empty(n)
+    bad = np.empty(n, np.bool_)
     for b in range(B):
-        for i in range(n):
-            th, _, _, x, y = _move(TILDE[b, i], INC[b, i], X[b, i], Y[b, i], v, L, periodic)
-            TH2[b, i] = th
-            X2[b, i] = x
-            Y2[b, i] = y
+        _move_row(TILDE[b], INC[b], X[b], Y[b], v, L, periodic, TH2[b], c, s, X2[b], Y2[b],
+                  bad)
     return X2, Y2, TH2
 
 
 @njit(cache=True, inline="always")
-def _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2):
-    """Copy b of ``update_state``: headings and positions moved, into TH2[b], P2[b]."""
-    for i in range(TILDE.shape[1]):
-        th, _, _, x, y = _move(TILDE[b, i], INC[b, i], P[b, i, 0], P[b, i, 1], v, L,
-                               periodic)
-        TH2[b, i] = th
-        P2[b, i, 0] = x
-        P2[b, i, 1] = y
+def _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad):
+    """Copy b of ``update_state``: headings and positions moved, into TH2[b], P2[b]
+    (scratch w (4, n): x, y, cos, sin as contiguous rows; bad (n,) bool)."""
+    n = TILDE.shape[1]
+    x = w[0]
+    y = w[1]
+    for i in range(n):
+        x[i] = P[b, i, 0]
+        y[i] = P[b, i, 1]
+    _move_row(TILDE[b], INC[b], x, y, v, L, periodic, TH2[b], w[2], w[3], x, y, bad)
+    for i in range(n):
+        P2[b, i, 0] = x[i]
+        P2[b, i, 1] = y[i]
 
 
 @njit(cache=True)
@@ -778,8 +871,10 @@ def update_state(P, TILDE, INC, v, L, periodic):
     TH2 = np.empty((B, n))
     if not np.isfinite(INC).all():
         return P2, TH2, False
+    w = np.empty((4, n))
+    bad = np.empty(n, np.bool_)
     for b in range(B):
-        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2)
+        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad)
     return P2, TH2, True
 
 
@@ -792,7 +887,8 @@ def update_state_par(P, TILDE, INC, v, L, periodic):
     if not np.isfinite(INC).all():
         return P2, TH2, False
     for b in prange(B):
-        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2)
+        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, np.empty((4, n)),
+                     np.empty(n, np.bool_))
     return P2, TH2, True
 
 
@@ -960,8 +1056,10 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
     ys = Y[b].copy()
     ts = TH[b].copy()
     rs = R[b].copy()
-    cs = np.cos(ts)
-    ss = np.sin(ts)
+    cs = np.empty(n)
+    ss = np.empty(n)
+    for p in range(n):
+        ss[p], cs[p] = sin_cos(ts[p])
     perm = np.arange(n)
     xs2 = np.empty(n)
     ys2 = np.empty(n)
@@ -972,6 +1070,8 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
     perm2 = np.empty(n, np.int64)
     out = np.empty((n, 4))
     inc = np.empty(n)
+    tilde = np.empty(n)
+    bad = np.empty(n, np.bool_)
     buf = np.empty(2 * n)
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
@@ -1011,19 +1111,9 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
         row = INCS[t, b]
         for p in range(n):
             inc[p] = row[perm[p]]
-        sc = 0.0
-        sn = 0.0
-        for p in range(n):
-            _, th, c, s, x, y = _update_agent(out[p], inc[p], xs[p], ys[p], v, L, periodic,
-                                              system_one)
-            ts[p] = th
-            cs[p] = c
-            ss[p] = s
-            xs[p] = x
-            ys[p] = y
-            sc += c
-            sn += s
-        phi[t, b] = np.sqrt(sc * sc + sn * sn) / n
+        _aligned_row(out, system_one, tilde, buf)
+        _move_row(tilde, inc, xs, ys, v, L, periodic, ts, cs, ss, xs, ys, bad)
+        phi[t, b] = _order(cs, ss)
         if with_arc:
             arc[t, b] = _arc(ts, buf)
     for p in range(n):
@@ -1041,9 +1131,10 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
     Yb = Y[b: b + 1].copy()
     THb = TH[b: b + 1].copy()
     Rb = R[b: b + 1].copy()
-    Cb = np.cos(THb)
-    Sb = np.sin(THb)
+    Cb, Sb = _cos_sin_rows(THb)
     acc = np.empty((1, n, 4))
+    tilde = np.empty(n)
+    bad = np.empty(n, np.bool_)
     buf = np.empty(2 * n)
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
@@ -1051,19 +1142,10 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
     for t in range(T):
         _visit_dense(0, Xb, Yb, THb, Cb, Sb, Rb, L, periodic, mode, acc, e1, e1, e1, e2, False,
                      0)
-        sc = 0.0
-        sn = 0.0
-        for i in range(n):
-            _, th, c, s, x, y = _update_agent(acc[0, i], INCS[t, b, i], Xb[0, i], Yb[0, i], v,
-                                              L, periodic, system_one)
-            THb[0, i] = th
-            Cb[0, i] = c
-            Sb[0, i] = s
-            Xb[0, i] = x
-            Yb[0, i] = y
-            sc += c
-            sn += s
-        phi[t, b] = np.sqrt(sc * sc + sn * sn) / n
+        _aligned_row(acc[0], system_one, tilde, buf)
+        _move_row(tilde, INCS[t, b], Xb[0], Yb[0], v, L, periodic, THb[0], Cb[0], Sb[0], Xb[0],
+                  Yb[0], bad)
+        phi[t, b] = _order(Cb[0], Sb[0])
         if with_arc:
             arc[t, b] = _arc(THb[0], buf)
     X[b] = Xb[0]

@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 from vicsek_env.core import _kernels
+from vicsek_env.core._trig import arctan2, cos_sin
 from vicsek_env.core.metrics import covering_arc, order_parameter
 from vicsek_env.core.neighbors import (
     Method,
@@ -135,8 +136,9 @@ def _leader_follower_sums(
     w[is_leader] = weights.gain
     flat = headings.reshape(-1)[nb.global_indices]
     size = B * n
-    sc = np.bincount(rows, w * np.cos(flat), minlength=size).reshape(B, n)
-    ss = np.bincount(rows, w * np.sin(flat), minlength=size).reshape(B, n)
+    c, s = cos_sin(flat)
+    sc = np.bincount(rows, w * c, minlength=size).reshape(B, n)
+    ss = np.bincount(rows, w * s, minlength=size).reshape(B, n)
     st = np.bincount(rows, w * flat, minlength=size).reshape(B, n)
     sw = np.bincount(rows, w, minlength=size).reshape(B, n)
     return sc, ss, st / sw
@@ -167,7 +169,7 @@ def _custom_sums(headings, positions, radii, box, weights: CustomWeights, method
                 f"CustomWeights.fn breaks (ii): f_ij = 0 when |X_i - X_j| > r_i, but "
                 f"f[{i}, {j}] = {float(f[i, j])!r}"
             )
-        c, s = np.cos(headings[b]), np.sin(headings[b])
+        c, s = cos_sin(headings[b])
         sc[b] = f @ c
         ss[b] = f @ s
         mean[b] = (f @ headings[b]) / f.sum(axis=1)
@@ -213,7 +215,7 @@ def aligned_headings(
     """
     sc, ss, mean = weighted_sums(headings, positions, radii, box, weights, method)
     if system == "I":
-        return wrap_angle(np.arctan2(ss, sc))
+        return wrap_angle(arctan2(ss, sc))
     if system == "II":
         # Rounding of a mean of values just below pi must not reach pi itself (nor a mean of
         # values at -pi go below it).
@@ -227,7 +229,7 @@ def advance(
 ) -> tuple[np.ndarray, np.ndarray]:
     """New headings wrap(thetã + increment) and positions moved with them: ((B, n), (B, n, 2))."""
     theta = wrap_angle(aligned + increments)
-    pos = positions + v * np.stack((np.cos(theta), np.sin(theta)), axis=-1)
+    pos = positions + v * np.stack(cos_sin(theta), axis=-1)
     if box is not None:
         pos = wrap_position(pos, box)
     return theta, pos

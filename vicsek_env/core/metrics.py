@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from vicsek_env.core._trig import arctan2, cos_sin
+
 __all__ = [
     "order_parameter",
     "covering_arc",
@@ -20,14 +22,14 @@ TWO_PI = 2.0 * math.pi
 
 def order_parameter(headings: np.ndarray) -> np.ndarray:
     """phi = |mean_i (cos theta_i, sin theta_i)|. headings: (..., n) -> (...)."""
-    h = np.asarray(headings, dtype=float)
-    return np.hypot(np.cos(h).mean(axis=-1), np.sin(h).mean(axis=-1))
+    c, s = cos_sin(headings)
+    return np.hypot(c.mean(axis=-1), s.mean(axis=-1))
 
 
 def mean_heading(headings: np.ndarray) -> np.ndarray:
     """atan2 of the summed unit vectors: (..., n) -> (...), in (-pi, pi]."""
-    h = np.asarray(headings, dtype=float)
-    return np.arctan2(np.sin(h).sum(axis=-1), np.cos(h).sum(axis=-1))
+    c, s = cos_sin(headings)
+    return arctan2(s.sum(axis=-1), c.sum(axis=-1))
 
 
 def _largest_gap(headings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

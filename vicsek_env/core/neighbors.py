@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 
 from vicsek_env.core import _kernels as K
+from vicsek_env.core._trig import cos_sin
 
 __all__ = ["Neighbors", "neighbor_sums", "neighbor_lists", "choose_cells", "DENSE_MAX_N"]
 
@@ -73,7 +74,8 @@ def neighbor_sums(
     TH = np.ascontiguousarray(headings, dtype=float)
     R = np.ascontiguousarray(radii, dtype=float)
     acc = np.empty((B, n, 4))
-    K.visit_all(X, Y, TH, np.cos(TH), np.sin(TH), R, float(box or 0.0), box is not None,
+    C, S = cos_sin(TH)
+    K.visit_all(X, Y, TH, C, S, R, float(box or 0.0), box is not None,
                 choose_cells(R, box, method), _max_cells_per_axis(n), K.MODE_SUM, acc,
                 _EMPTY1, _EMPTY1, _EMPTY1, _EMPTYOFF)
     return acc
