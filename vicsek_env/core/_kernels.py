@@ -105,16 +105,16 @@ def _dense_lanes(xs, ys, ua, ub, r2, L, half, periodic, a0, a1):
             for i in range(n):
                 dx = _min_image_sel(xj - xs[i], L, half)
                 dy = _min_image_sel(yj - ys[i], L, half)
-                w = (dx * dx + dy * dy <= r2[i]) * 1.0
-                a0[i] += w * uj
-                a1[i] += w * vj
+                hit = dx * dx + dy * dy <= r2[i]
+                a0[i] += uj if hit else 0.0
+                a1[i] += vj if hit else 0.0
         else:
             for i in range(n):
                 dx = xj - xs[i]
                 dy = yj - ys[i]
-                w = (dx * dx + dy * dy <= r2[i]) * 1.0
-                a0[i] += w * uj
-                a1[i] += w * vj
+                hit = dx * dx + dy * dy <= r2[i]
+                a0[i] += uj if hit else 0.0
+                a1[i] += vj if hit else 0.0
 
 
 @njit(cache=True)
@@ -372,7 +372,9 @@ def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br
     """The sums a0[k] = sum of ua[q], a1[k] = sum of ub[q] over the agents q of cell
     (cx, cy)'s 3 x 3 block that lane k hears (squared distance <= br2[k]), in segment order,
     from +0.0. Candidates are the outer loop, the m lanes the inner one: it carries no value
-    and runs in SIMD lanes, and a lane's arithmetic is the scalar one."""
+    and runs in SIMD lanes, and a lane's arithmetic is the scalar one. A miss adds +0.0 (a
+    select, one AND in SIMD), which leaves the sum as the 0/1 weight's product did: a sum
+    started at +0.0 is never -0.0."""
     for k in range(m):
         a0[k] = 0.0
         a1[k] = 0.0
@@ -388,9 +390,9 @@ def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br
             for k in range(m):
                 dx = (xq - bx[k]) - sx
                 dy = (yq - by[k]) - sy
-                w = (dx * dx + dy * dy <= br2[k]) * 1.0
-                a0[k] += w * uq
-                a1[k] += w * vq
+                hit = dx * dx + dy * dy <= br2[k]
+                a0[k] += uq if hit else 0.0
+                a1[k] += vq if hit else 0.0
 
 
 @njit(cache=True)
@@ -401,15 +403,17 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
 
     Each sum runs over p's 3 x 3 block in segment order (``_block_segments``) from +0.0, the
     order the lists hold, so it depends only on the cell order. A cell's agents are the SIMD
-    lanes of the inner loop, padded to a multiple of 4 with lanes at NaN that hear no one
-    (a NaN distance fails the test). The displacement is the dense path's (difference, then
-    one shift of L), so both paths have the same neighbour sets.
+    lanes of the inner loop, padded to a multiple of 4 and to at least 8 with lanes at NaN
+    that hear no one (a NaN distance fails the test): LLVM runs a lane loop of fewer than 8
+    trips in its scalar copy, which at rho = 4 held about 40% of the agents. The
+    displacement is the dense path's (difference, then one shift of L), so both paths have
+    the same neighbour sets.
     """
     n = xs.shape[0]
     occ = 1
     for c in range(mx * my):
         occ = max(occ, start[c + 1] - start[c])
-    room = occ + 4
+    room = max(occ + 4, 8)
     bx = np.empty(room)
     by = np.empty(room)
     br2 = np.empty(room)
@@ -429,7 +433,7 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
             m = start[c0 + 1] - p0
             if m == 0:
                 continue
-            mp = (m + 3) // 4 * 4
+            mp = max((m + 3) // 4 * 4, 8)
             for k in range(m):
                 bx[k] = xs[p0 + k]
                 by[k] = ys[p0 + k]
