@@ -81,7 +81,8 @@ def _steps_for(n: int, B: int, budget: float = 3e6) -> int:
     return max(50, int(budget / (n * B)))
 
 
-def core_case(n: int, B: int, repeats: int) -> dict:
+def _core_runs(n: int, B: int):
+    """(run_steps of T steps, T single steps, agent-updates of either, T) on one state."""
     L = math.sqrt(n / DENSITY)
     params = VicsekParams(n=n, L=L, v=SPEED, radius=RADIUS, noise=UniformNoise(ETA))
     model = VicsekModel(params, batch=B, seed=12345)
@@ -98,17 +99,12 @@ def core_case(n: int, B: int, repeats: int) -> dict:
         for t in range(T):
             model.step(incs[t])
 
-    return {
-        "n": n,
-        "B": B,
-        "L": L,
-        "steps": T,
-        "run_steps": _median_rate(fused, n * B * T, repeats),
-        "step": _median_rate(stepwise, n * B * T, repeats),
-    }
+    return fused, stepwise, n * B * T, T
 
 
-def pyvicsek_case(n: int, B: int, repeats: int) -> float | None:
+def _pyvicsek_run(n: int, B: int):
+    """(T steps of pyvicsek's kernel on B models, their agent-updates), or None without
+    pyvicsek (extra ``bench``)."""
     try:
         import vicsek as pv
     except ImportError:
@@ -128,7 +124,37 @@ def pyvicsek_case(n: int, B: int, repeats: int) -> float | None:
             for m in models:
                 m.step()
 
-    return _median_rate(run, n * B * T, repeats)
+    return run, n * B * T
+
+
+def _rate_of(fn, work: float) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return work / (time.perf_counter() - t0)
+
+
+def core_case(n: int, B: int, repeats: int, with_pyvicsek: bool = True) -> dict:
+    """run_steps and single steps, medians of ``repeats``; with pyvicsek's kernel timed
+    in the same rounds (ours, pyvicsek, ours, ...) and the ratio as the median of the
+    rounds' ratios, so a burst of foreign load skews one round, not the figure."""
+    fused, stepwise, work, T = _core_runs(n, B)
+    ref = _pyvicsek_run(n, B) if with_pyvicsek else None
+    ours, theirs = [], []
+    for _ in range(repeats):
+        ours.append(_rate_of(fused, work))
+        if ref is not None:
+            theirs.append(_rate_of(*ref))
+    ratios = [a / b for a, b in zip(ours, theirs)]
+    return {
+        "n": n,
+        "B": B,
+        "L": math.sqrt(n / DENSITY),
+        "steps": T,
+        "run_steps": statistics.median(ours),
+        "step": _median_rate(stepwise, work, repeats),
+        "pyvicsek": statistics.median(theirs) if theirs else None,
+        "ratio_vs_pyvicsek": statistics.median(ratios) if ratios else None,
+    }
 
 
 # The controlled-env timing, run in this process and (``--baseline-rev``) in subprocesses for
@@ -593,10 +619,8 @@ def main(argv: list[str] | None = None) -> int:
         cases = []
     rows = []
     for n, B in cases:
-        row = core_case(n, B, args.repeats if n < 10**6 else max(1, args.repeats // 2))
-        ref = pyvicsek_case(n, B, max(1, args.repeats // 2)) if n <= args.pyvicsek_max_n else None
-        row["pyvicsek"] = ref
-        row["ratio_vs_pyvicsek"] = row["run_steps"] / ref if ref else None
+        row = core_case(n, B, args.repeats if n < 10**6 else max(1, args.repeats // 2),
+                        with_pyvicsek=n <= args.pyvicsek_max_n)
         rows.append(row)
         if not args.json:
             print(f"  measured n={n} B={B}", file=sys.stderr)
