@@ -212,3 +212,70 @@ def test_update_rejects_a_non_finite_increment_and_keeps_the_state(bad):
         update(state, nbh.aligned, inc, params)
     assert np.array_equal(state.positions, before.positions)
     assert np.array_equal(state.headings, before.headings)
+
+
+def _sums_in_list_order(state: VicsekState, nb, system: str) -> np.ndarray:
+    """thetã from plain Python sums over each agent's list in the order it holds, from +0.0,
+    with the kernels' trig: no lanes, no padding, no select."""
+    from vicsek_env.core._trig import arctan2, cos_sin
+
+    B, n = state.headings.shape
+    th = state.headings.reshape(-1)
+    c, s = cos_sin(th)
+    out = np.empty(B * n)
+    for r in range(B * n):
+        base = (r // n) * n
+        sc = sn = st = cnt = 0.0
+        for e in range(nb.indptr[r], nb.indptr[r + 1]):
+            j = base + int(nb.indices[e])
+            sc += float(c[j])
+            sn += float(s[j])
+            st += float(th[j])
+            cnt += 1.0
+        if system == "I":
+            a = float(arctan2(np.float64(sn), np.float64(sc)))
+            out[r] = -math.pi if a >= math.pi else a
+        else:
+            out[r] = min(max(st / cnt, -math.pi), math.nextafter(math.pi, 0.0))
+    return out.reshape(B, n)
+
+
+@settings(max_examples=30, deadline=None)
+@given(states(), st.integers(1, 24))
+def test_cell_sums_are_plain_sums_in_list_order_for_any_cell_occupancy(case, crowd):
+    # The block sums run a cell's agents as SIMD lanes, padded to at least 8 with lanes that
+    # hear no one, and add a miss as +0.0: bitwise the plain sum over the list in its order,
+    # whatever the cell's occupancy (``crowd`` agents stacked near one point makes cells of
+    # 1 to 24 and more).
+    state, params, _ = case
+    B, n = state.headings.shape
+    k = min(crowd, n)
+    pos = state.positions.copy()
+    rng = np.random.default_rng(crowd)
+    pos[:, :k] = np.mod(pos[:, :1] + rng.uniform(0.0, 1e-3, size=(B, k, 2)), params.L)
+    pos = np.where(pos >= params.L, 0.0, pos) + 0.0
+    state = VicsekState(pos, state.headings, state.radii)
+    plan = Plan.of(state.radii, params, "cells")
+    res = neighbourhood(state, params, plan, lists=True, method="cells")
+    want = _sums_in_list_order(state, res.lists, params.system)
+    cells = plan.use_cells
+    assert np.array_equal(res.aligned[cells].view(np.uint64), want[cells].view(np.uint64))
+
+
+@pytest.mark.parametrize("system", ["I", "II"])
+@pytest.mark.parametrize("boundary", ["periodic", "open"])
+@pytest.mark.parametrize("crowd", [1, 3, 4, 5, 8, 9, 12, 16, 17, 40])
+def test_cell_sums_in_list_order_at_fixed_occupancies(system, boundary, crowd):
+    # A cell list for sure (n = 400 on a 10 x 10 box of 1 x 1 cells), with one cell of
+    # ``crowd`` agents besides the random ones.
+    params = VicsekParams(n=400, L=10.0, radius=1.0, system=system, boundary=boundary)
+    rng = np.random.default_rng(crowd)
+    pos = rng.uniform(0.0, 10.0, size=(2, 400, 2))
+    pos[:, :crowd] = 5.5 + rng.uniform(0.0, 0.2, size=(2, crowd, 2))
+    state = VicsekState(pos, rng.uniform(-math.pi, math.pi, size=(2, 400)),
+                        rng.choice([0.0, 0.5, 1.0], size=(2, 400)))
+    plan = Plan.of(state.radii, params, "cells")
+    assert plan.use_cells.all()
+    res = neighbourhood(state, params, plan, lists=True, method="cells")
+    want = _sums_in_list_order(state, res.lists, system)
+    assert np.array_equal(res.aligned.view(np.uint64), want.view(np.uint64))
