@@ -27,6 +27,9 @@ interleaved A, B, A, B, ... for ``--rounds`` rounds; it prints the medians and t
 ``--baseline-rev`` also times core rows of both trees, interleaved (``CORE_SNIPPET``:
 n = 1e4 at density 4 and 16, with and without d_theta, n = 1e6, 256 x 40 on one thread and on
 all) and prints the issue's ratios for each side; ``--skip-core-ab`` leaves them out.
+``--ratios N``: the issue's in-column ratios (rho 16 / rho 4, d_theta on / off, n = 1e6 /
+n = 1e4) from N rounds in which each case is timed once, in turn, in this process; the median
+of the rounds' ratios, with their range.
 ``--threads``: 256 x 40, 8 x 1e4 and the engine (B = 64) with 1 and 2 threads, quiet and with
 a busy loop on one core. ``--memory``: bytes per agent of the state and of ``run_steps``' working
 set at n = 1e6, the peak RSS of ``simulate`` at n = 1e6, a recorded run's RSS over its records.
@@ -58,7 +61,7 @@ import numpy as np
 
 from vicsek_env import UniformNoise, VicsekModel, VicsekParams
 from vicsek_env.cli import parse
-from vicsek_env.core.dynamics import run_steps
+from vicsek_env.core.dynamics import initial_state, run_steps
 
 DENSITY = 4.0
 RADIUS = 1.0
@@ -375,6 +378,54 @@ def _core_ratios(rates: dict) -> dict:
     return out
 
 
+RATIO_CASES = {  # name: (n, density, with_d_theta)
+    "n=1e4 rho=4": (10**4, 4.0, False), "n=1e4 rho=16": (10**4, 16.0, False),
+    "n=1e4 rho=4 d_theta": (10**4, 4.0, True), "n=1e6 rho=4": (10**6, 4.0, False),
+    "n=1e6 rho=4 d_theta": (10**6, 4.0, True)}
+RATIOS = {  # the issue's time ratios (lower is better): (slower case, reference case)
+    "time per update rho=16 / rho=4": ("n=1e4 rho=16", "n=1e4 rho=4"),
+    "time with d_theta / without, n=1e4": ("n=1e4 rho=4 d_theta", "n=1e4 rho=4"),
+    "time per update n=1e6 / n=1e4": ("n=1e6 rho=4", "n=1e4 rho=4"),
+    "time with d_theta / without, n=1e6": ("n=1e6 rho=4 d_theta", "n=1e6 rho=4")}
+
+
+def interleaved_ratios(rounds: int, max_n: int = 10**6) -> dict:
+    """The issue's in-column ratios with every case timed once per round, the cases in turn
+    (A, B, C, A, B, C, ...), in this process, one thread: per round each ratio of the
+    per-update times, then the median over rounds. A burst of foreign load slows the one
+    case it hits in one round; medians of separately timed cases carry it into the ratio."""
+    import numba
+
+    numba.set_num_threads(1)
+    runs = {}
+    try:
+        for name, (n, rho, arc) in RATIO_CASES.items():
+            if n > max_n:
+                continue
+            L = math.sqrt(n / rho)
+            p = VicsekParams(n=n, L=L, v=SPEED, radius=RADIUS, noise=UniformNoise(ETA))
+            s = initial_state(p, np.random.default_rng(12345), 1)
+            T = _steps_for(n, 1)
+            inc = p.noise.sample(np.random.default_rng(1), (T, 1, n))
+            run_steps(s, p, inc[:2], with_d_theta=arc)  # compile, first sort
+            runs[name] = (lambda s=s, p=p, inc=inc, arc=arc:
+                          run_steps(s, p, inc, with_d_theta=arc), n * T)
+        per_update: dict = {name: [] for name in runs}
+        for _ in range(rounds):
+            for name, (fn, work) in runs.items():
+                per_update[name].append(1.0 / _rate_of(fn, work))
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    out: dict = {"rounds": rounds, "ns_per_update": {
+        k: 1e9 * statistics.median(v) for k, v in per_update.items()}, "ratios": {}}
+    for key, (slow, ref) in RATIOS.items():
+        if slow in per_update and ref in per_update:
+            per_round = [a / b for a, b in zip(per_update[slow], per_update[ref])]
+            out["ratios"][key] = {"median": statistics.median(per_round),
+                                  "min": min(per_round), "max": max(per_round)}
+    return out
+
+
 def thread_scaling(load: bool) -> dict:
     """Batched rows with 1 and 2 threads, the machine quiet or one core loaded."""
     import numba
@@ -591,6 +642,9 @@ class Args:
     """largest n of the A/B core rows of --baseline-rev"""
     skip_core_ab: bool = False
     """with --baseline-rev: the env rows only"""
+    ratios: int = 0
+    """rounds of the issue's in-column ratios (rho 16 / rho 4, d_theta on / off, n = 1e6 /
+    n = 1e4), their cases timed in turn each round in this process; 0: not measured"""
     threads: bool = False
     """thread scaling (1 and 2 threads), quiet and with one core loaded"""
     memory: bool = False
@@ -602,9 +656,20 @@ class Args:
     torchrl_dtype: Literal["float64", "float32"] = "float64"
     """dtype of the TorchRL torch-backend rows"""
 
+    def validate(self) -> None:
+        """Refuse counts that would fail after minutes of timing (a median of nothing)."""
+        for name, low in (("repeats", 1), ("max_n", 100), ("pyvicsek_max_n", 0),
+                          ("env_steps", 1), ("engine_steps", 1), ("rounds", 1),
+                          ("core_ab_max_n", 100), ("ratios", 0)):
+            value = getattr(self, name)
+            if value < low:
+                raise ValueError(f"--{name.replace('_', '-')} = {value} is invalid: must be "
+                                 f">= {low}")
+
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse(Args, argv, prog="benchmark.py", description=__doc__.splitlines()[0])
+    args = parse(Args, argv, prog="benchmark.py", description=__doc__.splitlines()[0],
+                 validate=True)
 
     stop = None
     if args.load:
@@ -639,6 +704,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.skip_core_ab:
             result["core_baseline"] = core_baseline_compare(args.baseline_rev, args.rounds,
                                                             args.core_ab_max_n)
+    if args.ratios:
+        result["ratios"] = interleaved_ratios(args.ratios, args.max_n)
     if args.threads:
         result["threads"] = [thread_scaling(False), thread_scaling(True)]
     if args.memory:
@@ -702,6 +769,14 @@ def main(argv: list[str] | None = None) -> int:
         for side, name in (("current", "A"), ("baseline", "B")):
             rat = _core_ratios(cb[side])
             print(f"  ratios {name}: " + ", ".join(f"{k} {v:.2f}" for k, v in rat.items()))
+    if "ratios" in result:
+        ra = result["ratios"]
+        print(f"\nThe issue's ratios, cases timed in turn, {ra['rounds']} rounds, one thread "
+              "(median of the rounds' ratios, min to max):")
+        for k, v in ra["ns_per_update"].items():
+            print(f"  {k:<24} {v:>8.1f} ns per update")
+        for k, v in ra["ratios"].items():
+            print(f"  {k:<36} {v['median']:.2f}  ({v['min']:.2f} to {v['max']:.2f})")
     if "threads" in result:
         for t in result["threads"]:
             print(f"\nThreads ({t['threading_layer']}), "

@@ -1,0 +1,58 @@
+"""scripts/benchmark.py: the interleaved ratios and the refusal of bad counts (its timings
+themselves are not tested: a timed test on a shared machine would only test the machine)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _benchmark():
+    spec = importlib.util.spec_from_file_location("benchmark", ROOT / "scripts" / "benchmark.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["benchmark"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_interleaved_ratios_time_every_case_in_each_round():
+    b = _benchmark()
+    calls: list[str] = []
+    real = b.run_steps
+
+    def counting(state, params, inc, with_d_theta=False):
+        calls.append(f"{params.n} {params.L:.3f} {with_d_theta} {inc.shape[0]}")
+        return real(state, params, inc, with_d_theta=with_d_theta)
+
+    b.run_steps = counting
+    out = b.interleaved_ratios(3, max_n=10**4)
+    n1e4 = {k for k, (n, _, _) in b.RATIO_CASES.items() if n <= 10**4}
+    assert set(out["ns_per_update"]) == n1e4
+    assert set(out["ratios"]) == {"time per update rho=16 / rho=4",
+                                  "time with d_theta / without, n=1e4"}
+    for v in out["ratios"].values():
+        assert v["min"] <= v["median"] <= v["max"] and math.isfinite(v["median"])
+    assert all(0 < v < 1e6 for v in out["ns_per_update"].values())
+    # One warm-up call per case, then the cases in turn: A, B, C, A, B, C, A, B, C.
+    timed = [c for c in calls if not c.endswith(" 2")]
+    assert len(timed) == 3 * len(n1e4)
+    assert timed[: len(n1e4)] * 3 == timed
+
+
+@pytest.mark.parametrize("flag, value", [("--repeats", "0"), ("--rounds", "0"),
+                                         ("--ratios", "-1"), ("--max-n", "10"),
+                                         ("--engine-steps", "0")])
+def test_bad_counts_are_refused_before_any_timing(flag, value, capsys):
+    b = _benchmark()
+    b.core_case = None  # would raise TypeError if main got as far as timing
+    with pytest.raises(SystemExit) as exc:
+        b.main([flag, value])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and flag in err[0] and value in err[0]
