@@ -4,7 +4,6 @@ docstrings) behind every ``vicsek`` command and every script."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import subprocess
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+from script_loader import load_script
 
 from vicsek_env import cli
 from vicsek_env.cli import Command, field_docs, main, parse
@@ -25,13 +25,7 @@ CONFIG_COMMANDS = sorted(n for n, c in COMMANDS.items() if isinstance(c, Command
 
 
 def _script(name: str):
-    if str(ROOT / "scripts") not in sys.path:  # train_rllib imports its sibling train_sb3
-        sys.path.insert(0, str(ROOT / "scripts"))
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod  # dataclasses and tyro look their module up
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(name)
 
 
 def _shortest_doc(cls: type) -> str:

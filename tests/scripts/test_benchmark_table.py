@@ -3,28 +3,17 @@ entry, resuming, and never replacing a better doc."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
 from extras import require
+from script_loader import load_script
 
 require("stable_baselines3", "train")
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def _script():
-    if str(ROOT / "scripts") not in sys.path:
-        sys.path.insert(0, str(ROOT / "scripts"))  # it imports its sibling train_sb3
-    spec = importlib.util.spec_from_file_location("benchmark_table",
-                                                  ROOT / "scripts" / "benchmark_table.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["benchmark_table"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmark_table")
 
 
 def _argv(tmp_path, *extra):

@@ -2,28 +2,21 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 from extras import require
+from script_loader import load_script
 
 require("benchmarl", "torchrl")
 
 from vicsek_env.envs.benchmarl_tasks import CONF_DIR, VicsekTask, get_task, task_name  # noqa: E402
 from vicsek_env.tasks import ENV_IDS  # noqa: E402
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "train_benchmarl.py"
-
 
 def _script():
-    spec = importlib.util.spec_from_file_location("train_benchmarl", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["train_benchmarl"] = mod  # dataclasses resolve the module by name
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("train_benchmarl")
 
 
 def test_every_id_has_a_task_and_its_yaml():

@@ -2,29 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 from extras import require  # noqa: E402
+from script_loader import load_script
 
 require("ray.rllib", "ray")
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def _script():
-    # the script imports its sibling train_sb3, as `python scripts/train_rllib.py` does
-    if str(ROOT / "scripts") not in sys.path:
-        sys.path.insert(0, str(ROOT / "scripts"))
-    spec = importlib.util.spec_from_file_location("train_rllib",
-                                                  ROOT / "scripts" / "train_rllib.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["train_rllib"] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("train_rllib")
 
 
 def test_one_iteration_shared_policy(tmp_path):

@@ -2,27 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from extras import require  # noqa: E402
+from script_loader import load_script
 
 require("stable_baselines3", "train")
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def _script():
-    spec = importlib.util.spec_from_file_location("train_sb3", ROOT / "scripts" / "train_sb3.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["train_sb3"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("train_sb3")
 
 
 def _run(tmp_path, *extra):
