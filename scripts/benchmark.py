@@ -84,25 +84,20 @@ def _steps_for(n: int, B: int, budget: float = 3e6) -> int:
     return max(50, int(budget / (n * B)))
 
 
-def _core_runs(n: int, B: int):
-    """(run_steps of T steps, T single steps, agent-updates of either, T) on one state."""
-    L = math.sqrt(n / DENSITY)
+def _fused_run(n: int, B: int, density: float = DENSITY, with_d_theta: bool = False):
+    """``run_steps`` of T steps from a fixed seeded state, compiled and warmed:
+    (the timed call, its agent-updates, T, params, increments)."""
+    L = math.sqrt(n / density)
     params = VicsekParams(n=n, L=L, v=SPEED, radius=RADIUS, noise=UniformNoise(ETA))
-    model = VicsekModel(params, batch=B, seed=12345)
-    state = model.state
+    state = initial_state(params, np.random.default_rng(12345), B)  # VicsekModel's, seed 12345
     T = _steps_for(n, B)
     incs = params.noise.sample(np.random.default_rng(1), (T, B, n))
-    run_steps(state, params, incs[:1], with_d_theta=False)  # compile
-    model.step(incs[0])
+    run_steps(state, params, incs[:2], with_d_theta=with_d_theta)  # compile, first sort
 
     def fused():
-        run_steps(state, params, incs, with_d_theta=False)
+        run_steps(state, params, incs, with_d_theta=with_d_theta)
 
-    def stepwise():
-        for t in range(T):
-            model.step(incs[t])
-
-    return fused, stepwise, n * B * T, T
+    return fused, n * B * T, T, params, incs
 
 
 def _pyvicsek_run(n: int, B: int):
@@ -140,7 +135,14 @@ def core_case(n: int, B: int, repeats: int, with_pyvicsek: bool = True) -> dict:
     """run_steps and single steps, medians of ``repeats``; with pyvicsek's kernel timed
     in the same rounds (ours, pyvicsek, ours, ...) and the ratio as the median of the
     rounds' ratios, so a burst of foreign load skews one round, not the figure."""
-    fused, stepwise, work, T = _core_runs(n, B)
+    fused, work, T, params, incs = _fused_run(n, B)
+    model = VicsekModel(params, batch=B, seed=12345)  # the same state, one call per step
+    model.step(incs[0])
+
+    def stepwise():
+        for t in range(T):
+            model.step(incs[t])
+
     ref = _pyvicsek_run(n, B) if with_pyvicsek else None
     ours, theirs = [], []
     for _ in range(repeats):
@@ -402,14 +404,8 @@ def interleaved_ratios(rounds: int, max_n: int = 10**6) -> dict:
         for name, (n, rho, arc) in RATIO_CASES.items():
             if n > max_n:
                 continue
-            L = math.sqrt(n / rho)
-            p = VicsekParams(n=n, L=L, v=SPEED, radius=RADIUS, noise=UniformNoise(ETA))
-            s = initial_state(p, np.random.default_rng(12345), 1)
-            T = _steps_for(n, 1)
-            inc = p.noise.sample(np.random.default_rng(1), (T, 1, n))
-            run_steps(s, p, inc[:2], with_d_theta=arc)  # compile, first sort
-            runs[name] = (lambda s=s, p=p, inc=inc, arc=arc:
-                          run_steps(s, p, inc, with_d_theta=arc), n * T)
+            fused, work, *_ = _fused_run(n, 1, rho, arc)
+            runs[name] = (fused, work)
         per_update: dict = {name: [] for name in runs}
         for _ in range(rounds):
             for name, (fn, work) in runs.items():

@@ -34,6 +34,9 @@ MODE_SUM_I, MODE_SUM_II = 3, 4
 PI = np.pi
 TWO_PI = 2.0 * np.pi
 _BELOW_PI = np.nextafter(np.pi, 0.0)  # System II's mean must stay in [-pi, pi) under rounding
+# The fewest lanes of the block sums' lane loop: LLVM sends a loop of fewer trips to its
+# scalar copy (``_sums_block``).
+_MIN_LANES = 8
 
 
 @njit(cache=True, inline="always")
@@ -413,7 +416,7 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
     occ = 1
     for c in range(mx * my):
         occ = max(occ, start[c + 1] - start[c])
-    room = max(occ + 4, 8)
+    room = max(occ + 4, _MIN_LANES)
     bx = np.empty(room)
     by = np.empty(room)
     br2 = np.empty(room)
@@ -433,7 +436,7 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
             m = start[c0 + 1] - p0
             if m == 0:
                 continue
-            mp = max((m + 3) // 4 * 4, 8)
+            mp = max((m + 3) // 4 * 4, _MIN_LANES)
             for k in range(m):
                 bx[k] = xs[p0 + k]
                 by[k] = ys[p0 + k]
