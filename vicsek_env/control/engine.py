@@ -47,7 +47,7 @@ from vicsek_env.control.actions import (
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.observations import (
     _push_nearest,
-    _write_head,
+    _write_head_cs,
     _write_slot,
     _zero_slots,
     extra_columns,
@@ -65,7 +65,7 @@ from vicsek_env.control.uncertainty import (
 from vicsek_env.core._kernels import (
     MODE_SUM_I,
     MODE_SUM_II,
-    _aligned_from_sums,
+    _aligned_cols,
     _arc,
     _block_segments,
     _cell_order,
@@ -75,7 +75,7 @@ from vicsek_env.core._kernels import (
     _sums_block,
     _update_copy,
 )
-from vicsek_env.core._trig import cos_sin, sin_cos
+from vicsek_env.core._trig import cos_sin, sin_cos, sin_cos_small
 from vicsek_env.core.dynamics import (
     Plan,
     VicsekState,
@@ -269,16 +269,33 @@ def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf):
 
 
 @njit(cache=True, inline="always")
+def _heads(system_one, ego, hv, cs, ss):
+    """thetã of every agent from its two sums (hv[0], hv[1]: as ``_kernels._aligned_cols``
+    reads them) into hv[2], and cos, sin of thetã (rotated into the agent's frame by its
+    heading cs, ss when ego) into hv[3], hv[4]: the values ``_write_head`` computes, bitwise,
+    in loops with no call (SIMD lanes) in place of one scalar atan2 and sin/cos per agent
+    (thetã is in [-pi, pi]: ``sin_cos_small``)."""
+    _aligned_cols(hv[0], hv[1], system_one, hv[2])
+    a, ct, st = hv[2], hv[3], hv[4]
+    for i in range(a.shape[0]):
+        sn, c = sin_cos_small(a[i])
+        if ego:
+            c, sn = c * cs[i] + sn * ss[i], sn * cs[i] - c * ss[i]
+        ct[i] = c
+        st[i] = sn
+
+
+@njit(cache=True, inline="always")
 def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                  max_abs, w4, D, hj, hd, bd, be, buf):
+                  max_abs, w4, D, hj, hd, bd, be, buf, hv):
     """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: D (3, n), hj, hd
-    (n + 1,), bd, be (K,), buf (2 n)."""
+    (n + 1,), bd, be (K,), buf (2 n), hv (5, n). Per agent its sums, degree and K nearest
+    (the slots); then thetã and the head columns of all agents at once (``_heads``)."""
     n = TH.shape[1]
     half = 0.5 * L
     xs, ys, cs, ss = w4[0], w4[1], w4[2], w4[3]
     ts = TH[b]
     inv_n = 1.0 / max(n - 1, 1)
-    sums = np.zeros(4)
     for i in range(n):
         xi = xs[i]
         yi = ys[i]
@@ -301,11 +318,9 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
         # order, taken over the neighbours only: bitwise the same, since adding a zero
         # product leaves a sum unchanged (a round-to-nearest sum started at +0.0 is never
         # -0.0) and the headings are finite.
-        sc = 0.0
-        sn = 0.0
-        st = 0.0
-        cnt = 0.0
         if system_one:
+            sc = 0.0
+            sn = 0.0
             for e in range(kb):
                 j = hj[e]
                 sc += cs[j]
@@ -316,7 +331,11 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
                 j = hj[e]
                 sc += cs[j]
                 sn += ss[j]
+            hv[0, i] = sn
+            hv[1, i] = sc
         else:
+            st = 0.0
+            cnt = 0.0
             for e in range(kb):
                 st += ts[hj[e]]
                 cnt += 1.0
@@ -325,24 +344,24 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
             for e in range(kb, ko):
                 st += ts[hj[e]]
                 cnt += 1.0
-        sums[0] = sc
-        sums[1] = sn
-        sums[2] = st
-        sums[3] = cnt
-        a = _aligned_from_sums(sums, system_one)
-        tilde[b, i] = a
+            hv[0, i] = st
+            hv[1, i] = cnt
         # The K nearest others, as ``observations._obs_rows`` picks them from the lists
         # (which the dense path writes in index order, as collected here).
         m = _k_nearest_of(hd, hj, ko, K, bd, be)
         r = b * n + i
         ci = cs[i]
         si = ss[i]
-        _write_head(obs, r, ci, si, a, ko + 1, inv_n, ego)
+        obs[r, 4] = ko * inv_n  # (deg - 1) / (n - 1), deg = ko + 1 (``_write_head``)
         inv = 1.0 / R[b, i] if R[b, i] > 0 else 0.0
         for k in range(m):
             j = be[k]
             _write_slot(obs, r, k, D[0, j] * inv, D[1, j] * inv, cs[j], ss[j], ci, si, ego)
         _zero_slots(obs, r, m, K)
+    _heads(system_one, ego, hv, cs, ss)
+    for i in range(n):
+        tilde[b, i] = hv[2, i]
+        _write_head_cs(obs, b * n + i, cs[i], ss[i], hv[3, i], hv[4, i])
     _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf)
 
 
@@ -366,8 +385,13 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     out = np.empty((n, 4))
     _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic,
                 MODE_SUM_I if system_one else MODE_SUM_II, out)
+    hv = np.empty((5, n))  # sums, thetã and the head columns in sorted order (``_heads``)
     for p in range(n):
-        tilde[b, order[p]] = _aligned_from_sums(out[p], system_one)
+        hv[0, p] = out[p, 1] if system_one else out[p, 2]
+        hv[1, p] = out[p, 0] if system_one else out[p, 3]
+    _heads(system_one, ego, hv, cs, ss)
+    for p in range(n):
+        tilde[b, order[p]] = hv[2, p]
     qx = np.empty(n)
     qy = np.empty(n)
     qsx = np.empty(n)
@@ -417,7 +441,8 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
                 r = b * n + i
                 ci = C[i]
                 si = S[i]
-                _write_head(obs, r, ci, si, tilde[b, i], ko + 1, inv_n, ego)
+                _write_head_cs(obs, r, ci, si, hv[3, p], hv[4, p])
+                obs[r, 4] = ko * inv_n  # (deg - 1) / (n - 1), deg = ko + 1
                 inv = 1.0 / Rb[i] if Rb[i] > 0 else 0.0
                 for k in range(m):
                     c = be[k]
@@ -433,22 +458,23 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
 def _copy_buffers(n, K):
     """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the displacements
     and squared distances of a row, the candidate neighbours (index, squared distance), the
-    K nearest (distance, index), the arc buffer, the move's flags."""
+    K nearest (distance, index), the arc buffer, the move's flags, the agents' sums, thetã
+    and head columns (``_heads``)."""
     return (np.empty((4, n)), np.empty((3, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
             np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n),
-            np.empty(n, np.bool_))
+            np.empty(n, np.bool_), np.empty((5, n)))
 
 
 @njit(cache=True, inline="always")
 def _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
-                 obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf):
+                 obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv):
     """Copy b on its own path (``use_cells[b]``): ``_cells_observe`` or ``_observe_copy``."""
     if use_cells[b]:
         _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
                        tilde, phi, d_theta, max_abs, w4, buf)
     else:
         _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
-                      max_abs, w4, D, hj, hd, bd, be, buf)
+                      max_abs, w4, D, hj, hd, bd, be, buf, hv)
 
 
 @njit(cache=True)
@@ -460,11 +486,11 @@ def _dense_kernel(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_ax
     bitwise ``observe``'s from the lists, phi, d_theta, max |theta| (B,) bitwise
     ``_measures_kernel``'s. No neighbour lists are built."""
     n = TH.shape[1]
-    w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
+    w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
     for b in range(TH.shape[0]):
         _fill_copy(b, P, TH, w4)
         _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
-                     obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
+                     obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv)
 
 
 @njit(cache=True, parallel=True)
@@ -473,10 +499,10 @@ def _dense_kernel_par(P, TH, R, L, periodic, system_one, use_cells, max_cells_pe
     """``_dense_kernel`` with the copies spread over the threads (bitwise the same)."""
     n = TH.shape[1]
     for b in prange(TH.shape[0]):
-        w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
+        w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
         _fill_copy(b, P, TH, w4)
         _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
-                     obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
+                     obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv)
 
 
 @njit(cache=True)
@@ -488,11 +514,11 @@ def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
     if not np.isfinite(INC).all():
         return False
     n = TILDE.shape[1]
-    w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
+    w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
     for b in range(TILDE.shape[0]):
         _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad)
         _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
-                     ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
+                     ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv)
     return True
 
 
@@ -505,10 +531,10 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cel
         return False
     n = TILDE.shape[1]
     for b in prange(TILDE.shape[0]):
-        w4, D, hj, hd, bd, be, buf, bad = _copy_buffers(n, K)
+        w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
         _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad)
         _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
-                     ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf)
+                     ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv)
     return True
 
 

@@ -165,11 +165,17 @@ def _write_head(out, r, ci, si, tilde_r, deg, inv_n, ego):
     sn, ct = sin_cos(tilde_r)
     if ego:
         ct, sn = ct * ci + sn * si, sn * ci - ct * si
+    _write_head_cs(out, r, ci, si, ct, sn)
+    out[r, 4] = (deg - 1) * inv_n
+
+
+@njit(cache=True, inline="always")
+def _write_head_cs(out, r, ci, si, ct, sn):
+    """Columns 0-3 of row r: own heading (ci, si), thetã's (ct, sn), already rotated."""
     out[r, 0] = ci
     out[r, 1] = si
     out[r, 2] = ct
     out[r, 3] = sn
-    out[r, 4] = (deg - 1) * inv_n
 
 
 @njit(cache=True, inline="always")

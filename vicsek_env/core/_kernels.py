@@ -661,12 +661,20 @@ def _aligned_row(sums, system_one, out, buf):
     for p in range(n):
         u[p] = sums[p, k]
         w[p] = sums[p, k - 1] if system_one else sums[p, 3]
+    _aligned_cols(u, w, system_one, out)
+
+
+@njit(cache=True, inline="always")
+def _aligned_cols(u, w, system_one, out):
+    """thetã (n,) from the two sums ``_aligned_from_sums`` reads, as columns: u the sum of
+    sines (System I) or of headings (II), w the sum of cosines or the count. Loops with no
+    call: SIMD lanes."""
     if system_one:
-        for p in range(n):
+        for p in range(u.shape[0]):
             a = atan2_finite(u[p], w[p])
             out[p] = -PI if a >= PI else a
     else:
-        for p in range(n):
+        for p in range(u.shape[0]):
             out[p] = min(max(u[p] / w[p], -PI), _BELOW_PI)
 
 
