@@ -32,7 +32,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -554,9 +553,12 @@ class _EngineSnapshot(Snapshot):
     """The engine's snapshot: lists it was not given come, on first use, from ``build``
     (the engine's own traversal of that state, ``_lists_of``), else as ``Snapshot``'s."""
 
-    def __init__(self, *args: Any, build: Callable[[], Neighbors] | None = None,
-                 **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, headings: np.ndarray, cfg, nb: Neighbors | None, *, phi: np.ndarray,
+                 d_theta: np.ndarray, max_abs: np.ndarray, positions: np.ndarray,
+                 radii: np.ndarray, box: float | None,
+                 build: Callable[[], Neighbors] | None = None) -> None:
+        super().__init__(headings, cfg, nb, phi=phi, d_theta=d_theta, max_abs=max_abs,
+                         positions=positions, radii=radii, box=box)
         self._build = build
 
     @property
@@ -706,6 +708,9 @@ class ControlledVicsek:
                     self._neg_delta, self._two_delta):
             arr.flags.writeable = False
         self.action_low, self.action_high = action_bounds(self.config, params)
+        # The kernels' scalar arguments, once (params are frozen; ``box`` is a property).
+        self._box = box = params.box
+        self._geometry = (float(box or 0.0), box is not None, params.system == "I")
         self.state: VicsekState | None = None
         self.obs: np.ndarray | None = None
         self._lists_needed = self._needs_lists()
@@ -751,16 +756,15 @@ class ControlledVicsek:
         if not (type(inc) is np.ndarray and inc.dtype == np.float64
                 and inc.shape == (self.B, self.n)):
             return None
-        p, cfg = self.params, self.config
+        cfg = self.config
         P2 = np.empty((self.B, self.n, 2))
         TH2 = np.empty((self.B, self.n))
         out = self._outputs()
-        box = p.box
         fn = _dense_step_kernel_par if threads else _dense_step_kernel
         plan = self._plan
-        ok = fn(s.positions, self.aligned, inc, float(p.v), s.radii, float(box or 0.0),
-                box is not None, p.system == "I", plan.use_cells, plan.max_cells_per_axis,
-                cfg.K, bool(cfg.egocentric), P2, TH2, *out)
+        ok = fn(s.positions, self.aligned, inc, float(self.params.v), s.radii, *self._geometry,
+                plan.use_cells, plan.max_cells_per_axis, cfg.K, bool(cfg.egocentric), P2, TH2,
+                *out)
         if not ok:
             return None
         self._pending = out
@@ -782,12 +786,11 @@ class ControlledVicsek:
             self._pending = None
             if out is None:
                 out = self._outputs()
-                box = p.box
                 fn = _dense_kernel_par if threads else _dense_kernel
                 fn(np.ascontiguousarray(s.positions, float),
                    np.ascontiguousarray(s.headings, float), np.ascontiguousarray(s.radii, float),
-                   float(box or 0.0), box is not None, p.system == "I", self._plan.use_cells,
-                   self._plan.max_cells_per_axis, cfg.K, bool(cfg.egocentric), *out)
+                   *self._geometry, self._plan.use_cells, self._plan.max_cells_per_axis, cfg.K,
+                   bool(cfg.egocentric), *out)
             obs, self.aligned, self._phi, self._d_theta, self._max_abs = out
             if cfg.obs_position or cfg.obs_time:
                 extra_columns(obs, s, cfg, p, self.t)
@@ -811,7 +814,7 @@ class ControlledVicsek:
                  if self.observing and lists is None else None)
         self.snapshot = _EngineSnapshot(s.headings, cfg, lists, phi=self._phi,
                                         d_theta=self._d_theta, max_abs=self._max_abs,
-                                        positions=s.positions, radii=s.radii, box=p.box,
+                                        positions=s.positions, radii=s.radii, box=self._box,
                                         build=build)
 
     @property
@@ -861,10 +864,10 @@ class ControlledVicsek:
         infos, training logs, ``vicsek evaluate``), is ``reached``: the target set was hit at
         some step t in [0, now] of the episode, with the task file's tolerance."""
         hit = self.in_target()
-        new = hit & ~self.reached
+        new = hit > self.reached  # hit and not reached before (one ufunc on bools)
         if not isinstance(which, slice):
             new &= which
-        if new.any():  # most steps hit nothing new: skip the masked writes
+        if np.count_nonzero(new):  # most steps hit nothing new: skip the masked writes
             self.first_hit[new] = self.t[new]
             self.reached |= new
         return hit
@@ -1010,8 +1013,12 @@ class ControlledVicsek:
                else None)
         if rew is not None and not cfg.default_reward:
             rew = self._compose(rew, lp_agents)
-        term = hit & bool(cfg.terminate_on_target)
-        trunc = (self.t >= cfg.max_steps) & ~term
+        if cfg.terminate_on_target:
+            term = hit.copy()
+            trunc = (self.t >= cfg.max_steps) & ~term
+        else:
+            term = np.zeros(self.B, bool)
+            trunc = self.t >= cfg.max_steps
         return StepResult(self.obs, rew, hit, term, trunc, self._phi.copy(),
                           self._d_theta.copy(), clipped, lp, u, delta, b,
                           self.reached.copy(), self.first_hit.copy())

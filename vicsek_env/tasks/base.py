@@ -39,9 +39,13 @@ class Snapshot:
         self.cfg = cfg
         self._nb = nb
         self._positions, self._radii, self._box = positions, radii, box
-        for name, value in (("phi", phi), ("d_theta", d_theta), ("max_abs", max_abs)):
-            if value is not None:
-                self.__dict__[name] = value  # pre-seeds the cached_property
+        # Given values pre-seed the cached properties.
+        if phi is not None:
+            self.__dict__["phi"] = phi
+        if d_theta is not None:
+            self.__dict__["d_theta"] = d_theta
+        if max_abs is not None:
+            self.__dict__["max_abs"] = max_abs
 
     @classmethod
     def of_state(cls, state: VicsekState, params: VicsekParams, cfg) -> Snapshot:
@@ -209,7 +213,7 @@ class Task:
         """Every agent's reward (B, n), float64: the shared value repeated, or the local one."""
         if scope == "shared":
             v = np.asarray(self.shared_reward(snap), dtype=float)
-            return np.repeat(v[:, None], snap.n, axis=1)
+            return v[:, None].repeat(snap.n, axis=1)
         if scope == "local":
             return np.asarray(self.local_reward(snap), dtype=float)
         raise ValueError(f"reward_scope = {scope!r} is invalid: must be 'shared' or 'local'")
