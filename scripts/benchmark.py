@@ -31,7 +31,8 @@ all) and prints the issue's ratios for each side; ``--skip-core-ab`` leaves them
 n = 1e4) from N rounds in which each case is timed once, in turn, in this process; the median
 of the rounds' ratios, with their range.
 ``--threads``: 256 x 40, 8 x 1e4 and the engine (B = 64) with 1 and 2 threads, quiet and with
-a busy loop on one core. ``--memory``: bytes per agent of the state and of ``run_steps``' working
+a busy loop on one core, the two timed in turn for ``--rounds`` rounds (the median of the
+rounds' 2 / 1 ratios, with their range). ``--memory``: bytes per agent of the state and of ``run_steps``' working
 set at n = 1e6, the peak RSS of ``simulate`` at n = 1e6, a recorded run's RSS over its records.
 
 The TorchRL env (extra ``torchrl``; skipped when absent or with ``--skip-torchrl``):
@@ -422,12 +423,33 @@ def interleaved_ratios(rounds: int, max_n: int = 10**6) -> dict:
     return out
 
 
-def thread_scaling(load: bool) -> dict:
-    """Batched rows with 1 and 2 threads, the machine quiet or one core loaded."""
+#: The rows of ``thread_scaling``: name -> (what the one-thread reference times, what the
+#: two-thread one times), as ("run", n, B, budget) or ("engine", threads mode).
+THREAD_ROWS = {
+    "run_steps 256x40": (("run", 40, 256, 3e6), ("run", 40, 256, 3e6)),
+    "run_steps 8x1e4": (("run", 10**4, 8, 4e6), ("run", 10**4, 8, 4e6)),
+    "engine B=64 n=40, threads=True": (("engine", False), ("engine", True)),
+    "engine B=64 n=40, threads=auto": (("engine", False), ("engine", "auto")),
+}
+
+
+def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dict:
+    """Each row of ``rows`` (default ``THREAD_ROWS``) with 1 thread, then with 2, in turn, ``rounds`` times in
+    this process, the machine quiet or one core loaded: per row the median rates and the
+    median (min, max) over rounds of each round's 2-thread / 1-thread ratio. Timed in turn,
+    a burst of foreign load slows one timing of one round, not one whole column."""
     import numba
 
     ns: dict = {}
     exec(compile(CORE_SNIPPET.split("if __name__")[0], "<core-snippet>", "exec"), ns)
+
+    def timed(what, k: int) -> float:
+        numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
+        if what[0] == "run":
+            _, n, B, budget = what
+            return ns["rate"](n, B, 4, False, k, budget=budget)
+        return _engine_rate(what[1], 300)
+
     stop = proc = None
     if load:
         ctx = mp.get_context("spawn")
@@ -435,20 +457,27 @@ def thread_scaling(load: bool) -> dict:
         proc = ctx.Process(target=_busy, args=(stop,), daemon=True)
         proc.start()
         time.sleep(0.5)
-    rows = {}
+    rows = THREAD_ROWS if rows is None else rows
+    runs: dict = {name: ([], []) for name in rows}
     try:
-        for k in (1, 2):
-            rows[f"run_steps 256x40, {k} thr"] = ns["rate"](40, 256, 4, False, k)
-            rows[f"run_steps 8x1e4, {k} thr"] = ns["rate"](10**4, 8, 4, False, k, budget=4e6)
-            numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
-            for mode in ((False,) if k == 1 else (True, "auto")):
-                rows[f"engine B=64 n=40, {k} thr, threads={mode}"] = _engine_rate(mode, 300)
+        for _ in range(rounds):
+            for name, (one, two) in rows.items():
+                runs[name][0].append(timed(one, 1))
+                runs[name][1].append(timed(two, 2))
     finally:
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         if stop is not None:
             stop.set()
             proc.join()
-    return {"threading_layer": _layer(), "load": load, "rows": rows}
+    rates, ratios = {}, {}
+    for name, (r1, r2) in runs.items():
+        rates[f"{name}, 1 thr"] = statistics.median(r1)
+        rates[f"{name}, 2 thr"] = statistics.median(r2)
+        per_round = [b / a for a, b in zip(r1, r2)]
+        ratios[name] = {"median": statistics.median(per_round), "min": min(per_round),
+                        "max": max(per_round)}
+    return {"threading_layer": _layer(), "load": load, "rounds": rounds, "rows": rates,
+            "ratios_2_over_1": ratios}
 
 
 def _engine_rate(mode, steps: int, B: int = 64, n: int = 40) -> float:
@@ -633,7 +662,7 @@ class Args:
     baseline_rev: str | None = None
     """also time the controlled-env rows of git revision REV, interleaved"""
     rounds: int = 5
-    """A/B rounds of --baseline-rev"""
+    """rounds of --baseline-rev (A, B in turn) and of --threads (1, 2 threads in turn)"""
     core_ab_max_n: int = 10**6
     """largest n of the A/B core rows of --baseline-rev"""
     skip_core_ab: bool = False
@@ -703,7 +732,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.ratios:
         result["ratios"] = interleaved_ratios(args.ratios, args.max_n)
     if args.threads:
-        result["threads"] = [thread_scaling(False), thread_scaling(True)]
+        result["threads"] = [thread_scaling(False, args.rounds),
+                             thread_scaling(True, args.rounds)]
     if args.memory:
         result["memory"] = memory_rows()
     if not args.skip_env and not args.skip_torchrl:
@@ -776,9 +806,13 @@ def main(argv: list[str] | None = None) -> int:
     if "threads" in result:
         for t in result["threads"]:
             print(f"\nThreads ({t['threading_layer']}), "
-                  f"{'one core loaded by a busy loop' if t['load'] else 'quiet'}:")
+                  f"{'one core loaded by a busy loop' if t['load'] else 'quiet'}, "
+                  f"{t['rounds']} rounds timing 1 and 2 threads in turn (medians):")
             for k, v in t["rows"].items():
-                print(f"  {k:<28} {v:>10.4g} /s")
+                print(f"  {k:<40} {v:>10.4g} /s")
+            for k, v in t["ratios_2_over_1"].items():
+                print(f"  2 thr / 1 thr, {k:<32} {v['median']:.2f}  ({v['min']:.2f} to "
+                      f"{v['max']:.2f})")
     if "memory" in result:
         m = result["memory"]
         print("\nMemory: " + ", ".join(

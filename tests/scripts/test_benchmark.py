@@ -48,3 +48,27 @@ def test_bad_counts_are_refused_before_any_timing(flag, value, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and flag in err[0] and value in err[0]
+
+
+def test_thread_scaling_times_one_and_two_threads_in_turn():
+    import numba
+
+    b = _benchmark()
+    order: list[int] = []
+    real = b._engine_rate
+
+    def engine_rate(mode, steps, B=64, n=40):
+        order.append(numba.get_num_threads())
+        return real(mode, 5, 2, 10)
+
+    b._engine_rate = engine_rate
+    before = numba.get_num_threads()
+    rows = {"engine small": (("engine", False), ("engine", True))}
+    out = b.thread_scaling(False, rounds=3, rows=rows)
+    assert numba.get_num_threads() == before  # restored
+    two = min(2, numba.config.NUMBA_NUM_THREADS)
+    assert order == [1, two] * 3  # 1 thread, 2 threads, in turn, every round
+    assert set(out["rows"]) == {"engine small, 1 thr", "engine small, 2 thr"}
+    r = out["ratios_2_over_1"]["engine small"]
+    assert r["min"] <= r["median"] <= r["max"] and math.isfinite(r["median"])
+    assert out["rounds"] == 3 and out["load"] is False
