@@ -434,10 +434,11 @@ THREAD_ROWS = {
 
 
 def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dict:
-    """Each row of ``rows`` (default ``THREAD_ROWS``) with 1 thread, then with 2, in turn, ``rounds`` times in
-    this process, the machine quiet or one core loaded: per row the median rates and the
-    median (min, max) over rounds of each round's 2-thread / 1-thread ratio. Timed in turn,
-    a burst of foreign load slows one timing of one round, not one whole column."""
+    """Each row of ``rows`` (default ``THREAD_ROWS``) with 1 thread, then with 2, in turn,
+    ``rounds`` times in this process, the machine quiet or one core loaded: per row the
+    median rates and the median (min, max) over rounds of each round's 2-thread / 1-thread
+    ratio. Timed in turn, a burst of foreign load slows one timing of one round, not one
+    whole column."""
     import numba
 
     ns: dict = {}
