@@ -46,6 +46,8 @@ from vicsek_env.control.actions import (
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.observations import (
     _push_nearest,
+    _to_frame,
+    _write_degree,
     _write_head_cs,
     _write_slot,
     _zero_slots,
@@ -65,6 +67,7 @@ from vicsek_env.core._kernels import (
     MODE_SUM_I,
     MODE_SUM_II,
     _aligned_cols,
+    _aligned_row,
     _arc,
     _block_segments,
     _cell_order,
@@ -268,18 +271,16 @@ def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf):
 
 
 @njit(cache=True, inline="always")
-def _heads(system_one, ego, hv, cs, ss):
-    """thetã of every agent from its two sums (hv[0], hv[1]: as ``_kernels._aligned_cols``
-    reads them) into hv[2], and cos, sin of thetã (rotated into the agent's frame by its
-    heading cs, ss when ego) into hv[3], hv[4]: the values ``_write_head`` computes, bitwise,
-    in loops with no call (SIMD lanes) in place of one scalar atan2 and sin/cos per agent
-    (thetã is in [-pi, pi]: ``sin_cos_small``)."""
-    _aligned_cols(hv[0], hv[1], system_one, hv[2])
-    a, ct, st = hv[2], hv[3], hv[4]
+def _head_cols(a, cs, ss, ego, ct, st):
+    """cos and sin of every agent's thetã a (n,), in its own frame (heading cs, ss) when
+    ego, into ct, st: the values ``_write_head`` computes, bitwise, in a loop with no call
+    (SIMD lanes; thetã is in [-pi, pi]: ``sin_cos_small``). With thetã itself from
+    ``_kernels._aligned_cols`` or ``_aligned_row`` (lanes too), this replaces one scalar
+    atan2 and sin/cos per agent inside its pass."""
     for i in range(a.shape[0]):
         sn, c = sin_cos_small(a[i])
         if ego:
-            c, sn = c * cs[i] + sn * ss[i], sn * cs[i] - c * ss[i]
+            c, sn = _to_frame(c, sn, cs[i], ss[i])
         ct[i] = c
         st[i] = sn
 
@@ -288,8 +289,9 @@ def _heads(system_one, ego, hv, cs, ss):
 def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
                   max_abs, w4, D, hj, hd, bd, be, buf, hv):
     """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: D (3, n), hj, hd
-    (n + 1,), bd, be (K,), buf (2 n), hv (5, n). Per agent its sums, degree and K nearest
-    (the slots); then thetã and the head columns of all agents at once (``_heads``)."""
+    (n + 1,), bd, be (K,), buf (2 n), hv (5, n). Per agent its sums (into hv[0], hv[1]),
+    degree and K nearest (the slots); then thetã and the head columns of all agents at once
+    (``_aligned_cols``, ``_head_cols``)."""
     n = TH.shape[1]
     half = 0.5 * L
     xs, ys, cs, ss = w4[0], w4[1], w4[2], w4[3]
@@ -351,13 +353,14 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
         r = b * n + i
         ci = cs[i]
         si = ss[i]
-        obs[r, 4] = ko * inv_n  # (deg - 1) / (n - 1), deg = ko + 1 (``_write_head``)
+        _write_degree(obs, r, ko + 1, inv_n)
         inv = 1.0 / R[b, i] if R[b, i] > 0 else 0.0
         for k in range(m):
             j = be[k]
             _write_slot(obs, r, k, D[0, j] * inv, D[1, j] * inv, cs[j], ss[j], ci, si, ego)
         _zero_slots(obs, r, m, K)
-    _heads(system_one, ego, hv, cs, ss)
+    _aligned_cols(hv[0], hv[1], system_one, hv[2])
+    _head_cols(hv[2], cs, ss, ego, hv[3], hv[4])
     for i in range(n):
         tilde[b, i] = hv[2, i]
         _write_head_cs(obs, b * n + i, cs[i], ss[i], hv[3, i], hv[4, i])
@@ -384,13 +387,11 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     out = np.empty((n, 4))
     _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic,
                 MODE_SUM_I if system_one else MODE_SUM_II, out)
-    hv = np.empty((5, n))  # sums, thetã and the head columns in sorted order (``_heads``)
+    hv = np.empty((3, n))  # thetã and the head columns in sorted order (``_head_cols``)
+    _aligned_row(out, system_one, hv[0], buf)  # buf is free until the measures
+    _head_cols(hv[0], cs, ss, ego, hv[1], hv[2])
     for p in range(n):
-        hv[0, p] = out[p, 1] if system_one else out[p, 2]
-        hv[1, p] = out[p, 0] if system_one else out[p, 3]
-    _heads(system_one, ego, hv, cs, ss)
-    for p in range(n):
-        tilde[b, order[p]] = hv[2, p]
+        tilde[b, order[p]] = hv[0, p]
     qx = np.empty(n)
     qy = np.empty(n)
     qsx = np.empty(n)
@@ -440,8 +441,8 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
                 r = b * n + i
                 ci = C[i]
                 si = S[i]
-                _write_head_cs(obs, r, ci, si, hv[3, p], hv[4, p])
-                obs[r, 4] = ko * inv_n  # (deg - 1) / (n - 1), deg = ko + 1
+                _write_head_cs(obs, r, ci, si, hv[1, p], hv[2, p])
+                _write_degree(obs, r, ko + 1, inv_n)
                 inv = 1.0 / Rb[i] if Rb[i] > 0 else 0.0
                 for k in range(m):
                     c = be[k]
@@ -458,7 +459,7 @@ def _copy_buffers(n, K):
     """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the displacements
     and squared distances of a row, the candidate neighbours (index, squared distance), the
     K nearest (distance, index), the arc buffer, the move's flags, the agents' sums, thetã
-    and head columns (``_heads``)."""
+    and head columns (``_observe_copy``)."""
     return (np.empty((4, n)), np.empty((3, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
             np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n),
             np.empty(n, np.bool_), np.empty((5, n)))

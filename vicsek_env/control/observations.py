@@ -160,12 +160,25 @@ def _push_nearest(bd, be, m, K, d, e):
 
 
 @njit(cache=True, inline="always")
+def _to_frame(x, y, ci, si):
+    """The vector (x, y) in the frame of the heading (ci, si) = (cos theta_i, sin theta_i):
+    rotated by -theta_i (the egocentric observation's offsets and headings)."""
+    return x * ci + y * si, y * ci - x * si
+
+
+@njit(cache=True, inline="always")
 def _write_head(out, r, ci, si, tilde_r, deg, inv_n, ego):
     """Columns 0-4 of row r: own heading, thetã (rotated when ego), (deg - 1) / (n - 1)."""
     sn, ct = sin_cos(tilde_r)
     if ego:
-        ct, sn = ct * ci + sn * si, sn * ci - ct * si
+        ct, sn = _to_frame(ct, sn, ci, si)
     _write_head_cs(out, r, ci, si, ct, sn)
+    _write_degree(out, r, deg, inv_n)
+
+
+@njit(cache=True, inline="always")
+def _write_degree(out, r, deg, inv_n):
+    """Column 4 of row r: (deg - 1) / (n - 1), deg = |N_i| with i itself (inv_n = 1 / (n - 1))."""
     out[r, 4] = (deg - 1) * inv_n
 
 
@@ -183,8 +196,8 @@ def _write_slot(out, r, k, dx, dy, cj, sj, ci, si, ego):
     """Slot k of row r: offset (dx, dy) / r_i (clipped to [-1, 1]), heading, mask."""
     c0 = 5 + 5 * k
     if ego:
-        dx, dy = dx * ci + dy * si, dy * ci - dx * si
-        cj, sj = cj * ci + sj * si, sj * ci - cj * si
+        dx, dy = _to_frame(dx, dy, ci, si)
+        cj, sj = _to_frame(cj, sj, ci, si)
     out[r, c0] = min(max(dx, -1.0), 1.0)
     out[r, c0 + 1] = min(max(dy, -1.0), 1.0)
     out[r, c0 + 2] = cj
