@@ -423,13 +423,14 @@ def interleaved_ratios(rounds: int, max_n: int = 10**6) -> dict:
     return out
 
 
-#: The rows of ``thread_scaling``: name -> (what the one-thread reference times, what the
-#: two-thread one times), as ("run", n, B, budget) or ("engine", threads mode).
+#: The rows of ``thread_scaling``: ("run", n, B, budget), ``run_steps`` on 1 and on 2
+#: threads; or ("engine", mode), the engine with ``threads=mode`` on 2 threads against the
+#: serial engine (``threads=False``) on 1.
 THREAD_ROWS = {
-    "run_steps 256x40": (("run", 40, 256, 3e6), ("run", 40, 256, 3e6)),
-    "run_steps 8x1e4": (("run", 10**4, 8, 4e6), ("run", 10**4, 8, 4e6)),
-    "engine B=64 n=40, threads=True": (("engine", False), ("engine", True)),
-    "engine B=64 n=40, threads=auto": (("engine", False), ("engine", "auto")),
+    "run_steps 256x40": ("run", 40, 256, 3e6),
+    "run_steps 8x1e4": ("run", 10**4, 8, 4e6),
+    "engine B=64 n=40, threads=True": ("engine", True),
+    "engine B=64 n=40, threads=auto": ("engine", "auto"),
 }
 
 
@@ -449,7 +450,7 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
         if what[0] == "run":
             _, n, B, budget = what
             return ns["rate"](n, B, 4, False, k, budget=budget)
-        return _engine_rate(what[1], 300)
+        return _engine_rate(what[1] if k > 1 else False, 300)
 
     stop = proc = None
     if load:
@@ -462,9 +463,9 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
     runs: dict = {name: ([], []) for name in rows}
     try:
         for _ in range(rounds):
-            for name, (one, two) in rows.items():
-                runs[name][0].append(timed(one, 1))
-                runs[name][1].append(timed(two, 2))
+            for name, what in rows.items():
+                runs[name][0].append(timed(what, 1))
+                runs[name][1].append(timed(what, 2))
     finally:
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         if stop is not None:

@@ -54,20 +54,21 @@ def test_thread_scaling_times_one_and_two_threads_in_turn():
     import numba
 
     b = _benchmark()
-    order: list[int] = []
+    order: list[tuple] = []
     real = b._engine_rate
 
     def engine_rate(mode, steps, B=64, n=40):
-        order.append(numba.get_num_threads())
+        order.append((numba.get_num_threads(), mode))
         return real(mode, 5, 2, 10)
 
     b._engine_rate = engine_rate
     before = numba.get_num_threads()
-    rows = {"engine small": (("engine", False), ("engine", True))}
+    rows = {"engine small": ("engine", True)}
     out = b.thread_scaling(False, rounds=3, rows=rows)
     assert numba.get_num_threads() == before  # restored
     two = min(2, numba.config.NUMBA_NUM_THREADS)
-    assert order == [1, two] * 3  # 1 thread, 2 threads, in turn, every round
+    # serial on 1 thread, threads=True on 2, in turn, every round
+    assert order == [(1, False), (two, True)] * 3
     assert set(out["rows"]) == {"engine small, 1 thr", "engine small, 2 thr"}
     r = out["ratios_2_over_1"]["engine small"]
     assert r["min"] <= r["median"] <= r["max"] and math.isfinite(r["median"])
