@@ -70,13 +70,15 @@ SPEED = 0.03
 ETA = 0.5
 
 
+def _seconds(fn) -> float:
+    """Wall time of one call of fn."""
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
 def _median_rate(fn, work: float, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return work / statistics.median(times)
+    return work / statistics.median(_seconds(fn) for _ in range(repeats))
 
 
 def _steps_for(n: int, B: int, budget: float = 3e6) -> int:
@@ -127,9 +129,7 @@ def _pyvicsek_run(n: int, B: int):
 
 
 def _rate_of(fn, work: float) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return work / (time.perf_counter() - t0)
+    return work / _seconds(fn)
 
 
 def core_case(n: int, B: int, repeats: int, with_pyvicsek: bool = True) -> dict:
@@ -452,13 +452,7 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
             return ns["rate"](n, B, 4, False, k, budget=budget)
         return _engine_rate(what[1] if k > 1 else False, 300)
 
-    stop = proc = None
-    if load:
-        ctx = mp.get_context("spawn")
-        stop = ctx.Event()
-        proc = ctx.Process(target=_busy, args=(stop,), daemon=True)
-        proc.start()
-        time.sleep(0.5)
+    busy = _start_busy() if load else None
     rows = THREAD_ROWS if rows is None else rows
     runs: dict = {name: ([], []) for name in rows}
     try:
@@ -468,9 +462,8 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
                 runs[name][1].append(timed(what, 2))
     finally:
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        if stop is not None:
-            stop.set()
-            proc.join()
+        if busy is not None:
+            _stop_busy(*busy)
     rates, ratios = {}, {}
     for name, (r1, r2) in runs.items():
         rates[f"{name}, 1 thr"] = statistics.median(r1)
@@ -641,6 +634,22 @@ def _busy(stop) -> None:
         x += 1
 
 
+def _start_busy():
+    """A process holding one core with a busy loop (``--load``, ``--threads``' loaded half),
+    running before this returns: (its stop event, the process) for ``_stop_busy``."""
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    proc = ctx.Process(target=_busy, args=(stop,), daemon=True)
+    proc.start()
+    time.sleep(0.5)
+    return stop, proc
+
+
+def _stop_busy(stop, proc) -> None:
+    stop.set()
+    proc.join()
+
+
 @dataclass
 class Args:
     json: bool = False
@@ -698,12 +707,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse(Args, argv, prog="benchmark.py", description=__doc__.splitlines()[0],
                  validate=True)
 
-    stop = None
-    if args.load:
-        ctx = mp.get_context("spawn")
-        stop = ctx.Event()
-        proc = ctx.Process(target=_busy, args=(stop,), daemon=True)
-        proc.start()
+    busy = _start_busy() if args.load else None
 
     cases = [(n, 1) for n in (10**2, 10**3, 10**4, 10**5, 10**6) if n <= args.max_n]
     cases.append((40, 256))
@@ -750,8 +754,8 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if hasattr(mod, "measure"):
                 result[name] = mod.measure()
-    if stop is not None:
-        stop.set()
+    if busy is not None:
+        _stop_busy(*busy)
 
     if args.json:
         print(json.dumps(result, indent=2))
