@@ -41,3 +41,71 @@ def test_threads_mode_is_checked():
 
     with pytest.raises(ValueError, match="threads"):
         ControlledVicsek(VicsekParams(n=10), ControlConfig(), batch=2, threads="yes")
+
+
+def _choices(crowded, steps, serial_s=1.0, threaded_s=0.5, monkeypatch=None):
+    """The picks of an "auto" ThreadChoice over ``steps`` steps with fixed step times and
+    ``crowded(k)`` saying whether other jobs hold the cores at step k; also the steps at
+    which the load was read."""
+    from vicsek_env.control import engine
+
+    monkeypatch.setattr(engine, "use_threads", lambda B, work: True)
+    reads = []
+    tc = engine.ThreadChoice(64, 40, "auto",
+                             crowded=lambda threads: reads.append(tc.k) or crowded(tc.k))
+    picks = []
+    for _ in range(steps):
+        threaded = tc.pick()
+        picks.append(threaded)
+        tc.record(threaded, threaded_s if threaded else serial_s)
+    return picks, reads
+
+
+def test_auto_pays_no_threaded_step_while_the_cores_are_held(monkeypatch):
+    picks, reads = _choices(lambda k: True, 5000, monkeypatch=monkeypatch)
+    assert not any(picks)
+    # One reading per deferred trial, the waits doubling: a handful in 5000 steps.
+    assert 3 <= len(reads) <= 12
+    assert all(b - a >= 16 for a, b in zip(reads, reads[1:]))
+
+
+def test_auto_on_a_quiet_machine_runs_the_faster_kernel(monkeypatch):
+    picks, reads = _choices(lambda k: False, 400, monkeypatch=monkeypatch)
+    assert picks[:2] == [True, True] and picks[2:4] == [False, False]  # each timed twice
+    # Threaded is faster here and stays the choice, but for serial probes whose waits
+    # double as they lose (steps 16, 48, 112, 240).
+    assert picks[4:].count(False) <= 5
+    assert reads == [1, 2]  # only the threaded trials read the load
+    picks, _ = _choices(lambda k: False, 400, serial_s=0.5, threaded_s=1.0,
+                        monkeypatch=monkeypatch)
+    assert sum(picks[4:]) <= 10  # serial is faster: only rare threaded probes
+
+
+def test_auto_takes_up_threads_once_the_load_is_gone(monkeypatch):
+    picks, _ = _choices(lambda k: k < 100, 2000, monkeypatch=monkeypatch)
+    assert not any(picks[:99])
+    assert picks[-1000:].count(False) <= 4  # threaded, but for the rare serial probes
+
+
+def test_cores_crowded_reads_the_runnable_count(monkeypatch, tmp_path):
+    import builtins
+
+    from vicsek_env.control import engine
+
+    real_open = builtins.open
+    loadavg = tmp_path / "loadavg"
+
+    def fake_open(path, *a, **k):
+        return real_open(loadavg if path == "/proc/loadavg" else path, *a, **k)
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+    monkeypatch.setattr(engine.os, "cpu_count", lambda: 2)
+    loadavg.write_text("0.50 0.40 0.30 1/120 999\n")  # this process alone
+    assert engine.cores_crowded(2) is False
+    loadavg.write_text("1.50 1.40 1.30 2/120 999\n")  # one other job running
+    assert engine.cores_crowded(2) is True
+    assert engine.cores_crowded(1) is False  # one thread needs one core: it has it
+    loadavg.write_text("garbled\n")
+    assert engine.cores_crowded(2) is False
+    loadavg.unlink()
+    assert engine.cores_crowded(2) is False

@@ -28,11 +28,13 @@ draw (same seed, same trajectory, bit for bit).
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -576,6 +578,19 @@ def _lists_of(state: VicsekState, params: VicsekParams, plan: Plan, method: Meth
     return neighbourhood(state, params, plan, lists=True, method=method).lists
 
 
+def cores_crowded(threads: int) -> bool:
+    """Whether other jobs hold the cores that ``threads`` threads of this process need now:
+    more runnable tasks besides the caller than ``os.cpu_count() - threads`` (the instant
+    count of Linux's ``/proc/loadavg``; False where it cannot be read). A parallel call waits
+    for its slowest thread, so a worker without a core costs the call a time slice."""
+    try:
+        with open("/proc/loadavg", "rb") as f:
+            running = int(f.read().split()[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError):
+        return False
+    return running - 1 > (os.cpu_count() or 1) - threads
+
+
 class ThreadChoice:
     """Serial or threaded kernels for one engine's steps, chosen by measured step time.
 
@@ -587,23 +602,31 @@ class ThreadChoice:
     ``MAX_WAIT`` steps), one that wins resets it to ``PROBE``. Each keeps an exponential
     average of its step time (its first time dropped: it includes the pool's start).
 
+    A threaded trial (the first threaded steps, or a threaded probe while serial leads) is
+    not paid while ``crowded(threads)`` says other jobs hold the cores it needs
+    (``cores_crowded``, read once per trial): it counts as a lost probe, and the steps run
+    serial until the next one.
+
     ``mode``: False (the default: serial, never slower than serial under foreign load),
     True (threaded whenever ``use_threads`` allows) or "auto" (the timed choice above: on a
-    quiet 2-core machine ~1.6x at B = 64, n = 40; under load its probes cost a few threaded
-    steps of tens of ms each, then at most one per MAX_WAIT steps).
+    quiet 2-core machine ~1.6x at B = 64, n = 40; under load it stays serial, at most one
+    load reading per probe).
     """
 
     PROBE = 16
     MAX_WAIT = 4096
 
-    def __init__(self, B: int, n: int, mode: bool | str = False) -> None:
+    def __init__(self, B: int, n: int, mode: bool | str = False,
+                 crowded: Callable[[int], bool] = cores_crowded) -> None:
         self.B, self.n = B, n
         self.mode = mode
+        self.crowded = crowded
         self.avg = [None, None]
         self.seen = [0, 0]
         self.k = 0
         self.wait = self.PROBE
         self.next_probe = self.PROBE
+        self.hold = 0  # no threaded step before step ``hold`` (a trial deferred by load)
         self.probing = False
 
     def pick(self) -> bool:
@@ -612,12 +635,22 @@ class ThreadChoice:
         if self.mode is True:
             return True
         self.k += 1
+        if self.k < self.hold:
+            return False
         serial, threaded = self.avg
         if threaded is None or serial is None:
-            return threaded is None  # each twice: its first time is dropped
-        best = threaded < serial
-        self.probing = self.k >= self.next_probe
-        return (not best) if self.probing else best
+            choice = trial = threaded is None  # each twice: its first time is dropped
+        else:
+            best = threaded < serial
+            self.probing = self.k >= self.next_probe
+            choice = (not best) if self.probing else best
+            trial = choice and self.probing
+        if trial and self.crowded(numba.get_num_threads()):
+            self.probing = False
+            self.wait = min(2 * self.wait, self.MAX_WAIT)
+            self.hold = self.next_probe = self.k + self.wait
+            return False
+        return choice
 
     def record(self, threaded: bool, seconds: float) -> None:
         self.seen[threaded] += 1
