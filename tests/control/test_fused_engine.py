@@ -143,14 +143,65 @@ def _lockstep(params: VicsekParams, cfg: ControlConfig, state: VicsekState, step
 
 @pytest.mark.parametrize(("n", "L", "side"), [(36, 3.0, 6), (100, 10.0, 10), (400, 20.0, 20)])
 @pytest.mark.parametrize("K", [3, 8])
-def test_fused_ties_in_distance_follow_the_lists_order(n, L, side, K):
+def test_fused_ties_in_distance_go_by_agent_index(n, L, side, K):
     """On a lattice every agent has neighbours at equal distances: the K nearest (and their
-    order) are then decided by the lists' order, dense path and cell list alike."""
+    order) are then decided by the agent index, fused and list path alike."""
     g = (np.arange(side) + 0.25) * (L / side)
     X, Y = np.meshgrid(g, g)
     state = VicsekState(np.stack((X.ravel(), Y.ravel()), -1)[None],
                         np.linspace(-3.0, 3.0, n)[None], np.full((1, n), 1.01 * L / side))
     _lockstep(VicsekParams(n=n, L=L), ControlConfig(K=K, uncertainty="zero"), state, 3)
+
+
+def _reference_slots(state: VicsekState, L: float, K: int) -> np.ndarray:
+    """(n, K) the agents of each agent's K slots by brute force: the others within r_i
+    sorted by (squared minimal-image distance, agent index), -1 past the last."""
+    P, r = state.positions[0], state.radii[0]
+    n = P.shape[0]
+    out = np.full((n, K), -1)
+    for i in range(n):
+        d = P - P[i]
+        d -= L * np.round(d / L)
+        d2 = d[:, 0] ** 2 + d[:, 1] ** 2
+        js = [j for j in range(n) if j != i and d2[j] <= r[i] ** 2]
+        js.sort(key=lambda j: (d2[j], j))
+        out[i, :len(js[:K])] = js[:K]
+    return out
+
+
+@pytest.mark.parametrize("method", ["dense", "cells"])
+@pytest.mark.parametrize(("n", "L", "side", "jitter"),
+                         [(81, 9.0, 9, False), (100, 10.0, 10, True), (64, 4.0, 8, True)])
+def test_ties_pick_the_same_agents_on_every_path(method, n, L, side, jitter):
+    """The K slots hold the same agents whatever the neighbour search: on a lattice
+    (distance ties everywhere, some rows shifted to break the symmetry) the dense path, the
+    cell list and a brute-force sort by (distance, agent index) agree, fused and list path."""
+    g = (np.arange(side) + 0.25) * (L / side)
+    X, Y = np.meshgrid(g, g)
+    P = np.stack((X.ravel(), Y.ravel()), -1)
+    if jitter:  # a random agent order on the lattice: the cell order differs from it
+        P = P[np.random.default_rng(n).permutation(n)]
+    hd = np.random.default_rng(0).uniform(-3.0, 3.0, n)
+    state = VicsekState(P[None], hd[None], np.full((1, n), 1.5 * L / side))
+    K = 6
+    want = _reference_slots(state, L, K)
+    cfg = ControlConfig(K=K, uncertainty="zero")
+    eng = ControlledVicsek(VicsekParams(n=n, L=L), cfg, batch=1, method=method)
+    obs = eng.set_state(state)[0]
+    ref = copy.deepcopy(eng)
+    ref._fused = False
+    ref._refresh()
+    assert eng._fused and eng._plan.use_cells.tolist() == [method == "cells"]
+    cos_j = np.cos(hd).astype(np.float32)
+    sin_j = np.sin(hd).astype(np.float32)
+    for got in (obs, ref.obs[0]):
+        for k in range(K):
+            slot = got[:, 5 + 5 * k: 10 + 5 * k]
+            j = want[:, k]
+            present = j >= 0
+            np.testing.assert_array_equal(slot[:, 4], present.astype(np.float32))
+            np.testing.assert_allclose(slot[present, 2], cos_j[j[present]], atol=1e-6)
+            np.testing.assert_allclose(slot[present, 3], sin_j[j[present]], atol=1e-6)
 
 
 def test_fused_mixed_batch_each_copy_on_its_own_path():

@@ -54,6 +54,22 @@ def test_float64_matches_numba_over_200_steps(system, boundary):
     assert worst < 1e-10
 
 
+def test_ties_in_distance_pick_the_numba_engines_agents():
+    """On a lattice in a random agent order (equal distances everywhere) the K slots hold
+    the same agents as the numba engine's: ties go by agent index on both."""
+    side, L = 9, 9.0
+    n = side * side
+    g = (np.arange(side) + 0.25) * (L / side)
+    X, Y = np.meshgrid(g, g)
+    P = np.stack((X.ravel(), Y.ravel()), -1)[np.random.default_rng(1).permutation(n)]
+    from vicsek_env.core.dynamics import VicsekState
+
+    state = VicsekState(P[None], np.random.default_rng(2).uniform(-3, 3, (1, n)),
+                        np.full((1, n), 1.5))
+    params, ne, te = _pair("vicsek/order-v1", B=1, n=n, L=L, K=6)
+    np.testing.assert_allclose(ne.set_state(state), te.set_state(state).numpy(), atol=1e-6)
+
+
 @pytest.mark.parametrize("env_id,kw", [
     ("vicsek/order-leader-v1", {}),
     ("vicsek/turn-v0", {"action_mode": "adaptive", "egocentric": True, "obs_time": True,

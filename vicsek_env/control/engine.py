@@ -230,20 +230,22 @@ def _rank_of(hd, ko, e):
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_of(hd, hj, ko, K, bd, be):
-    """The K nearest of the ko candidates (hd distances, hj indices, in list order) into bd,
-    be, nearest first, ties in list order: what ``_push_nearest`` offered them in turn
-    keeps, i.e. the first K of a stable sort by distance. Few candidates: each one's rank
-    counted (the equal ones before it added where there is a tie); many: the insertion.
-    Returns the number kept."""
+def _k_nearest_of(hd, hj, hk, ko, K, bd, be, bk):
+    """The K nearest of the ko candidates (hd distances, hj ids, hk tie keys: their agent
+    indices) into bd, be, nearest first, equal distances by key: the first K of a sort by
+    (distance, agent index), what ``observations._obs_rows`` picks from the lists. Few
+    candidates: each one's rank counted (the equal ones of lower key added where there is
+    a tie); many: the insertion (``_push_nearest``, keys kept in bk; bk may be be where
+    the ids are their own keys). Returns the number kept."""
     if ko <= 32:
         for e in range(ko):
             rank, eq = _rank_of(hd, ko, e)
             if rank < K:
                 if eq > 1:
                     de = hd[e]
-                    for f in range(e):
-                        rank += hd[f] == de
+                    ke = hk[e]
+                    for f in range(ko):
+                        rank += (hd[f] == de) & (hk[f] < ke)
                     if rank >= K:
                         continue
                 bd[rank] = hd[e]
@@ -251,7 +253,7 @@ def _k_nearest_of(hd, hj, ko, K, bd, be):
         return min(ko, K)
     m = 0
     for e in range(ko):
-        m = _push_nearest(bd, be, m, K, hd[e], hj[e])
+        m = _push_nearest(bd, be, bk, m, K, hd[e], hj[e], hk[e])
     return m
 
 
@@ -349,9 +351,9 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
                 cnt += 1.0
             hv[0, i] = st
             hv[1, i] = cnt
-        # The K nearest others, as ``observations._obs_rows`` picks them from the lists
-        # (which the dense path writes in index order, as collected here).
-        m = _k_nearest_of(hd, hj, ko, K, bd, be)
+        # The K nearest others, as ``observations._obs_rows`` picks them from the lists;
+        # the candidates are agent indices, their own tie keys.
+        m = _k_nearest_of(hd, hj, hj, ko, K, bd, be, be)
         r = b * n + i
         ci = cs[i]
         si = ss[i]
@@ -377,8 +379,8 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     (``_kernels._sums_block``: bitwise ``neighbourhood``'s); then per cell its 3 x 3 block
     gathered once, and per agent its squared distances to all of it (a loop with no carried
     value: SIMD lanes), its neighbours picked out in block order (the order the lists hold,
-    ``_kernels._scan_sorted``) and their K nearest by ``_k_nearest_of`` (ties in that
-    order): the K the list path picks, with the offsets the lists hold, bitwise."""
+    ``_kernels._scan_sorted``) and their K nearest by ``_k_nearest_of`` (ties by agent
+    index): the K the list path picks, with the offsets the lists hold, bitwise."""
     n = TH.shape[1]
     X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
     Tb = TH[b]
@@ -405,6 +407,8 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     kk = max(K, 1)
     bd = np.empty(kk)
     be = np.empty(kk, np.int64)
+    bk = np.empty(kk, np.int64)
+    ck = np.empty(n + 1, np.int64)
     seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     inv_n = 1.0 / max(n - 1, 1)
     for gx in range(mx):
@@ -438,8 +442,9 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
                     ko += (dd[c] <= r2) & (qi[c] != p)
                 for e in range(ko):
                     cd[e] = dd[cj[e]]
+                    ck[e] = order[qi[cj[e]]]  # the tie key: the agent index
                 i = order[p]
-                m = _k_nearest_of(cd, cj, ko, K, bd, be) if K > 0 else 0
+                m = _k_nearest_of(cd, cj, ck, ko, K, bd, be, bk) if K > 0 else 0
                 r = b * n + i
                 ci = C[i]
                 si = S[i]

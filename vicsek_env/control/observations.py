@@ -93,7 +93,7 @@ def _others(nb: Neighbors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def k_nearest(nb: Neighbors, K: int) -> tuple[np.ndarray, np.ndarray]:
-    """The K nearest other agents of every row, nearest first (ties: stable by list order).
+    """The K nearest other agents of every row, nearest first (ties: the lower agent index).
 
     Returns (entry (B*n, K) int64: index into nb.indices / nb.offsets, -1 for an empty slot;
     count (B*n,): number of other agents inside r_i).
@@ -112,9 +112,11 @@ def k_nearest(nb: Neighbors, K: int) -> tuple[np.ndarray, np.ndarray]:
     D[rows, col] = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]
     E = np.full((R, width), -1, np.int64)
     E[rows, col] = keep
-    # A stable sort of each row (argpartition is not stable: a tie at the K-th distance
-    # could keep a later entry).
-    sel = np.argsort(D, axis=1, kind="stable")[:, :K]
+    J = np.full((R, width), nb.n, np.int64)  # the tie key: the agent index (pads last)
+    J[rows, col] = nb.indices[keep]
+    # Each row sorted by distance, then agent index (argpartition would keep an arbitrary
+    # entry at a tie on the K-th distance).
+    sel = np.lexsort((J, D), axis=1)[:, :K]
     chosen = np.take_along_axis(E, sel, axis=1)
     entry[:, : chosen.shape[1]] = chosen
     return entry, cnt
@@ -125,7 +127,7 @@ def _obs_kernel(indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, tilde,
     """One pass over the CSR neighbour lists of all R = B*n rows, writing obs columns
     [0, 5 + 5K) of ``out`` (R, obs_dim) float32. ``tilde`` (R,): thetã from the state's
     ``Neighbourhood`` (any weights), the one the next step applies. The K nearest others come
-    from an insertion into a sorted buffer (nearest first, ties by list order).
+    from an insertion into a sorted buffer (nearest first, ties by agent index).
     """
     _obs_rows(0, cos_t.shape[0], indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego,
               tilde, out)
@@ -140,22 +142,25 @@ def _obs_kernel_par(indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, ti
 
 
 @njit(cache=True, inline="always")
-def _push_nearest(bd, be, m, K, d, e):
-    """Offer candidate e at squared distance d to the K nearest so far (bd, be sorted,
-    nearest first, m filled; ties keep the order offered). Returns the new fill m."""
+def _push_nearest(bd, be, bk, m, K, d, e, key):
+    """Offer candidate e at squared distance d with tie key ``key`` (its agent index) to the
+    K nearest so far (bd, be, bk sorted nearest first, equal distances by key; m filled).
+    Returns the new fill m. ``bk`` may be ``be`` where every candidate is its own key."""
     if m < K:
         pos = m
         m += 1
-    elif d < bd[K - 1]:
+    elif d < bd[K - 1] or (d == bd[K - 1] and key < bk[K - 1]):
         pos = K - 1
     else:
         return m
-    while pos > 0 and bd[pos - 1] > d:
+    while pos > 0 and (bd[pos - 1] > d or (bd[pos - 1] == d and bk[pos - 1] > key)):
         bd[pos] = bd[pos - 1]
         be[pos] = be[pos - 1]
+        bk[pos] = bk[pos - 1]
         pos -= 1
     bd[pos] = d
     be[pos] = e
+    bk[pos] = key
     return m
 
 
@@ -223,19 +228,23 @@ def _obs_rows(r0, r1, indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, 
         m = 0
         if K > 0:
             for e in range(indptr[r], indptr[r + 1]):
-                if indices[e] == i:
+                j = indices[e]
+                if j == i:
                     continue
                 d = offsets[e, 0] * offsets[e, 0] + offsets[e, 1] * offsets[e, 1]
                 # Written out, not through _push_nearest: inlined helper ran this hot loop
-                # 4x slower at n = 1000, L = 5 (many candidates per row).
+                # 4x slower at n = 1000, L = 5 (many candidates per row). Equal distances
+                # go by agent index, whatever order the lists hold (dense: index order;
+                # cell lists: block order).
                 if m < K:
                     pos = m
                     m += 1
-                elif d < bd[K - 1]:
+                elif d < bd[K - 1] or (d == bd[K - 1] and j < indices[be[K - 1]]):
                     pos = K - 1
                 else:
                     continue
-                while pos > 0 and bd[pos - 1] > d:
+                while pos > 0 and (bd[pos - 1] > d
+                                   or (bd[pos - 1] == d and indices[be[pos - 1]] > j)):
                     bd[pos] = bd[pos - 1]
                     be[pos] = be[pos - 1]
                     pos -= 1

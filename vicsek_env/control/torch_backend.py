@@ -472,7 +472,10 @@ class TorchControlledVicsek:
             k = min(K, n - 1)
             if k > 0:
                 D = torch.where(A & ~self._eye, d2, torch.full_like(d2, math.inf))
-                vals, idx = torch.topk(D, k, dim=-1, largest=False, sorted=True)
+                # A stable sort over the agents in index order: equal distances go by agent
+                # index, as in the numba engine (topk leaves the order of ties open).
+                vals, idx = torch.sort(D, dim=-1, stable=True)
+                vals, idx = vals[..., :k], idx[..., :k]
                 mask = torch.isfinite(vals)
                 r = self.radii
                 inv = torch.where(r > 0, 1.0 / torch.where(r > 0, r, torch.ones_like(r)),

@@ -135,8 +135,8 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     | 5+5K-6+5K   | position      | 0   | 1    | obs_position: X_i / L (open plane: +-inf)   |
     | 5+5K+2p     | time          | 0   | 1    | obs_time: t / max_steps                     |
 
-    Neighbours are the agents j != i with |X_i - X_j| <= r_i, nearest first; empty slots are
-    all zero. With ``egocentric=True``, thetã, the offsets and the neighbour headings are
+    Neighbours are the agents j != i with |X_i - X_j| <= r_i, nearest first (equal distances:
+    the lower index j first, on every neighbour search); empty slots are all zero. With ``egocentric=True``, thetã, the offsets and the neighbour headings are
     rotated by -theta_i (own heading stays absolute, so heading targets stay observable).
 
     State (``state()``, ``state_space``): float32 (4 n,) = positions (x_0, y_0, ..., x_{n-1},
@@ -202,7 +202,10 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     ladders (-small, -large, -quiet); the retired v0 ids raise ``ValueError`` naming their
     successor. Options added with v1 (defaults unchanged): ``action_scale``, the infos
     ``success`` / ``first_hit``, and the reward composition ``reward_weight``,
-    ``target_bonus``, ``bound_weight``.
+    ``target_bonus``, ``bound_weight``. A fix within v1: neighbours at exactly equal
+    distances fill the K slots by agent index on every neighbour search (the cell list, for
+    n > 64, and the torch backend had ordered them by their own traversal), so a state's
+    observation no longer depends on ``method``.
     """
 
     metadata = {
