@@ -472,6 +472,19 @@ def _copy_buffers(n, K):
             np.empty(n, np.bool_), np.empty((5, n)))
 
 
+#: The most runs of copies a ``prange`` twin splits its B copies into (``_par_chunks``).
+PAR_RUNS = 16
+
+
+@njit(cache=True, inline="always")
+def _par_chunks(B):
+    """How many runs of copies a ``prange`` twin splits B copies into: at most ``PAR_RUNS``,
+    so the scratch (``_copy_buffers``, nine arrays) is allocated once per run, not once per
+    copy, while there are still runs enough for work stealing to move some off a starved
+    thread. (A constant: reading the thread count in the kernel would stop its caching.)"""
+    return max(1, min(B, PAR_RUNS))
+
+
 @njit(cache=True, inline="always")
 def _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
                  obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv):
@@ -503,13 +516,17 @@ def _dense_kernel(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_ax
 @njit(cache=True, parallel=True)
 def _dense_kernel_par(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
                       ego, obs, tilde, phi, d_theta, max_abs):
-    """``_dense_kernel`` with the copies spread over the threads (bitwise the same)."""
-    n = TH.shape[1]
-    for b in prange(TH.shape[0]):
+    """``_dense_kernel`` with the copies spread over the threads (bitwise the same), in
+    ``_par_chunks`` runs of copies that share one scratch."""
+    B, n = TH.shape
+    m = _par_chunks(B)
+    for c in prange(m):
         w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
-        _fill_copy(b, P, TH, w4)
-        _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
-                     obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv)
+        for b in range(c * B // m, (c + 1) * B // m):
+            _fill_copy(b, P, TH, w4)
+            _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
+                         ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf,
+                         hv)
 
 
 @njit(cache=True)
@@ -536,12 +553,15 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cel
     """``_dense_step_kernel`` with the copies spread over the threads (bitwise the same)."""
     if not np.isfinite(INC).all():
         return False
-    n = TILDE.shape[1]
-    for b in prange(TILDE.shape[0]):
+    B, n = TILDE.shape
+    m = _par_chunks(B)
+    for c in prange(m):
         w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
-        _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad)
-        _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis, K,
-                     ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf, hv)
+        for b in range(c * B // m, (c + 1) * B // m):
+            _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad)
+            _observe_any(b, TH2, R, L, periodic, system_one, use_cells, max_cells_per_axis,
+                         K, ego, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be,
+                         buf, hv)
     return True
 
 
