@@ -83,6 +83,7 @@ from vicsek_env.core._trig import cos_sin, sin_cos, sin_cos_small
 from vicsek_env.core.dynamics import (
     Plan,
     VicsekState,
+    check_state,
     initial_state,
     neighbourhood,
     step,
@@ -91,7 +92,7 @@ from vicsek_env.core.dynamics import (
     wrap_angle,
     wrap_position,
 )
-from vicsek_env.core.neighbors import Method, Neighbors
+from vicsek_env.core.neighbors import Method, Neighbors, check_method
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import DefaultWeights, VicsekParams
 from vicsek_env.core.validation import check_int
@@ -737,7 +738,7 @@ class ControlledVicsek:
         self.config = config.resolved(params)
         self.B = int(batch)
         self.n = params.n
-        self.method = method
+        self.method = check_method(method)
         unc = self.config.uncertainty
         if isinstance(unc, tuple) and len(unc) != self.B:
             raise ValueError(f"ControlConfig.uncertainty has {len(unc)} per-copy modes: "
@@ -748,6 +749,12 @@ class ControlledVicsek:
                              "delta) -> b (or give fn itself as the uncertainty)")
         self.adversary = adversary
         self.observing = bool(observe)
+        if clip_tol is not None and (isinstance(clip_tol, bool)
+                                     or not isinstance(clip_tol, (int, float, np.integer,
+                                                                  np.floating))
+                                     or not 0.0 <= float(clip_tol) < math.inf):
+            raise ValueError(f"clip_tol = {clip_tol!r} is invalid: must be a finite number "
+                             ">= 0, or None (CLIP_TOL * eta)")
         self.clip_tol = CLIP_TOL * params.eta if clip_tol is None else float(clip_tol)
         self.task = get_task(self.config.task)
         self.reward_task = get_task(self.config.reward_name)
@@ -775,7 +782,8 @@ class ControlledVicsek:
         self._lists_needed = self._needs_lists()
         self._fused = False
         self._pending: tuple[np.ndarray, ...] | None = None
-        if threads not in (False, True, "auto"):
+        if not (threads is False or threads is True
+                or (isinstance(threads, str) and threads == "auto")):
             raise ValueError(f"threads = {threads!r} is invalid: must be False, True or 'auto'")
         self.threads = ThreadChoice(B, n, threads)
 
@@ -957,7 +965,7 @@ class ControlledVicsek:
 
     def set_state(self, state: VicsekState) -> np.ndarray:
         """Start every copy from ``state`` (validated; B must match). Returns obs."""
-        state.validate(self.params)
+        state = check_state(state, self.params)
         if state.B != self.B:
             raise ValueError(f"state has B = {state.B} copies: expected {self.B}")
         self.state = VicsekState(np.array(state.positions, float), np.array(state.headings, float),

@@ -39,6 +39,31 @@ _BELOW_PI = np.nextafter(np.pi, 0.0)  # System II's mean must stay in [-pi, pi) 
 _MIN_LANES = 8
 
 
+@njit(cache=True)
+def state_in_range(P, TH, R, L, periodic, with_headings):
+    """Whether a state's arrays (P (B, n, 2), TH (B, n) (read only ``with_headings``), R
+    (B, n), float64, shapes already checked) hold what every kernel assumes: finite
+    headings in [-pi, pi), finite radii >= 0, finite positions, in [0, L) when periodic.
+    One pass, no temporaries: the check before a kernel runs on a caller's arrays
+    (``neighbors.check_arrays``)."""
+    for b in range(R.shape[0]):
+        for i in range(R.shape[1]):
+            r = R[b, i]
+            x = P[b, i, 0]
+            y = P[b, i, 1]
+            # Written so that NaN fails every comparison.
+            if not (r >= 0.0 and r < np.inf):
+                return False
+            if with_headings and not (TH[b, i] >= -PI and TH[b, i] < PI):
+                return False
+            if periodic:
+                if not (x >= 0.0 and x < L and y >= 0.0 and y < L):
+                    return False
+            elif not (np.isfinite(x) and np.isfinite(y)):
+                return False
+    return True
+
+
 @njit(cache=True, inline="always")
 def _min_image(d, L, half):
     # Positions lie in [0, L), so |d| < L and one shift of L is the minimal image. Written as

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
@@ -27,6 +28,8 @@ from vicsek_env.core.neighbors import (
     Neighbors,
     Workspace,
     _max_cells_per_axis,
+    check_arrays,
+    check_method,
     choose_cells,
     neighbor_lists,
     neighbor_sums,
@@ -38,7 +41,7 @@ from vicsek_env.core.params import (
     LeaderFollowerWeights,
     VicsekParams,
 )
-from vicsek_env.core.validation import check_array
+from vicsek_env.core.validation import check_array, check_int, check_seed
 
 __all__ = [
     "VicsekState",
@@ -105,6 +108,20 @@ class VicsekState:
                     f"VicsekState.positions is invalid: must lie in [0, L) = [0, {params.L})"
                 )
         return self
+
+
+def check_state(state: Any, params: VicsekParams) -> VicsekState:
+    """``state`` with float64 arrays (itself when they are), or ValueError naming the field
+    unless it is a valid state of ``params`` (``neighbors.check_arrays`` with n =
+    params.n): the check before a kernel reads a caller's state, one compiled pass in the
+    usual case."""
+    if not isinstance(state, VicsekState):
+        raise ValueError(f"state = {type(state).__name__} is invalid: must be a VicsekState")
+    p, h, r = state.positions, state.headings, state.radii
+    check_arrays(p, r, params.box, h, params.n)
+    if all(type(a) is np.ndarray and a.dtype == np.float64 for a in (p, h, r)):
+        return state
+    return VicsekState(np.array(p, float), np.array(h, float), np.array(r, float), state.t)
 
 
 def wrap_angle(theta: np.ndarray) -> np.ndarray:
@@ -295,8 +312,10 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
 
     Default weights: the sums of ``_kernels.align_all`` (bitwise) with the lists recorded
     from the same distance tests (dense copies in the summing pass, cell-list copies in a
-    second pass in the sums' order). Other weights: the numpy path.
+    second pass in the sums' order). Other weights: the numpy path. ``state`` is checked
+    (``check_state``).
     """
+    state = check_state(state, params)
     plan = Plan.of(state.radii, params, method) if plan is None else plan
     box = params.box
     if isinstance(params.weights, DefaultWeights):
@@ -327,7 +346,12 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
 def update(state: VicsekState, aligned: np.ndarray, increments: np.ndarray,
            params: VicsekParams, threads: bool | None = None) -> VicsekState:
     """theta(t+1) = wrap(thetã(t) + increment) and the move: the state after ``state``, given
-    its thetã (B, n) and the increments (B, n) (checked). ``threads`` as ``neighbourhood``."""
+    its thetã (B, n) and the increments (B, n) (all three checked). ``threads`` as
+    ``neighbourhood``."""
+    state = check_state(state, params)
+    if not (type(aligned) is np.ndarray and aligned.dtype == np.float64
+            and aligned.shape == state.headings.shape and np.isfinite(aligned).all()):
+        aligned = check_array("aligned", aligned, np.shape(state.headings))
     if (type(increments) is np.ndarray and increments.dtype == np.float64
             and increments.shape == state.headings.shape
             and isinstance(params.weights, DefaultWeights)):
@@ -376,8 +400,9 @@ def step(
     Returns (new state, thetã (B, n)).
 
     Default weights run the numba kernels; other weights the numpy path, which computes the
-    same formulas (they agree to rounding, ~1e-15).
+    same formulas (they agree to rounding, ~1e-15). ``state`` is checked (``check_state``).
     """
+    state = check_state(state, params)
     inc = check_array("increments", increments, state.headings.shape)
     tilde = neighbourhood(state, params, method=method).aligned
     return _update(state, tilde, inc, params), tilde
@@ -391,8 +416,11 @@ def run_steps(
 
     phi and d_theta are measured after each step (d_theta is NaN when ``with_d_theta`` is
     False, which saves a sort per step). Default weights run entirely inside one numba loop
-    (the path for long runs); other weights loop over ``step``.
+    (the path for long runs); other weights loop over ``step``. ``state`` is checked
+    (``check_state``).
     """
+    state = check_state(state, params)
+    check_method(method)
     inc = check_array("increments", increments, (None,) + state.headings.shape)
     T = inc.shape[0]
     if isinstance(params.weights, DefaultWeights):
@@ -450,21 +478,31 @@ class VicsekModel:
 
     def __init__(self, params: VicsekParams, batch: int = 1, seed: int | None = None,
                  method: Method = "auto") -> None:
+        if not isinstance(params, VicsekParams):
+            raise ValueError(f"params = {params!r} is invalid: must be a VicsekParams")
         self.params = params
-        self.batch = batch
-        self.method = method
+        check_int("batch", batch, 1)
+        self.batch = int(batch)
+        self.method = check_method(method)
         self.reset(seed)
 
     def reset(self, seed: int | None = None) -> VicsekState:
+        """Draw a new initial state; ``seed``: an integer >= 0, or None (fresh entropy)."""
+        if seed is not None:
+            seed = check_seed("seed", seed)
         self.rng = np.random.default_rng(seed)
         self.state = initial_state(self.params, self.rng, self.batch)
         return self.state
 
     def set_state(self, state: VicsekState) -> VicsekState:
-        """Replace the state after validating it; on error the old state is kept."""
+        """Replace the state after validating it (as float64 copies); on error the old
+        state is kept."""
+        state = check_state(state, self.params)
         if state.B != self.batch:
             raise ValueError(f"state has B = {state.B} copies: expected {self.batch}")
-        self.state = state.validate(self.params)
+        check_int("state.t", state.t, 0)
+        self.state = VicsekState(state.positions.copy(), state.headings.copy(),
+                                 state.radii.copy(), int(state.t))
         return self.state
 
     def aligned(self) -> np.ndarray:

@@ -11,14 +11,16 @@ onto itself, so the dense path is used).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from vicsek_env.core import _kernels as K
 from vicsek_env.core._trig import cos_sin
+from vicsek_env.core.validation import check_array
 
-__all__ = ["Neighbors", "neighbor_sums", "neighbor_lists", "choose_cells", "DENSE_MAX_N"]
+__all__ = ["Neighbors", "neighbor_sums", "neighbor_lists", "choose_cells", "check_arrays",
+           "check_method", "DENSE_MAX_N"]
 
 Method = Literal["auto", "dense", "cells"]
 
@@ -34,8 +36,7 @@ def _max_cells_per_axis(n: int) -> int:
 def choose_cells(radii: np.ndarray, box: float | None, method: Method = "auto") -> np.ndarray:
     """Per copy, whether the cell list is used: (B,) bool. radii: (B, n)."""
     B, n = radii.shape
-    if method not in ("auto", "dense", "cells"):
-        raise ValueError(f"method = {method!r} is invalid: must be 'auto', 'dense' or 'cells'")
+    check_method(method)
     if method == "dense":
         return np.zeros(B, bool)
     if box is not None:
@@ -47,6 +48,44 @@ def choose_cells(radii: np.ndarray, box: float | None, method: Method = "auto") 
     if method == "cells":
         return ok
     return ok & (n > DENSE_MAX_N)
+
+
+def check_method(method: Any) -> Method:
+    """``method`` if it is one of the neighbour searches, else ValueError naming it."""
+    if not isinstance(method, str) or method not in ("auto", "dense", "cells"):
+        raise ValueError(f"method = {method!r} is invalid: must be 'auto', 'dense' or 'cells'")
+    return method
+
+
+def check_arrays(positions: Any, radii: Any, box: float | None, headings: Any = None,
+                 n: int | None = None) -> None:
+    """Raise ValueError naming the argument unless positions (B, n, 2), radii (B, n) and,
+    when given, headings (B, n) match in shape (n agents when ``n`` is given) and hold what
+    the kernels assume: finite entries, radii >= 0, headings in [-pi, pi), positions in
+    [0, box) when periodic. A kernel given shorter arrays would read out of bounds, and one
+    given positions outside the box would sum the wrong neighbours. The usual case,
+    float64 arrays, is one compiled pass (``_kernels.state_in_range``)."""
+    p, r, h = positions, radii, headings
+    with_h = h is not None
+    if (type(p) is np.ndarray and type(r) is np.ndarray and p.dtype == np.float64
+            and r.dtype == np.float64 and r.ndim == 2 and p.shape == (*r.shape, 2)
+            and (n is None or r.shape[1] == n)
+            and (not with_h or (type(h) is np.ndarray and h.dtype == np.float64
+                                and h.shape == r.shape))
+            and K.state_in_range(p, h if with_h else r, r, float(box or 0.0),
+                                 box is not None, with_h)):
+        return
+    r = check_array("radii", r, (None, None) if n is None else (None, n))
+    B, m = r.shape
+    p = check_array("positions", p, (B, m, 2))
+    if np.any(r < 0):
+        raise ValueError("radii is invalid: every radius must be >= 0")
+    if with_h:
+        h = check_array("headings", h, (B, m))
+        if np.any(h < -np.pi) or np.any(h >= np.pi):
+            raise ValueError("headings is invalid: every heading must lie in [-pi, pi)")
+    if box is not None and (np.any(p < 0) or np.any(p >= box)):
+        raise ValueError(f"positions is invalid: must lie in [0, L) = [0, {box}) (periodic)")
 
 
 def _split(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -69,7 +108,8 @@ def neighbor_sums(
 
     headings: (B, n); positions: (B, n, 2); radii: (B, n); box: L or None (open plane).
     """
-    B, n = headings.shape
+    check_arrays(positions, radii, box, headings)
+    B, n = np.shape(headings)
     X, Y = _split(positions)
     TH = np.ascontiguousarray(headings, dtype=float)
     R = np.ascontiguousarray(radii, dtype=float)
@@ -231,7 +271,8 @@ def neighbor_lists(
     the same order). Recording alone is not cheaper here at large n (its records go through
     a scratch and a sort).
     """
-    B, n = radii.shape
+    check_arrays(positions, radii, box)
+    B, n = np.shape(radii)
     X, Y = _split(positions)
     R = np.ascontiguousarray(radii, dtype=float)
     use_cells = choose_cells(R, box, method)
