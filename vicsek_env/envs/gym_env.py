@@ -84,6 +84,10 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation = {observation!r} is invalid: must be one of "
                              f"{OBSERVATIONS}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode = {render_mode!r} is invalid: must be None, 'human' or 'rgb_array'"
+            )
         params, config = resolve(env_id, params, config, **overrides)
         self.core = ControlledVicsek(params, config, batch=1, method=method)
         self.params = params
@@ -104,7 +108,7 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
             self.observation_space = state_space(params)
         self._shape = (1, n, a)
         self._renderer = EngineRenderer(params, mode=render_mode or "rgb_array",
-                                        fps=self.metadata["render_fps"])
+                                        fps=self.metadata["render_fps"], copies=1)
         self._done = True
 
     def _observation(self) -> np.ndarray:

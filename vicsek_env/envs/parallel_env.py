@@ -24,7 +24,7 @@ from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded, check_reset
-from vicsek_env.envs.render import EngineRenderer
+from vicsek_env.envs.render import EngineRenderer, check_render_options
 from vicsek_env.envs.spaces import agent_spaces, state_space
 
 __all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "aec_env", "env"]
@@ -34,16 +34,50 @@ _DTYPE = operator.attrgetter("dtype")
 _NDIM = operator.attrgetter("ndim")
 
 
+def _state_field(field: str, value: Any, base: tuple[int, ...],
+                 copy_axis: bool | None) -> np.ndarray:
+    """``value`` as a float64 array of the field's unbatched shape ``base`` ((n, 2) for
+    positions, (n,) otherwise) or of its one-copy shape (1, *base), as ``copy_axis`` says
+    (False: unbatched, True: one copy, None: either). A list or an array of real numbers only
+    (not bool, str or object): no reshaping, no conversion of strings. Returns the one-copy
+    (1, *base) array, a new one."""
+    shapes = {False: [base], True: [(1, *base)], None: [base, (1, *base)]}[copy_axis]
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise ValueError(f"{field} is invalid: cannot be read as an array of shape {base} "
+                         f"({exc})") from None
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"{field} has dtype {arr.dtype}: expected real numbers (float or int; "
+                         "not bool, str or object)")
+    if arr.shape not in shapes:
+        want = " or ".join(map(str, shapes))
+        raise ValueError(f"{field} has shape {arr.shape}: expected {want}")
+    return np.array(arr, dtype=np.float64).reshape((1, *base))
+
+
 def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> VicsekState:
-    """``reset(options={"state": ...})`` as a one-copy state: a ``VicsekState`` (one copy, or
-    unbatched (n,) headings) or a dict of positions, headings and optionally radii (drawn from
-    ``rng`` when missing). Validated by the engine's ``set_state``."""
+    """``reset(options={"state": ...})`` as a one-copy state (B = 1), checked before anything
+    is touched (ValueError naming the field):
+
+    * a ``VicsekState`` of one copy, positions (1, n, 2), headings (1, n), radii (1, n), or
+      unbatched, (n, 2), (n,), (n,) (all three in the layout its headings have);
+    * a dict of positions (n, 2), headings (n,) and optionally radii (n,) (drawn from ``rng``
+      when missing), or the same with a leading copy axis of 1: (1, n, 2), (1, n), (1, n).
+
+    Arrays or (nested) lists of real numbers, exactly of these shapes: a transposed (2, n)
+    or flat (2 n,) positions array, (n, 1) headings, bool, string or object entries raise.
+    Ranges (headings in [-pi, pi), positions in the box, radii >= 0, finiteness) are checked
+    by the engine's ``set_state``."""
     n = params.n
     if isinstance(given, VicsekState):
-        s = given
-        if s.headings.ndim == 1:
-            s = VicsekState(s.positions[None], s.headings[None], s.radii[None])
-    elif isinstance(given, dict):
+        # The headings first: their layout (unbatched or one copy) is the state's.
+        hd = _state_field("options['state'].headings", given.headings, (n,), None)
+        batched = np.ndim(given.headings) == 2
+        pos = _state_field("options['state'].positions", given.positions, (n, 2), batched)
+        rad = _state_field("options['state'].radii", given.radii, (n,), batched)
+        return VicsekState(pos, hd, rad)
+    if isinstance(given, dict):
         unknown = set(given) - {"positions", "headings", "radii"}
         if unknown:
             raise ValueError(f"options['state'] has unknown keys {sorted(map(str, unknown))}: "
@@ -52,25 +86,15 @@ def given_state(given: Any, params: VicsekParams, rng: np.random.Generator) -> V
         if missing:
             raise ValueError(f"options['state'] misses {missing}: needs positions and headings "
                              "(radii optional)")
-
-        def arr(name: str, shape: tuple[int, ...]) -> np.ndarray:
-            try:
-                return np.asarray(given[name], float).reshape(shape)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"options['state'][{name!r}] is invalid: expected "
-                                 f"{shape[1:]} floats ({exc})") from None
-
-        pos = arr("positions", (1, n, 2))
-        hd = arr("headings", (1, n))
+        pos = _state_field("options['state']['positions']", given["positions"], (n, 2), None)
+        hd = _state_field("options['state']['headings']", given["headings"], (n,), None)
         if "radii" in given:
-            rad = arr("radii", (1, n))
+            rad = _state_field("options['state']['radii']", given["radii"], (n,), None)
         else:
             rad = params.sample_radii(rng, 1)
-        s = VicsekState(pos, hd, rad)
-    else:
-        raise ValueError(f"options['state'] = {given!r} is invalid: must be a VicsekState "
-                         "or a dict with positions, headings and optionally radii")
-    return s
+        return VicsekState(pos, hd, rad)
+    raise ValueError(f"options['state'] = {given!r} is invalid: must be a VicsekState "
+                     "or a dict with positions, headings and optionally radii")
 
 
 class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
@@ -166,7 +190,9 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     cohesive ordered flock, G(0) complete: the start of the v1 disorder, spread and
     disconnect ids).
     ``reset(options={"state": VicsekState | dict(positions, headings[, radii])})`` starts
-    from a given state instead; other option keys are ignored.
+    from a given state instead: positions (n, 2), headings (n,), radii (n,) (drawn from the
+    generator when missing), or the same with a leading copy axis of 1; real numbers of
+    exactly these shapes (``given_state``: no reshaping, no bool or string entries).
 
     Episode end. Truncation at ``max_steps`` (PettingZoo's ``max_cycles`` is an alias).
     With ``terminate_on_target`` the episode terminates when the task's target set is
@@ -187,7 +213,9 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     per agent and step for uniform noise), ``log_path_prob_agent`` (this agent's part).
 
     Arguments: ``params`` (VicsekParams), ``config`` (ControlConfig), ``render_mode``,
-    ``render_options`` (dict for ``vicsek_env.envs.render.Renderer``), ``method`` (neighbour
+    ``render_options`` (dict for ``vicsek_env.envs.render.EngineRenderer``: the ``Renderer``
+    drawing options size, circles, trail, arrow_length, wheel, circle_agent, label, gauge,
+    and fps, copy; all checked at construction), ``method`` (neighbour
     search), and keyword overrides of any VicsekParams / ControlConfig field or the
     shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles``.
 
@@ -230,11 +258,12 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
                 f"render_mode = {render_mode!r} is invalid: must be None, 'human' or 'rgb_array'"
             )
         params, config = split_overrides(params, config, overrides)
+        # Every render option is checked now, not at the first render().
+        self.render_options = check_render_options(render_options, params, copies=1)
         self.core = ControlledVicsek(params, config, batch=1, method=method)
         self.params = params
         self.config = self.core.config
         self.render_mode = render_mode
-        self.render_options = dict(render_options or {})
         n = params.n
         self.possible_agents = [f"agent_{i}" for i in range(n)]
         self.agents: list[str] = []
@@ -251,8 +280,10 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         self.state_space = state_space(params)
         self._rng: np.random.Generator | None = None
         self._done = True
-        self._renderer = EngineRenderer(params, mode=render_mode or "rgb_array",
-                                        fps=self.metadata["render_fps"], **self.render_options)
+        # render_options' fps (the human window's) overrides the metadata's.
+        self._renderer = EngineRenderer(params, mode=render_mode or "rgb_array", copies=1,
+                                        **{"fps": self.metadata["render_fps"],
+                                           **self.render_options})
         self.max_cycles = self.config.max_steps
 
     # -- spaces

@@ -15,13 +15,91 @@ import os
 import shutil
 import subprocess
 from collections import deque
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["Renderer", "EngineRenderer", "save_episode"]
+__all__ = ["Renderer", "EngineRenderer", "save_episode", "RENDER_OPTIONS", "ENGINE_OPTIONS",
+           "check_render_options"]
+
+#: The drawing options of ``Renderer`` (keyword arguments after ``mode`` and ``fps``).
+RENDER_OPTIONS = ("size", "circles", "trail", "arrow_length", "wheel", "circle_agent", "label",
+                  "gauge")
+#: What an env's ``render_options`` (and ``EngineRenderer``) take: the drawing options, the
+#: human window's ``fps`` and the ``copy`` of the engine drawn.
+ENGINE_OPTIONS = ("fps", "copy", *RENDER_OPTIONS)
+MODES = ("rgb_array", "human")
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _check_option(field: str, key: str, value, params: VicsekParams,
+                  copies: int | None) -> None:
+    """Raise ValueError naming ``field`` (e.g. "render_options['trail']") unless ``value``
+    is an allowed value of the option ``key``."""
+
+    def bad(allowed: str):
+        return ValueError(f"{field} = {value!r} is invalid: must be {allowed}")
+
+    if key == "size":
+        if not (isinstance(value, (tuple, list)) and len(value) == 2
+                and all(_is_int(v) and v >= 16 for v in value)):
+            raise bad("two integers >= 16 (width, height)")
+    elif key in ("circles", "wheel"):
+        if not isinstance(value, (bool, np.bool_)):
+            raise bad("True or False")
+    elif key == "trail":
+        if not _is_int(value) or value < 0:
+            raise bad("an integer >= 0")
+    elif key == "arrow_length":
+        ok = value is None or (isinstance(value, (int, float, np.integer, np.floating))
+                               and not isinstance(value, (bool, np.bool_))
+                               and math.isfinite(float(value)) and float(value) > 0)
+        if not ok:
+            raise bad("None (L / 25) or a finite number > 0")
+    elif key == "circle_agent":
+        if value is not None and not (_is_int(value) and 0 <= value < params.n):
+            raise bad(f"None or an agent index in [0, {params.n})")
+    elif key == "label":
+        if value is not None and not isinstance(value, str):
+            raise bad("None or a string")
+    elif key == "gauge":
+        if value is not None and not (isinstance(value, (tuple, list)) and len(value) == 2
+                                      and callable(getattr(value[0], "value", None))):
+            raise bad("None or a pair (Plotted, ControlConfig)")
+    elif key == "fps":
+        if not _is_int(value) or value < 1:
+            raise bad("an integer >= 1")
+    elif key == "copy":
+        if copies is None:
+            if not _is_int(value) or value < 0:
+                raise bad("a copy index >= 0")
+        elif not (_is_int(value) and 0 <= value < copies):
+            raise bad(f"a copy index in [0, {copies})")
+
+
+def check_render_options(options, params: VicsekParams, *, copies: int | None = None,
+                         field: str = "render_options") -> dict:
+    """Validate an env's ``render_options`` (None or a dict of ``ENGINE_OPTIONS``) before
+    anything is drawn: unknown keys and bad values raise ValueError naming them. ``copies``:
+    the engine's number of copies (``copy`` must lie in [0, copies)). Returns a new dict."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"{field} = {options!r} is invalid: must be None or a dict of "
+                         f"options, keys from {ENGINE_OPTIONS}")
+    unknown = [k for k in options if k not in ENGINE_OPTIONS]
+    if unknown:
+        raise ValueError(f"{field} has unknown keys {', '.join(map(repr, unknown))}: allowed "
+                         "are " + ", ".join(ENGINE_OPTIONS))
+    for k, v in options.items():
+        _check_option(f"{field}[{k!r}]", k, v, params, copies)
+    return dict(options)
 
 
 def _matplotlib():
@@ -58,26 +136,24 @@ class Renderer:
                  arrow_length: float | None = None, wheel: bool = True,
                  circle_agent: int | None = None, label: str | None = None,
                  gauge: tuple | None = None) -> None:
-        if mode not in ("rgb_array", "human"):
+        if mode not in MODES:
             raise ValueError(f"mode = {mode!r} is invalid: must be 'rgb_array' or 'human'")
-        w, h = size
-        if not (isinstance(w, int) and isinstance(h, int) and w >= 16 and h >= 16):
-            raise ValueError(f"size = {size!r} is invalid: must be two integers >= 16")
-        if not isinstance(trail, int) or trail < 0:
-            raise ValueError(f"trail = {trail!r} is invalid: must be an integer >= 0")
+        given = {"fps": fps, "size": size, "circles": circles, "trail": trail,
+                 "arrow_length": arrow_length, "wheel": wheel, "circle_agent": circle_agent,
+                 "label": label, "gauge": gauge}
+        for k, v in given.items():
+            _check_option(k, k, v, params, None)
+        w, h = (int(x) for x in size)
+        trail = int(trail)
         self.params = params
         self.mode = mode
-        self.fps = fps
+        self.fps = int(fps)
         self.size = (w, h)
         self.circles = bool(circles)
         self.trail: deque = deque(maxlen=trail) if trail else deque(maxlen=1)
         self.trail_len = trail
-        self.arrow_length = arrow_length or params.L / 25.0
-        if circle_agent is not None and not (isinstance(circle_agent, (int, np.integer))
-                                             and 0 <= circle_agent < params.n):
-            raise ValueError(f"circle_agent = {circle_agent!r} is invalid: must be an agent "
-                             f"index in [0, {params.n})")
-        self.circle_agent = circle_agent
+        self.arrow_length = params.L / 25.0 if arrow_length is None else float(arrow_length)
+        self.circle_agent = None if circle_agent is None else int(circle_agent)
         self.label = label
         self.gauge = gauge
         mpl = _matplotlib()
@@ -242,7 +318,13 @@ class EngineRenderer:
     GIF). Pickles without its figure, which is rebuilt on demand."""
 
     def __init__(self, params: VicsekParams, mode: str = "rgb_array", fps: int = 20,
-                 copy: int = 0, **options) -> None:
+                 copy: int = 0, *, copies: int | None = None, **options) -> None:
+        """``copies``: the engine's number of copies, when known (``copy`` must lie in
+        [0, copies)); ``options``: ``Renderer``'s drawing options (``RENDER_OPTIONS``). All
+        are checked here, before the first frame (ValueError naming the option)."""
+        if mode not in MODES:
+            raise ValueError(f"mode = {mode!r} is invalid: must be 'rgb_array' or 'human'")
+        check_render_options({"fps": fps, "copy": copy, **options}, params, copies=copies)
         self.params, self.mode, self.fps, self.copy, self.options = params, mode, fps, copy, options
         self._renderer: Renderer | None = None
 
@@ -251,6 +333,9 @@ class EngineRenderer:
         if self._renderer is None:
             self._renderer = Renderer(self.params, mode=self.mode, fps=self.fps, **self.options)
         s, b = engine.state, self.copy
+        if b >= engine.B:
+            raise ValueError(f"render_options['copy'] = {b} is invalid: the engine has "
+                             f"{engine.B} copies, indices [0, {engine.B})")
         gauge = self.options.get("gauge")
         value = None if gauge is None else float(gauge[0].value(engine.snapshot)[b])
         return self._renderer.draw(s.positions[b], s.headings[b], s.radii[b],

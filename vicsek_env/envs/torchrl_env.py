@@ -68,20 +68,37 @@ GROUP = "agents"
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
+def _check_seed(seed: Any, backend: str) -> int | None:
+    """None, or an integer >= 0 (``check_seed``, the rule of every front-end) that the
+    backend's generators take: any size for numba; below 2**64 for torch (the range of
+    ``torch.Generator.manual_seed``). Returns it as a Python int."""
+    if seed is None:
+        return None
+    seed = check_seed("seed", seed)
+    if backend == "torch" and seed >= 2**64:
+        raise ValueError(f"seed = {seed!r} is invalid for backend='torch': must be an "
+                         "integer in [0, 2**64) (the range of torch.Generator) or None")
+    return seed
+
+
 class VicsekTorchRLEnv(EnvBase):
     """B copies x n agents as a batched TorchRL env (see the module docstring).
 
     Arguments: ``env_id`` (a registered id, or None), ``num_envs`` (B), ``backend`` ("numba"
     or "torch"), ``device`` (where the tensordicts live; the torch backend also computes
-    there), ``dtype`` (torch backend: "float64" default or "float32"), ``seed``, ``params`` /
-    ``config`` (applied before the overrides), ``method`` (numba neighbour search) and keyword
-    overrides of any VicsekParams / ControlConfig field or shorthand, as ``VicsekVecEnv``.
+    there), ``dtype`` (torch backend: "float64" default or "float32"; the numba engine
+    computes in float64 and refuses "float32"), ``seed`` (None or an integer >= 0),
+    ``params`` / ``config`` (applied before the overrides), ``method`` (numba neighbour
+    search; the torch backend searches densely and refuses "cells") and keyword overrides of
+    any VicsekParams / ControlConfig field or shorthand, as ``VicsekVecEnv``. An option that
+    does not apply to the chosen backend raises ``ValueError`` naming both.
     """
 
     batch_locked = True
 
     def __init__(self, env_id: str | None = None, num_envs: int = 1, *,
-                 backend: str = "numba", device: Any = "cpu", dtype: str | torch.dtype = "float64",
+                 backend: str = "numba", device: Any = "cpu",
+                 dtype: str | torch.dtype | None = None,
                  seed: int | None = None, params: VicsekParams | None = None,
                  config: ControlConfig | None = None, method: Method = "auto",
                  **overrides: Any) -> None:
@@ -92,9 +109,19 @@ class VicsekTorchRLEnv(EnvBase):
             raise ValueError(f"num_envs = {num_envs!r} is invalid: must be an integer >= 1")
         if backend not in BACKENDS:
             raise ValueError(f"backend = {backend!r} is invalid: must be one of {BACKENDS}")
-        dt = _DTYPES.get(dtype, dtype) if isinstance(dtype, str) else dtype
+        seed = _check_seed(seed, backend)
+        dt = torch.float64 if dtype is None else (
+            _DTYPES.get(dtype, dtype) if isinstance(dtype, str) else dtype)
         if dt not in (torch.float32, torch.float64):
             raise ValueError(f"dtype = {dtype!r} is invalid: must be 'float64' or 'float32'")
+        if backend == "numba" and dt != torch.float64:
+            raise ValueError(f"dtype = {dtype!r} does not apply to backend='numba' (the numba "
+                             "engine computes in float64): use backend='torch' or leave dtype "
+                             "out")
+        if backend == "torch" and method not in ("auto", "dense"):
+            raise ValueError(f"method = {method!r} does not apply to backend='torch' (it "
+                             "searches neighbours densely; allowed there: 'auto' or 'dense'): "
+                             "use backend='numba' or leave method out")
         params, config = resolve(env_id, params, config, **overrides)
         B = int(num_envs)
         super().__init__(device=device, batch_size=torch.Size([B]))
@@ -206,9 +233,14 @@ class VicsekTorchRLEnv(EnvBase):
             r = self.core.step(a.detach())
         return self._out(r.obs, r.rewards, r.terminated, r.truncated)
 
+    def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
+        """``EnvBase.set_seed``, with the seed checked first (None or an integer >= 0, not a
+        bool or a float): a refused seed leaves the generators as they were."""
+        _check_seed(seed, self.backend)
+        return super().set_seed(seed, static_seed)
+
     def _set_seed(self, seed: int | None) -> None:
-        if seed is not None:
-            seed = check_seed("seed", int(seed))
+        seed = _check_seed(seed, self.backend)
         if self.backend == "numba":
             self._rng = np.random.default_rng(seed)
         else:

@@ -43,7 +43,8 @@ deterministic uncertainty).
 
 Actions: float arrays (B n, a) or (B n,) when a = 1, in the config's ``action_scale``
 (``"normalized"``: Box(-1, 1), the recommended scale for training); NaN or inf raise
-ValueError (state untouched); out-of-range values are clipped and counted
+ValueError (state untouched, and no actions stay pending: every refused ``step`` /
+``step_wait`` and every ``reset`` drops them); out-of-range values are clipped and counted
 (``core.clip_counts``) as in the PettingZoo env. SB3's ``VecMonitor`` wraps the env as it
 is (its ``episode`` info: return r of each slot, length l, time t).
 
@@ -119,7 +120,8 @@ class VicsekVecEnv(VecEnv):
         self.B, self.n = self.core.B, self.core.n
         self.render_mode = render_mode
         self._renderer = EngineRenderer(params, mode="rgb_array",
-                                        fps=VicsekParallelEnv.metadata["render_fps"])
+                                        fps=VicsekParallelEnv.metadata["render_fps"],
+                                        copies=self.B)
         super().__init__(self.B * self.n, *agent_spaces(self.core))
         N, a = self.num_envs, self.core.action_dim
         self.action_dim = a
@@ -152,12 +154,18 @@ class VicsekVecEnv(VecEnv):
             self._rng = np.random.default_rng(self._next_seed)
             self._next_seed = None
         self._reset_seeds()
+        self._actions = None  # actions pending from before the reset are dropped
         obs = self.core.reset(self._rng)
         self.last_result = None
         return np.array(obs.reshape(self.num_envs, -1), dtype=np.float32)
 
     def step_async(self, actions: np.ndarray) -> None:
+        self._actions = None  # a refused call leaves no actions pending
         self._open("step")
+        if actions is None:
+            raise ValueError(f"actions = None is invalid: must be an array of shape "
+                             f"{(self.num_envs, self.action_dim)}"
+                             + (f" or {(self.num_envs,)}" if self.action_dim == 1 else ""))
         self._actions = actions
 
     def _as_batch(self, actions: Any) -> np.ndarray:
@@ -176,13 +184,15 @@ class VicsekVecEnv(VecEnv):
         return f"actions[{index[0] * self.n + index[1]}]"
 
     def step_wait(self):
+        # The pending actions are taken first: whatever fails below, none stay pending for a
+        # later step_wait() (the engine refuses bad actions before it changes anything).
+        pending, self._actions = self._actions, None
         self._open("step")
         if self._rng is None:
             raise ValueError("step() before reset(): call reset() first")
-        if self._actions is None:
+        if pending is None:
             raise ValueError("step_wait() without step_async(actions)")
-        a = self._as_batch(self._actions)
-        self._actions = None
+        a = self._as_batch(pending)
         r = self.core.step(a, self._rng, label=self._label)
         self.last_result = r
         N = self.num_envs
@@ -217,18 +227,34 @@ class VicsekVecEnv(VecEnv):
         self._renderer.close()
         self._closed = True
 
-    def _all_slots(self, what: str, indices) -> None:
+    def _slots(self, what: str, indices) -> list[int]:
+        """``indices`` (None: every slot, an int, or an iterable of ints) as a list of slot
+        indices, each checked to lie in [0, num_envs) (ValueError naming the bad one)."""
         if indices is None:
-            return
-        got = sorted({int(i) for i in self._get_indices(indices)})
-        if got != list(range(self.num_envs)):
+            return list(range(self.num_envs))
+        items = [indices] if isinstance(indices, (int, np.integer)) else indices
+        try:
+            items = list(items)
+        except TypeError:
+            items = [indices]
+        N = self.num_envs
+        for i in items:
+            if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) \
+                    or not 0 <= i < N:
+                raise ValueError(f"{what}(indices={indices!r}) is invalid: index {i!r} is not "
+                                 f"a slot index; must be None or integers in [0, {N})")
+        return [int(i) for i in items]
+
+    def _all_slots(self, what: str, indices) -> None:
+        got = self._slots(what, indices)
+        if indices is not None and sorted(set(got)) != list(range(self.num_envs)):
             raise ValueError(f"{what}(indices={indices!r}) is invalid: the {self.num_envs} slots "
                              "share one batch, so it applies to all of them (indices=None)")
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         """Attributes of the one underlying batch (the same value for every slot)."""
-        value = getattr(self, attr_name)
-        return [value] * len(list(self._get_indices(indices)))
+        k = len(self._slots("get_attr", indices))
+        return [getattr(self, attr_name)] * k
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
         """Set an attribute of the one batch: ``indices`` must be None or every slot (a
@@ -237,12 +263,14 @@ class VicsekVecEnv(VecEnv):
         setattr(self, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
-        """Call ``method_name`` once on this batch; the result is repeated for every slot."""
+        """Call ``method_name`` once on this batch; the result is repeated for every slot
+        of ``indices`` (checked before the call)."""
+        k = len(self._slots("env_method", indices))
         out = getattr(self, method_name)(*method_args, **method_kwargs)
-        return [out] * len(list(self._get_indices(indices)))
+        return [out] * k
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False] * len(list(self._get_indices(indices)))
+        return [False] * len(self._slots("env_is_wrapped", indices))
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         """One image of copy 0 (``render_mode="rgb_array"``), else []."""
