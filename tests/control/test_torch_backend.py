@@ -149,3 +149,18 @@ def test_torch_backend_refuses_what_it_does_not_implement(change):
     name = next(iter(change))
     with pytest.raises(ValueError, match=f"ControlConfig.{name}"):
         TorchControlledVicsek(VicsekParams(n=5), ControlConfig(**change), batch=2)
+
+
+def test_seed_is_checked_before_either_generator_changes():
+    params, ne, te = _pair("vicsek/order-v1", B=2, n=10)
+    te.seed(5)
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match="seed = "):
+            te.seed(bad)
+    a = te.reset()
+    te.seed(5)
+    np.testing.assert_array_equal(a.numpy(), te.reset().numpy())
+    te.seed(2**64 + 3)  # any size: the device generator takes it through a SeedSequence
+    big = te.reset().numpy()
+    te.seed(2**64 + 3)
+    np.testing.assert_array_equal(big, te.reset().numpy())

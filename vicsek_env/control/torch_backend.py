@@ -63,6 +63,7 @@ from vicsek_env.control.uncertainty import UNCERTAINTIES
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import DefaultWeights, LeaderFollowerWeights, VicsekParams
+from vicsek_env.core.validation import check_seed
 
 __all__ = ["TorchArray", "TorchStepResult", "TorchControlledVicsek", "TORCH_UNCERTAINTIES"]
 
@@ -373,11 +374,17 @@ class TorchControlledVicsek:
 
     # -- seeding and state
     def seed(self, seed: int | None) -> None:
-        """Seed the host generator of resets and the device generator of b."""
+        """Seed the host generator of resets and the device generator of b. ``seed``: an
+        integer >= 0 of any size, or None; checked before either generator changes. The
+        device generator takes seeds below 2**63 as they are, larger ones through a
+        ``SeedSequence`` (torch's manual_seed stops at 64 signed bits)."""
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % (2**63))
+        seed = check_seed("seed", seed)
+        device_seed = seed if seed < 2**63 else int(
+            np.random.SeedSequence(seed).generate_state(1, np.uint64)[0] >> np.uint64(1))
         self.rng = np.random.default_rng(seed)
-        self.gen.manual_seed(int(seed))
+        self.gen.manual_seed(device_seed)
 
     def _tensor(self, a) -> torch.Tensor:
         return torch.as_tensor(np.asarray(a, float), device=self.device).to(self.dtype)
