@@ -20,6 +20,10 @@ from vicsek_env.core.validation import check_positive_finite
 
 __all__ = ["Noise", "UniformNoise", "GaussianNoise", "CustomNoise", "ZeroNoise"]
 
+#: The stds whose variance std^2 is a finite float64 > 0 (about 2.2e-162 to 1.3e154).
+_STD_MIN = math.sqrt(5e-324) * 1.0000001
+_STD_MAX = math.sqrt(1.7976931348623157e308) * 0.9999999
+
 
 class Noise:
     """Interface of a heading-noise distribution (independent across agents and steps)."""
@@ -130,8 +134,17 @@ class GaussianNoise(Noise):
                 "GaussianNoise.variance", self.variance, "a finite value > 0 (radians^2)"
             )
             std = math.sqrt(float(self.variance))
+        var = std * std
+        if not (math.isfinite(var) and var > 0.0):  # std^2 under- or overflows float64
+            name, value = ("std", self.std) if self.std is not None \
+                else ("variance", self.variance)
+            raise ValueError(
+                f"GaussianNoise.{name} = {value!r} is invalid: its variance std^2 = {var!r} is "
+                f"not a finite number > 0 in float64; std must lie in [{_STD_MIN:.3g}, "
+                f"{_STD_MAX:.3g}] (radians)"
+            )
         object.__setattr__(self, "std", std)
-        object.__setattr__(self, "variance", std * std)
+        object.__setattr__(self, "variance", var)
         if self.eta is None:
             object.__setattr__(self, "eta", 3.0 * std)
         check_positive_finite("GaussianNoise.eta", self.eta, "a finite half-width > 0 (radians)")

@@ -83,8 +83,32 @@ class LeaderFollowerWeights:
     exclusive: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "leader_of", tuple(int(x) for x in self.leader_of))
+        lo = self.leader_of
+        if isinstance(lo, (str, bytes)) or not isinstance(lo, (tuple, list, np.ndarray)) \
+                or np.ndim(lo) != 1:
+            raise ValueError(
+                f"LeaderFollowerWeights.leader_of = {lo!r} is invalid: must be a sequence of "
+                "agent indices (ints, -1: no leader), one per agent"
+            )
+        if len(lo) < 2:
+            raise ValueError(
+                f"LeaderFollowerWeights.leader_of = {lo!r} is invalid: must have one entry per "
+                "agent, at least 2 (n >= 2)"
+            )
+        for i, j in enumerate(lo):
+            if isinstance(j, (bool, np.bool_)) or not isinstance(j, (int, np.integer)):
+                raise ValueError(
+                    f"LeaderFollowerWeights.leader_of[{i}] = {j!r} is invalid: must be an "
+                    f"integer, -1 or another agent's index in [0, {len(lo) - 1}]"
+                )
+        object.__setattr__(self, "leader_of", tuple(int(x) for x in lo))
         check_positive_finite("LeaderFollowerWeights.gain", self.gain)
+        if not isinstance(self.exclusive, (bool, np.bool_)):
+            raise ValueError(
+                f"LeaderFollowerWeights.exclusive = {self.exclusive!r} is invalid: must be "
+                "True or False"
+            )
+        object.__setattr__(self, "exclusive", bool(self.exclusive))
         for i, j in enumerate(self.leader_of):
             if j != -1 and not (0 <= j < len(self.leader_of)) or j == i:
                 raise ValueError(
@@ -147,6 +171,14 @@ class InitialCondition:
             )
         if self.region is not None:
             check_positive_finite("InitialCondition.region", self.region)
+        if self.kind != "given":
+            for name in ("positions", "headings"):
+                if getattr(self, name) is not None:
+                    raise ValueError(
+                        f"InitialCondition.{name} = {_short(getattr(self, name))} does not apply "
+                        f"to kind = {self.kind!r} (it draws them): leave it None, or use "
+                        "kind='given'"
+                    )
         if self.kind == "given":
             if self.positions is None or self.headings is None:
                 raise ValueError(
@@ -167,6 +199,11 @@ class InitialCondition:
             d["positions"] = [list(p) for p in self.positions]
             d["headings"] = list(self.headings)
         return d
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 RadiusSpec = float | tuple[float, ...] | UniformRadius
@@ -316,45 +353,73 @@ class VicsekParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> VicsekParams:
-        """Inverse of ``to_dict`` (custom noise and weights cannot be rebuilt from JSON)."""
+        """Inverse of ``to_dict`` (custom noise and weights cannot be rebuilt from JSON). A
+        missing key or a part that is not a dict is a ValueError naming it."""
+        d = _as_dict("VicsekParams.from_dict: the params", d)
         r = d.get("radius", 1.0)
         if isinstance(r, dict):
-            r = UniformRadius(r["low"], r["high"])
+            r = UniformRadius(_key(r, "low", "radius"), _key(r, "high", "radius"))
         elif isinstance(r, list):
             r = tuple(r)
-        w = d.get("weights", {"kind": "default"})
-        if w["kind"] == "default":
+        w = _as_dict("VicsekParams.from_dict: weights", d.get("weights", {"kind": "default"}))
+        kind = _key(w, "kind", "weights")
+        if kind == "default":
             weights: WeightSpec = DefaultWeights()
-        elif w["kind"] == "leader_follower":
-            weights = LeaderFollowerWeights(tuple(w["leader_of"]), w["gain"], w["exclusive"])
+        elif kind == "leader_follower":
+            lo = _key(w, "leader_of", "weights")
+            weights = LeaderFollowerWeights(
+                tuple(lo) if isinstance(lo, list) else lo, w.get("gain", 10.0),
+                w.get("exclusive", True))
         else:
-            raise ValueError(f"weights of kind {w['kind']!r} cannot be rebuilt from a dict")
-        ini = d.get("initial", {"kind": "uniform"})
+            raise ValueError(f"weights of kind {kind!r} cannot be rebuilt from a dict")
+        ini = _as_dict("VicsekParams.from_dict: initial", d.get("initial", {"kind": "uniform"}))
+        pos, hd = ini.get("positions"), ini.get("headings")
         initial = InitialCondition(
-            kind=ini["kind"],
+            kind=_key(ini, "kind", "initial"),
             region=ini.get("region"),
-            positions=tuple(map(tuple, ini["positions"])) if ini.get("positions") else None,
-            headings=tuple(ini["headings"]) if ini.get("headings") else None,
+            positions=tuple(tuple(x) if isinstance(x, list) else x for x in pos)
+            if isinstance(pos, list) and pos else pos or None,
+            headings=tuple(hd) if isinstance(hd, list) and hd else hd or None,
         )
         return cls(
-            n=d["n"],
-            system=d["system"],
-            boundary=d["boundary"],
-            L=d["L"],
-            v=d["v"],
+            n=_key(d, "n"),
+            system=_key(d, "system"),
+            boundary=_key(d, "boundary"),
+            L=_key(d, "L"),
+            v=_key(d, "v"),
             radius=r,
             weights=weights,
-            noise=noise_from_dict(d["noise"]),
+            noise=noise_from_dict(_key(d, "noise")),
             initial=initial,
         )
 
 
+def _as_dict(what: str, d: Any) -> dict:
+    if not isinstance(d, dict):
+        raise ValueError(f"{what} = {_short(d)} is invalid: must be a dict")
+    return d
+
+
+def _key(d: dict, key: str, where: str | None = None,
+         caller: str = "VicsekParams.from_dict") -> Any:
+    """``d[key]``, or a ValueError naming the missing key (``where``: the sub-dict's name)."""
+    if key not in d:
+        name = f"{where}.{key}" if where else key
+        raise ValueError(f"{caller}: the key {name!r} is missing (keys given: "
+                         f"{sorted(map(str, d))})")
+    return d[key]
+
+
 def noise_from_dict(d: dict) -> Noise:
+    d = _as_dict("noise_from_dict: noise", d)
     kind = d.get("kind")
     if kind == "uniform":
-        return UniformNoise(d["eta"])
+        return UniformNoise(_key(d, "eta", "noise", "noise_from_dict"))
     if kind == "gaussian":
-        return GaussianNoise(std=d["std"], eta=d.get("eta"))
+        if "std" not in d and "variance" not in d:
+            _key(d, "std", "noise", "noise_from_dict")
+        return GaussianNoise(std=d["std"], eta=d.get("eta")) if "std" in d \
+            else GaussianNoise(variance=d["variance"], eta=d.get("eta"))
     if kind == "zero":
         return ZeroNoise()
     if kind == "custom":

@@ -47,10 +47,32 @@ def check_array(
     *,
     finite: bool = True,
 ) -> np.ndarray:
-    """Return ``value`` as a float64 array of ``shape`` (None = any size), or raise."""
+    """Return ``value`` as a float64 array of ``shape`` (None = any size), or raise. The
+    entries must be real numbers (ints or floats, numpy's too): bools, strings, complex
+    numbers and other objects are refused, not cast."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
     except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field} is invalid: cannot be read as a float array ({exc})") from None
+    # numpy casts a bool or str among numbers silently ((1.0, True) is float64): a list or
+    # tuple is checked entry by entry, an array by its dtype
+    if raw.size and (raw.dtype.kind not in "iuf" or not isinstance(value, np.ndarray)):
+        try:
+            obj = raw if raw.dtype.kind == "O" else np.asarray(value, dtype=object)
+        except (TypeError, ValueError):  # pragma: no cover - raw was read
+            obj = raw.astype(object)
+        if obj.shape != raw.shape:  # pragma: no cover
+            obj = raw.astype(object)
+        flat = obj.reshape(-1)
+        i = next((k for k, x in enumerate(flat) if not _is_real(x)), None)
+        if i is not None:
+            where = tuple(int(j) for j in np.unravel_index(i, raw.shape))
+            bad = flat[i].item() if isinstance(flat[i], np.generic) else flat[i]
+            raise ValueError(f"{field} contains {bad!r} at index {where}: all entries must be "
+                             "real numbers (int or float, not bool or str)")
+    try:
+        arr = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{field} is invalid: cannot be read as a float array ({exc})") from None
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
         want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
