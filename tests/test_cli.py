@@ -117,7 +117,10 @@ def test_simulate_keeps_every_flag_spelling():
         noise="gaussian", eta=0.4, sigma=0.2, steps=7, batch=2, seed=3, out="o.npz",
         quiet=True, record_stride=2, record_dtype="float32", components_every=5,
         snapshot_every=4, checkpoint_every=3, checkpoint="ck", resume=True, chunk=16)
-    p = o.params()
+    # every flag parses, but --eta does not apply to --noise gaussian: refused, not dropped
+    with pytest.raises(ValueError, match=r"--eta 0\.4 does not apply to --noise gaussian"):
+        o.params()
+    p = dataclasses.replace(o, eta=None).params()
     assert p.n == 12 and p.system == "II" and p.boundary == "open"
     assert parse(SimulateOptions, ["--noise", "gaussian", "--variance", "0.06"]
                  ).params().noise.variance == pytest.approx(0.06)

@@ -281,8 +281,25 @@ class ReproduceOptions:
             raise ValueError(f"jobs = {self.jobs!r} is invalid: must be an integer >= 1 or None")
         if not (0 < self.eps < 0.5):
             raise ValueError(f"eps = {self.eps!r} is invalid: must lie in (0, 0.5)")
-        if not (0 <= self.disordered <= 1 and 0 <= self.ordered <= 1):
-            raise ValueError("ordered and disordered must lie in [0, 1]")
+        for name in ("ordered", "disordered"):
+            x = getattr(self, name)
+            if not (0 <= x <= 1):  # phi lies in [0, 1]
+                raise ValueError(f"{name} = {x!r} is invalid: must lie in [0, 1] (phi's range)")
+        m = self.min_moments
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+            raise ValueError(f"min_moments = {m!r} is invalid: must be an integer >= 1 (the "
+                             "ordered and disordered samples claim (a) needs per setting)")
+        for c in self.excursion_thresholds:
+            if not (0 < c <= 1):  # excursions of phi in [0, 1] below c: none for c <= 0
+                raise ValueError(f"excursion_thresholds value {c!r} is invalid: each must lie "
+                                 "in (0, 1] (phi's range; an excursion is phi < it)")
+        if len(set(self.excursion_thresholds)) != len(self.excursion_thresholds):
+            raise ValueError(f"excursion_thresholds = {self.excursion_thresholds!r} is "
+                             "invalid: each threshold at most once")
+        st = self.spread_threshold
+        if not (0 < st < 2 * math.pi):  # d_theta lies in [0, 2 pi)
+            raise ValueError(f"spread_threshold = {st!r} is invalid: must lie in (0, 2 pi) "
+                             "(d_theta's range; Theorem result_org_1 uses pi)")
         if not isinstance(self.n_burn_in, int) or not (0 <= self.n_burn_in < self.n_steps):
             raise ValueError(
                 f"burn_in = {self.burn_in!r} is invalid: must be an integer in [0, steps)"

@@ -526,6 +526,10 @@ def _assemble(params, seed, steps, stride, comp_every, snap_every, arrays, state
     return res
 
 
+#: The uniform noise half-width of the commands when --eta is not given (radians).
+DEFAULT_ETA = 0.5
+
+
 @dataclass
 class ModelOptions:
     """The options that define a ``VicsekParams`` (``params()``), for the commands that run
@@ -547,9 +551,9 @@ class ModelOptions:
     """if given, the radii are drawn uniformly on [radius, radius_max] per agent"""
     noise: Literal["uniform", "gaussian"] = "uniform"
     """the noise law"""
-    eta: float = 0.5
-    """uniform: half-width of [-eta, eta] (radians); gaussian: not used (give --sigma or
-    --variance)"""
+    eta: float | None = None
+    """uniform: half-width of [-eta, eta] (radians; None: 0.5); gaussian: does not apply
+    (give --sigma or --variance)"""
     sigma: float | None = None
     """gaussian: standard deviation"""
     variance: float | None = None
@@ -558,11 +562,15 @@ class ModelOptions:
     def params(self) -> VicsekParams:
         """The model; ValueError when the options are inconsistent or out of range."""
         if self.noise == "uniform":
-            noise = UniformNoise(self.eta)
+            noise = UniformNoise(DEFAULT_ETA if self.eta is None else self.eta)
         elif self.sigma is None and self.variance is None:
             # no silent std = --eta: the uniform half-width is not a Gaussian's size
             raise ValueError("--noise gaussian needs --sigma (the standard deviation) or "
                              "--variance; --eta is the uniform half-width")
+        elif self.eta is not None:
+            # a Gaussian's size is --sigma or --variance; --eta would be silently dropped
+            raise ValueError(f"--eta {self.eta!r} does not apply to --noise gaussian (its size "
+                             "is --sigma or --variance): drop --eta")
         elif self.sigma is not None and self.variance is not None:
             raise ValueError("give only one of --sigma and --variance")
         elif self.variance is not None:

@@ -37,9 +37,10 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_type_hints
 
 import numpy as np
 
@@ -140,6 +141,13 @@ class SweepConfig:
                              " --eta is the uniform half-width)")
         if c.noise == "uniform" and c.sigma:
             raise UsageError("--sigma does not apply to --noise uniform (its width is --eta)")
+        default = SweepConfig()
+        if c.noise == "gaussian" and c.eta != default.eta:
+            raise UsageError(f"--eta {' '.join(map(str, c.eta))} does not apply to --noise "
+                             "gaussian (its sizes are --sigma): drop --eta")
+        if c.L and c.density != default.density:
+            raise UsageError(f"--density {' '.join(map(str, c.density))} does not apply with "
+                             f"--L {' '.join(map(str, c.L))}: give --L or --density, not both")
         for name in ("system", "n", "v", "radius"):
             if not getattr(c, name):
                 raise UsageError(f"--{name} is empty: give at least one value")
@@ -147,12 +155,20 @@ class SweepConfig:
             raise UsageError("--eta is empty: give at least one noise size")
         if not c.L and not c.density:
             raise UsageError("give --L or --density")
+        if not c.L:
+            for rho in c.density:
+                if not (math.isfinite(rho) and rho > 0) or not math.isfinite(
+                        math.sqrt(max(c.n) / rho)) or math.sqrt(min(c.n) / rho) <= 0:
+                    raise UsageError(f"--density {rho!r} is invalid: must be a finite number > 0"
+                                     " (L = sqrt(n / density) finite and > 0)")
         if c.address is not None and not c.address:
             raise UsageError("--address '' is invalid: 'local', 'auto' or a cluster address")
         try:
             pts = grid_points(c)
         except ValueError as exc:
-            raise UsageError(str(exc)) from None
+            from vicsek_env.science.simulate import _as_flags
+
+            raise UsageError(_as_flags(str(exc), None)) from None
         if len(pts) > 100_000:
             raise UsageError(f"the grid has {len(pts)} runs: more than 100000")
         if c.format == "parquet":
@@ -166,6 +182,7 @@ class SweepConfig:
 
 _TUPLES = {f.name for f in fields(SweepConfig)
            if str(f.type).startswith("tuple")}
+_HINTS = get_type_hints(SweepConfig)
 
 
 def load_config(cfg: SweepConfig) -> dict:
@@ -181,6 +198,9 @@ def load_config(cfg: SweepConfig) -> dict:
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"--config {cfg.config!r} is not valid TOML: {exc}") from None
     data = data.get("sweep", data)
+    if not isinstance(data, dict):
+        raise UsageError(f"--config {cfg.config!r}: sweep = {data!r} is invalid: must be a "
+                         "table of the grid's keys")
     names = {f.name for f in fields(SweepConfig)} - {"config"}
     out = {}
     for k, v in data.items():
@@ -188,10 +208,46 @@ def load_config(cfg: SweepConfig) -> dict:
         if key not in names:
             raise UsageError(f"--config {cfg.config!r}: unknown key {k!r}; known: "
                              f"{', '.join(sorted(names))}")
-        if key in _TUPLES:
-            v = tuple(v) if isinstance(v, list) else (v,)
-        out[key] = v
+        out[key] = _toml_value(cfg.config, k, v, _HINTS[key])
     return out
+
+
+def _toml_value(path: str, key: str, value, hint):
+    """``value`` of the TOML key ``key`` checked against the field's type ``hint`` (a tuple
+    field takes one value or a list), as the field holds it; UsageError (one line) else."""
+    import typing
+
+    def kind_of(tp) -> tuple[str, Callable[[object], bool]]:
+        args = typing.get_args(tp)
+        if typing.get_origin(tp) is Literal:
+            return (" or ".join(map(repr, args)),
+                    lambda x: any(type(x) is type(a) and x == a for a in args))
+        if tp is bool:
+            return "true or false", lambda x: isinstance(x, bool)
+        if tp is int:
+            return "an integer", lambda x: isinstance(x, int) and not isinstance(x, bool)
+        if tp is float:
+            return "a number", lambda x: isinstance(x, (int, float)) and not isinstance(x, bool)
+        if tp is str:
+            return "a string", lambda x: isinstance(x, str)
+        non_none = [a for a in args if a is not type(None)]  # X | None: TOML has no null
+        if len(non_none) == 1:
+            return kind_of(non_none[0])
+        raise TypeError(f"no TOML check for {tp!r}")  # pragma: no cover - a new field type
+
+    def bad(want: str):
+        raise UsageError(f"--config {path!r}: {key} = {value!r} is invalid: must be {want}")
+
+    if typing.get_origin(hint) is tuple:
+        want, ok = kind_of(typing.get_args(hint)[0])
+        items = value if isinstance(value, list) else [value]
+        if not all(ok(x) for x in items):
+            bad(f"{want}, or a list of them")
+        return tuple(items)
+    want, ok = kind_of(hint)
+    if not ok(value):
+        bad(want)
+    return value
 
 
 def resolved(cfg: SweepConfig) -> SweepConfig:
