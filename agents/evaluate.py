@@ -908,6 +908,9 @@ class EvaluateConfig:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise UsageError(f"{flag(name)} {value!r} is invalid: must be an integer >= 1")
         overrides = parse_overrides(list(self.override))
+        if self.no_gif and (self.gif or self.gif_all):
+            given = f"--gif {self.gif!r}" if self.gif else "--gif-all"
+            raise UsageError(f"{given} does not apply with --no-gif (which writes no GIF)")
         gif_spec, gif_env = None, None
         if not self.no_gif and not self.gif_all and self.gif:
             gif_spec, sep, gif_env = self.gif.partition("@")

@@ -141,6 +141,14 @@ class RareEventConfig(ModelOptions):
             if v < lo:
                 raise UsageError(f"--{name.replace('_', '-')} {v} is invalid: must be an "
                                  f"integer >= {lo}")
+        # An option of the other estimator, changed from its default, would be dropped.
+        default = RareEventConfig()
+        for method, names in (("is", ("samples", "mixture")),
+                              ("splitting", ("particles", "replicates", "lam"))):
+            for name in names:
+                if self.method != method and getattr(self, name) != getattr(default, name):
+                    raise UsageError(f"--{name} does not apply to --method {self.method} (it "
+                                     f"is an option of --method {method})")
         if not (0.0 < self.w < 1.0):
             raise UsageError(f"--w {self.w!r} is invalid: must lie in (0, 1)")
         if self.widen is not None and not (0.0 < self.widen < 1.0):

@@ -59,6 +59,10 @@ SIMULATE = [  # argv, what the one line must say
     (["--noise", "gaussian", "--sigma", "1", "--variance", "1"], "only one of --sigma"),
     (["--noise", "uniform", "--sigma", "0.3"], "--sigma 0.3 does not apply to --noise uniform"),
     (["--variance", "0.3"], "--variance 0.3 does not apply"),
+    (["--noise", "gaussian", "--sigma", "1", "--eta", "5"],
+     "--eta 5.0 does not apply to --noise gaussian (its size is --sigma or --variance)"),
+    (["--noise", "gaussian", "--variance", "1", "--eta", "0.5"],
+     "--eta 0.5 does not apply to --noise gaussian"),
     (["--record-stride", "0"], "--record-stride 0 is invalid: must be an integer >= 1"),
     (["--chunk", "0"], "--chunk 0 is invalid: must be an integer >= 1"),
     (["--components-every", "-1"], "--components-every -1 is invalid"),
@@ -93,6 +97,19 @@ REPRODUCE = [
     (["--out-dir", "afile"], "--out-dir 'afile' is invalid: it is a file"),
     (["--out-dir", "afile/sub"], "--out-dir 'afile/sub' is invalid"),
     (["--out-dir", ""], "--out-dir '' is invalid"),
+    (["--min-moments", "-1"], "min_moments = -1 is invalid: must be an integer >= 1"),
+    (["--min-moments", "0"], "min_moments = 0 is invalid"),
+    (["--excursion-thresholds", "nan"], "excursion_thresholds value nan is invalid: each must "
+                                        "lie in (0, 1]"),
+    (["--excursion-thresholds", "0.5", "-0.1"], "excursion_thresholds value -0.1 is invalid"),
+    (["--excursion-thresholds", "1.5"], "excursion_thresholds value 1.5 is invalid"),
+    (["--excursion-thresholds", "0.3", "0.3"], "each threshold at most once"),
+    (["--spread-threshold", "-1"], "spread_threshold = -1.0 is invalid: must lie in (0, 2 pi)"),
+    (["--spread-threshold", "0"], "spread_threshold = 0.0 is invalid"),
+    (["--spread-threshold", "nan"], "spread_threshold = nan is invalid"),
+    (["--spread-threshold", "7"], "spread_threshold = 7.0 is invalid"),
+    (["--ordered", "nan"], "ordered = nan is invalid: must lie in [0, 1]"),
+    (["--disordered", "-0.5"], "disordered = -0.5 is invalid: must lie in [0, 1]"),
 ]
 
 OTHER = [
@@ -101,6 +118,16 @@ OTHER = [
     (["evaluate", "--max-steps", "x"], "--max-steps 'x' is invalid"),
     (["evaluate", "--uncertainty", "nosuch"], "--uncertainty 'nosuch' is invalid: choose from"),
     (["evaluate", "--pairing", "some"], "choose from task, all"),
+    (["evaluate", "--no-gif", "--gif", "lem3@vicsek/disorder-v1"],
+     "--gif 'lem3@vicsek/disorder-v1' does not apply with --no-gif"),
+    (["evaluate", "--no-gif", "--gif-all"], "--gif-all does not apply with --no-gif"),
+    (["rare-event", "--method", "splitting", "--samples", "5"],
+     "--samples does not apply to --method splitting"),
+    (["rare-event", "--method", "splitting", "--mixture", "path"],
+     "--mixture does not apply to --method splitting"),
+    (["rare-event", "--particles", "10"], "--particles does not apply to --method is"),
+    (["rare-event", "--replicates", "3"], "--replicates does not apply to --method is"),
+    (["rare-event", "--lam", "0.5"], "--lam does not apply to --method is"),
     (["no-such-command"], "unknown command 'no-such-command'"),
     (["simulat"], "did you mean simulate?"),
 ]
@@ -200,3 +227,24 @@ def test_a_result_that_cannot_be_written_goes_elsewhere(tmp_path, capsys, monkey
     assert len(err.splitlines()) == 1 and "No space left on device" in err
     alt = Path(err.split("saved in ")[1].split(":")[0])
     assert alt.parent == tmp_path / "tmp" and alt.exists()
+
+
+def test_simulate_eta_still_sets_the_uniform_noise(tmp_path):
+    from vicsek_env.science.simulate import SimulateOptions
+
+    assert SimulateOptions().params().noise == SimulateOptions(eta=0.5).params().noise
+    assert SimulateOptions(eta=0.3).params().eta == 0.3
+    assert SimulateOptions(noise="gaussian", sigma=0.2).params().noise.std == 0.2
+    out = tmp_path / "o.npz"
+    assert main(["simulate", "--quiet", "--n", "5", "--steps", "3", "--eta", "0.3",
+                 "--out", str(out)]) == 0
+    assert main(["simulate", "--quiet", "--n", "5", "--steps", "3", "--noise", "gaussian",
+                 "--sigma", "0.2", "--out", str(out)]) == 0
+
+
+def test_reproduce_valid_thresholds_pass_validation(tmp_path):
+    from vicsek_env.science.reproduce import ReproduceOptions
+
+    opts = ReproduceOptions(steps=100, out_dir=str(tmp_path / "r"), min_moments=3,
+                            excursion_thresholds=(1.0, 0.5, 0.01), spread_threshold=6.0)
+    assert opts.validate() is opts

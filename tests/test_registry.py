@@ -8,6 +8,7 @@ import re
 import pettingzoo
 import pytest
 
+import vicsek_env
 import vicsek_env.registry as registry
 from vicsek_env.cli import main
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
@@ -90,3 +91,24 @@ def test_every_env_form_merges_overrides_like_make():
     assert make("vicsek/order-v1", n=5, noise=noise).params.noise == noise
     assert VicsekCentralEnv("vicsek/order-v1", n=5, noise=noise).params.noise == noise
     assert VicsekVecEnv("vicsek/order-v1", 2, n=5, noise=noise).params.noise == noise
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    (dict(leader=0, weights=DefaultWeights()), r"weights and leader / leader_gain"),
+    (dict(leader_gain=3.0, weights=DefaultWeights()), r"weights and leader / leader_gain"),
+    (dict(leader_gain=3.0), r"leader_gain = 3\.0 does not apply without leader"),
+    (dict(leader=0, leader_gain=True), r"leader_gain = True is invalid"),
+    (dict(leader=0, leader_gain="10"), r"leader_gain = '10' is invalid"),
+    (dict(leader=0, leader_gain=0.0), r"leader_gain = 0\.0 is invalid"),
+    (dict(leader=0, leader_gain=float("nan")), r"leader_gain = nan is invalid"),
+])
+def test_leader_overrides_that_conflict_or_do_nothing_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        vicsek_env.make("vicsek/order-v1", n=4, **kw)
+
+
+def test_the_leader_ids_gain_and_an_explicit_weights_still_work():
+    env = vicsek_env.make("vicsek/order-leader-v1", leader_gain=3.0)
+    assert env.params.weights.gain == 3.0
+    env = vicsek_env.make("vicsek/order-leader-v1", weights=DefaultWeights())
+    assert isinstance(env.params.weights, DefaultWeights)

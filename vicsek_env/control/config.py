@@ -257,9 +257,22 @@ def split_overrides(
             raise ValueError("eta and noise are both given: eta is short for "
                              "noise=UniformNoise(eta), give one of them")
         p_kw["noise"] = UniformNoise(overrides["eta"])
+    leader = overrides.get("leader")
+    if "weights" in p_kw and (leader is not None or "leader_gain" in overrides):
+        raise ValueError("weights and leader / leader_gain are both given: leader is short "
+                         "for weights=LeaderFollowerWeights.single_leader(n, leader, "
+                         "leader_gain), give one of them")
+    if "leader_gain" in overrides:
+        gain = overrides["leader_gain"]
+        if leader is None:
+            raise ValueError(f"leader_gain = {gain!r} does not apply without leader (the "
+                             "index of the agent every other one follows)")
+        if isinstance(gain, bool) or not isinstance(gain, (int, float, np.integer,
+                                                           np.floating)) \
+                or not 0.0 < float(gain) < math.inf:
+            raise ValueError(f"leader_gain = {gain!r} is invalid: must be a finite number > 0")
     if p_kw:
         params = params.replace(**p_kw)
-    leader = overrides.get("leader")
     if leader is not None:
         if isinstance(leader, bool) or not isinstance(leader, (int, np.integer)) \
                 or not 0 <= leader < params.n:
