@@ -49,6 +49,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -650,6 +651,12 @@ def _stop_busy(stop, proc) -> None:
     proc.join()
 
 
+#: The device types ``torch.device`` accepts (checked without importing torch).
+TORCH_DEVICE_TYPES = ("cpu", "cuda", "ipu", "xpu", "mkldnn", "opengl", "opencl", "ideep", "hip",
+                      "ve", "fpga", "maia", "xla", "lazy", "vulkan", "mps", "meta", "hpu", "mtia",
+                      "privateuseone")
+
+
 @dataclass
 class Args:
     json: bool = False
@@ -701,6 +708,43 @@ class Args:
             if value < low:
                 raise ValueError(f"--{name.replace('_', '-')} = {value} is invalid: must be "
                                  f">= {low}")
+        self.check_torchrl_device()
+
+    def check_torchrl_device(self) -> None:
+        """Refuse a --torchrl-device that is not a torch device string, before any timing.
+        When the TorchRL rows run, torch parses it (imported only then) and a CUDA device
+        must exist here; when they do not (--skip-env, --skip-torchrl) it is checked by its
+        form alone (torch is not imported)."""
+        value = self.torchrl_device
+        if value == "cpu":
+            return  # the default: the rows are skipped quietly without torch
+        name = "--torchrl-device"
+        if self.skip_env or self.skip_torchrl:
+            m = re.fullmatch(r"([a-z_]+)(?::(\d+))?", value)
+            if m is None or m.group(1) not in TORCH_DEVICE_TYPES:
+                raise ValueError(f"{name} {value!r} is invalid: must be a torch device, e.g. "
+                                 "cpu, cuda, cuda:0")
+            return
+        try:
+            import torch
+        except ImportError:
+            raise ValueError(f"{name} {value!r} cannot be used: torch is not installed (the "
+                             "TorchRL rows need the torchrl extra: pip install -e "
+                             "'.[torchrl]'; or give --skip-torchrl)") from None
+        try:
+            dev = torch.device(value)
+        except (RuntimeError, TypeError, ValueError) as exc:
+            why = " ".join(str(exc).split())
+            raise ValueError(f"{name} {value!r} is invalid: not a torch device ({why}); e.g. "
+                             "cpu, cuda, cuda:0") from None
+        if dev.type == "cuda":
+            count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+            if count == 0:
+                raise ValueError(f"{name} {value!r} is invalid: CUDA is not available on this "
+                                 "machine; use cpu (or --skip-torchrl)")
+            if dev.index is not None and dev.index >= count:
+                raise ValueError(f"{name} {value!r} is invalid: this machine has {count} CUDA "
+                                 f"device(s), cuda:0 .. cuda:{count - 1}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -55,7 +55,7 @@ from typing import Any
 
 import train_sb3
 
-from vicsek_env.cli import UsageError, parse
+from vicsek_env.cli import UsageError, check_output_dir, check_output_file, parse
 
 #: The tasks of the table, in order.
 TASKS = ("order", "disorder", "spread", "turn", "disconnect")
@@ -121,6 +121,27 @@ class Args:
                              ) from None
         if not isinstance(ov, dict):
             raise UsageError(f"--overrides {self.overrides!r} is invalid: must be a JSON object")
+        # the output paths, before any training: a doc or figure that cannot be written
+        # would otherwise fail only at the end, after the runs
+        check_output_dir("--out-dir", self.out_dir)
+        check_output_file("--doc", self.doc)
+        check_output_file("--figure", self.figure)
+        if self.zoo:
+            check_output_dir("--zoo-dir", self.zoo_dir)
+        # the training command of each task (preset + --overrides + --train-args), as
+        # train_sb3.py would refuse it: before the first task trains, not at its turn
+        try:
+            shlex.split(self.train_args)
+        except ValueError as exc:
+            raise UsageError(f"--train-args {self.train_args!r} is invalid: {exc}") from None
+        for t in task_list(self.tasks):
+            try:
+                # (a flag tyro cannot parse: one line "train_sb3.py: ...", exit 2)
+                train_sb3.checked_args(train_sb3.Args, train_argv(self, t), "sb3",
+                                       "train_sb3.py")
+            except ValueError as exc:
+                raise UsageError(f"{exc} (the training command of task {t!r}: --overrides, "
+                                 "--train-args)") from None
 
 
 def task_list(text: str) -> list[str]:

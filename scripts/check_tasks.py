@@ -26,15 +26,22 @@ class Args:
     """seed of the batch's start states and uncertainty"""
 
     def validate(self) -> None:
+        from vicsek_env.core.validation import check_seed
         from vicsek_env.registry import ENVS, RETIRED
 
-        if self.episodes < 1:
-            raise ValueError(f"--episodes = {self.episodes} is invalid: must be >= 1")
+        if isinstance(self.episodes, bool) or self.episodes < 1:
+            raise ValueError(f"--episodes {self.episodes!r} is invalid: must be an integer >= 1")
+        try:
+            check_seed("seed", self.seed)
+        except ValueError:
+            raise ValueError(f"--seed {self.seed!r} is invalid: must be an integer >= 0"
+                             ) from None
         for i in self.ids:
             if i in RETIRED:
-                raise ValueError(RETIRED[i])
+                raise ValueError(f"--ids {i!r} is invalid: {' '.join(RETIRED[i].split())}")
             if i not in ENVS:
-                raise ValueError(f"--ids {i!r} is not a registered id (`vicsek envs`)")
+                raise ValueError(f"--ids {i!r} is invalid: not a registered env id "
+                                 "(`vicsek envs` lists them)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -47,14 +47,21 @@ from typing import Any
 from train_sb3 import (  # shared with the sibling script
     LN10,
     EnvArgs,
+    check_baselines,
+    check_env_args,
+    check_net_arch,
+    checked_args,
     command_line,
     env_overrides,
     evaluate,
-    resolve_args,
+    need_int,
+    need_real,
 )
 
 import agents
-from vicsek_env.cli import parse
+from vicsek_env.cli import UsageError, check_output_dir, fail
+
+PROG = "train_rllib.py"
 
 POLICY_ID = "shared"
 #: The per-episode figures of the metrics callback: (RLlib metric name, TensorBoard name).
@@ -103,6 +110,34 @@ class Args(EnvArgs):
     """comma-separated baselines of the final evaluation (agents.make names)"""
     runs_dir: str = "runs"
     """parent directory of the run directories"""
+
+    def validate(self) -> None:
+        """Every option checked before any work (before the run directory exists and Ray
+        starts): raises ``UsageError`` (one line naming the flag, the value, what is
+        allowed)."""
+        check_env_args(self)
+        for name in ("iterations", "train_batch_size", "minibatch_size", "num_epochs"):
+            need_int(self, name, 1)
+        for name in ("num_env_runners", "checkpoint_every", "eval_episodes"):
+            need_int(self, name, 0)
+        if self.eval_steps is not None:
+            need_int(self, "eval_steps", 1)
+        if self.num_cpus is not None:
+            need_int(self, "num_cpus", 1)
+        if self.minibatch_size > self.train_batch_size:
+            raise UsageError(f"--minibatch-size {self.minibatch_size!r} is invalid: must be "
+                             f"<= --train-batch-size ({self.train_batch_size})")
+        need_real(self, "lr", lambda x: x > 0, "a finite number > 0")
+        for name in ("gamma", "gae_lambda"):
+            need_real(self, name, lambda x: 0 <= x <= 1, "a number in [0, 1]")
+        need_real(self, "ent_coef", lambda x: x >= 0, "a finite number >= 0")
+        need_real(self, "clip_range", lambda x: x > 0, "a finite number > 0")
+        check_net_arch("net_arch", self.net_arch)
+        check_baselines("baselines", self.baselines)
+        if self.address is not None and not self.address.strip():
+            raise UsageError("--address '' is invalid: give a Ray address ('auto', "
+                             "'ray://host:10001') or leave it out (a local Ray)")
+        check_output_dir("--runs-dir", self.runs_dir)
 
 
 def _ray():
@@ -230,6 +265,7 @@ def _scalar(d: dict, key: str):
 
 
 def train(args: Args, command: str | None = None) -> dict:
+    args.validate()  # every option, before the run directory exists and Ray starts
     ray, _ = _ray()
     from torch.utils.tensorboard import SummaryWriter
 
@@ -329,8 +365,10 @@ def parse_args(argv: list[str] | None = None) -> Args:
     """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring;
     with ``--task``, the task's RLlib preset under the flags given."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parse(Args, argv, prog="train_rllib.py", description=(__doc__ or "").split("\n\n")[0])
-    return resolve_args(args, argv, "rllib", "train_rllib.py")
+    try:
+        return checked_args(Args, argv, "rllib", PROG, (__doc__ or "").split("\n\n")[0])
+    except ValueError as exc:
+        fail(PROG, str(exc))
 
 
 def main(argv: list[str] | None = None) -> int:

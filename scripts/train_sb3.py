@@ -64,7 +64,12 @@ import numpy as np
 
 import agents
 from agents.sb3_policy import ALGOS
-from vicsek_env.cli import fail, parse
+from vicsek_env.cli import UsageError, check_output_dir, check_output_file, fail, flag, parse
+
+#: The program name of the one-line messages.
+PROG = "train_sb3.py"
+#: Seeds SB3 and RLlib accept (numpy's legacy global seed: 0 <= seed < 2**32).
+SEED_LIMIT = 2**32
 
 #: The choices of --algo: the SB3 algorithms agents.sb3_policy can load back.
 Algo = Literal[tuple(ALGOS)]  # type: ignore[valid-type]
@@ -94,6 +99,12 @@ class EnvArgs:
     """further env overrides as JSON, e.g. '{"K": 4, "egocentric": true}'"""
     max_minutes: float | None = None
     """stop training after this many minutes of wall time (None: only --total-timesteps / --iterations)"""
+
+    def validate(self) -> None:
+        """The env options, checked before any work (``vicsek_env.cli``'s hook): the id
+        against the registry, the seed, and n, eta, max_steps and --overrides by resolving
+        the env's params and config (nothing is built)."""
+        check_env_args(self)
 
 
 @dataclass
@@ -157,6 +168,41 @@ class Args(EnvArgs):
     init_model: str | None = None
     """start from this saved model (an SB3 zip of the same --algo and action layout) instead of a fresh network, e.g. to fine-tune on another reward; its network and hyperparameters are kept, --learning-rate, --gamma and --ent-coef apply"""
 
+    def validate(self) -> None:
+        """Every option checked before any work (before the run directory is created):
+        raises ``UsageError`` (one line naming the flag, the value, what is allowed)."""
+        params, _ = check_env_args(self)
+        for name in ("num_copies", "total_timesteps", "n_steps", "n_epochs", "torch_threads",
+                     "eval_episodes"):
+            need_int(self, name, 1)
+        for name in ("eval_every", "checkpoint_every"):
+            need_int(self, name, 0)
+        need_int(self, "batch_size", 2 if self.algo == "ppo" else 1,
+                 "an integer >= 2 (PPO)" if self.algo == "ppo" else None)
+        if self.eval_steps is not None:
+            need_int(self, "eval_steps", 1)
+        need_real(self, "learning_rate", lambda x: x > 0, "a finite number > 0")
+        for name in ("gamma", "gae_lambda"):
+            need_real(self, name, lambda x: 0 <= x <= 1, "a number in [0, 1]")
+        need_real(self, "ent_coef", lambda x: x >= 0, "a finite number >= 0")
+        need_real(self, "clip_range", lambda x: x > 0, "a finite number > 0")
+        if self.log_std_init is not None:
+            need_real(self, "log_std_init", lambda x: True, "a finite number or None")
+        if self.algo == "ppo":
+            slots = self.num_copies * (params.n if self.form == "shared" else 1)
+            if self.n_steps * slots < 2:
+                raise UsageError(f"--n-steps {self.n_steps!r} is invalid with {slots} slot: "
+                                 "PPO needs a rollout of at least 2 steps (n_steps x slots)")
+        check_net_arch("net_arch", self.net_arch)
+        check_baselines("baselines", self.baselines)
+        check_device("device", self.device, allow_auto=True)
+        if self.init_model is not None and not Path(self.init_model).is_file():
+            raise UsageError(f"--init-model {self.init_model!r} is invalid: no such file")
+        check_residual(self)
+        check_output_dir("--runs-dir", self.runs_dir)
+        if self.figure is not None:
+            check_output_file("--figure", self.figure)
+
 
 # ---- arguments: the dataclass through vicsek_env.cli.parse (tyro), then the preset ---------
 
@@ -176,6 +222,19 @@ def given_fields(argv: list[str], cls: type) -> set[str]:
     return out
 
 
+def overrides_dict(text: str) -> dict[str, Any]:
+    """``--overrides`` as a dict (UsageError: not JSON, or not a JSON object)."""
+    try:
+        value = json.loads(text)
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise UsageError(f"--overrides {text!r} is invalid: not JSON ({exc}); give a JSON "
+                         """object, e.g. '{"K": 4}'""") from None
+    if not isinstance(value, dict):
+        raise UsageError(f"--overrides {text!r} is invalid: must be a JSON object, e.g. "
+                         """'{"K": 4}'""")
+    return value
+
+
 def apply_preset(args: Any, preset: dict[str, Any], given: set[str]) -> Any:
     """``args`` with the preset's values for every field not in ``given`` (the flags of the
     command line win); the preset's env overrides go under ``--overrides`` (its keys win)."""
@@ -185,69 +244,247 @@ def apply_preset(args: Any, preset: dict[str, Any], given: set[str]) -> Any:
         if k in ("overrides", "description") or k not in fields or k in given:
             continue
         changes[k] = ",".join(map(str, v)) if k == "net_arch" else v
-    mine = json.loads(args.overrides)
-    if not isinstance(mine, dict):
-        raise ValueError(f"--overrides = {args.overrides!r} is invalid: must be a JSON object")
+    mine = overrides_dict(args.overrides)
     changes["overrides"] = json.dumps({**preset.get("overrides", {}), **mine})
     return dataclasses.replace(args, **changes)
+
+
+def preset_args(args: Any, argv: list[str], framework: str) -> Any:
+    """``args`` under ``--task``'s preset of ``framework`` (UsageError: a bad task, preset or
+    --overrides)."""
+    if args.task is None:
+        return args
+    from agents.presets import load_preset
+
+    overrides_dict(args.overrides)  # a bad --overrides is named as such, not as the task
+    try:
+        preset = load_preset(framework, args.task)
+    except ValueError as exc:
+        raise UsageError(f"--task {args.task!r} is invalid: {exc}") from None
+    return apply_preset(args, preset, given_fields(argv, type(args)))
 
 
 def resolve_args(args: Any, argv: list[str], framework: str, prog: str) -> Any:
     """Apply ``--task``'s preset of ``framework`` to the parsed ``args`` (a bad task or
     preset: one line on stderr, exit 2)."""
-    if args.task is None:
-        return args
-    from agents.presets import load_preset
-
     try:
-        return apply_preset(args, load_preset(framework, args.task), given_fields(argv, type(args)))
+        return preset_args(args, argv, framework)
     except ValueError as exc:
-        fail(prog, f"--task {args.task!r} is invalid: {exc}")
+        fail(prog, str(exc))
+
+
+def checked_args(cls: type, argv: list[str], framework: str, prog: str,
+                 description: str | None = None) -> Any:
+    """``cls`` from the command line (a value tyro cannot parse: one line, exit 2), under
+    ``--task``'s preset, validated (its ``validate()``): a ``ValueError`` otherwise, before
+    any work."""
+    args = parse(cls, argv, prog=prog, description=description)
+    args = preset_args(args, argv, framework)
+    args.validate()
+    return args
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """``Args`` from the command line: ``--field-name VALUE`` per field, help = its docstring;
-    with ``--task``, the task's preset under the flags given."""
+    with ``--task``, the task's preset under the flags given; then every option validated
+    (``Args.validate``): a bad one is one line on stderr and exit 2, before any work."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parse(Args, argv, prog="train_sb3.py", description=(__doc__ or "").split("\n\n")[0])
-    if args.init_model is not None and not Path(args.init_model).is_file():
-        fail("train_sb3.py", f"--init-model {args.init_model!r} is invalid: no such file")
-    args = resolve_args(args, argv, "sb3", "train_sb3.py")
-    check_residual_args(args)
-    return args
+    try:
+        return checked_args(Args, argv, "sb3", PROG, (__doc__ or "").split("\n\n")[0])
+    except ValueError as exc:
+        fail(PROG, str(exc))
 
 
-def check_residual_args(args: Args) -> None:
-    """Refuse (one line, exit 2) a bad --residual / --residual-scale before any work: an
-    unknown name, a scale outside (0, 2], a scale without --residual, the central form or
-    absolute actions, or a controller whose preconditions fail on the env's parameters."""
-    prog = "train_sb3.py"
+# ---- validation (before any work) ----------------------------------------------------------
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def need_int(args: Any, name: str, low: int, allowed: str | None = None) -> None:
+    """UsageError unless ``args.<name>`` is an integer >= ``low``."""
+    value = getattr(args, name)
+    if not _is_int(value) or value < low:
+        raise UsageError(f"{flag(name)} {value!r} is invalid: must be "
+                         f"{allowed or f'an integer >= {low}'}")
+
+
+def need_real(args: Any, name: str, ok, allowed: str) -> None:
+    """UsageError unless ``args.<name>`` is a finite number with ``ok(value)``."""
+    value = getattr(args, name)
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not math.isfinite(value) or not ok(value)):
+        raise UsageError(f"{flag(name)} {value!r} is invalid: must be {allowed}")
+
+
+def check_env_id(name: str, env_id: str) -> None:
+    """UsageError unless ``env_id`` is registered (``vicsek envs``)."""
+    from vicsek_env import registry
+
+    if env_id in registry.RETIRED:
+        why = " ".join(str(registry.RETIRED[env_id]).split())
+        raise UsageError(f"{flag(name)} {env_id!r} is invalid: {why}")
+    if env_id not in registry.ENVS:
+        raise UsageError(f"{flag(name)} {env_id!r} is invalid: not a registered env id "
+                         "(`vicsek envs` lists them)")
+
+
+#: Keywords the env classes take beside the params' and config's (not resolved).
+ENV_CLASS_KEYWORDS = ("method", "render_mode", "threads")
+
+
+def _resolved(env_id: str, overrides: dict[str, Any]):
+    from vicsek_env.registry import resolve
+
+    kw = {k: v for k, v in overrides.items() if k not in ENV_CLASS_KEYWORDS}
+    params, config = resolve(env_id, **kw)
+    config.resolved(params)
+    return params, config
+
+
+def _why(exc: Exception) -> str:
+    return " ".join(str(exc).split())
+
+
+def check_env_args(args: Any):
+    """(VicsekParams, ControlConfig) of the run, or UsageError naming the bad flag: the env
+    id, --exp-name, --seed, --max-minutes, --n / --eta / --max-steps (each resolved alone on
+    the id) and --overrides (resolved with the rest). Builds nothing."""
+    check_env_id("env_id", args.env_id)
+    name = args.exp_name
+    if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
+        raise UsageError(f"--exp-name {name!r} is invalid: must be a non-empty name without "
+                         "'/' (part of the run directory)")
+    need_int(args, "seed", 0, "an integer in [0, 2**32) (numpy's seed range), e.g. 1")
+    if args.seed >= SEED_LIMIT:
+        raise UsageError(f"--seed {args.seed!r} is invalid: must be an integer in [0, 2**32)")
+    if args.max_minutes is not None:
+        need_real(args, "max_minutes", lambda x: x > 0, "a finite number of minutes > 0, or None")
+    extra = overrides_dict(args.overrides)
+    base = {"action_scale": args.action_scale}
+    for key in ("n", "eta", "max_steps"):
+        value = getattr(args, key)
+        if value is None:
+            continue
+        try:
+            _resolved(args.env_id, {**base, key: value})
+        except ValueError as exc:
+            raise UsageError(f"{flag(key)} {value!r} is invalid for {args.env_id}: "
+                             f"{_why(exc)}") from None
+    try:
+        return _resolved(args.env_id, env_overrides(args))
+    except ValueError as exc:
+        given = [f"{flag(k)} {getattr(args, k)!r}" for k in ("n", "eta", "max_steps")
+                 if getattr(args, k) is not None]
+        what = (f"--overrides {args.overrides!r}" if extra
+                else " ".join(given) or f"--action-scale {args.action_scale!r}")
+        raise UsageError(f"{what} is invalid for {args.env_id}"
+                         + (f" with {' '.join(given)}" if extra and given else "")
+                         + f": {_why(exc)}") from None
+
+
+def check_net_arch(name: str, text: str) -> list[int]:
+    """The hidden layer sizes of ``--net-arch`` ('64,64'), or UsageError."""
+    sizes = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            size = int(part)
+        except ValueError:
+            size = 0
+        if size < 1:
+            raise UsageError(f"{flag(name)} {text!r} is invalid: must be comma-separated "
+                             "integer layer sizes >= 1, e.g. 64,64")
+        sizes.append(size)
+    return sizes
+
+
+def check_baselines(name: str, text: str) -> list[str]:
+    """The baseline names of ``--baselines``, each one ``agents.make`` builds, or UsageError."""
+    names = [b.strip() for b in str(text).split(",") if b.strip()]
+    for b in names:
+        try:
+            agents.make(b)
+        except ValueError as exc:
+            raise UsageError(f"{flag(name)} {text!r} is invalid: {b!r}: {_why(exc)}"
+                             ) from None
+    return names
+
+
+def check_device(name: str, value: str, allow_auto: bool = False,
+                 need_available: bool = False) -> None:
+    """UsageError unless ``value`` is a torch device string (cpu, cuda, cuda:0, ...; 'auto'
+    with ``allow_auto``); ``need_available``: a CUDA device must exist here too. Imports
+    torch only for a string other than cpu / auto (and plain cuda without the check)."""
+    if value == "cpu" or (allow_auto and value == "auto"):
+        return
+    if value == "cuda" and not need_available:
+        return
+    try:
+        import torch
+    except ImportError:
+        raise UsageError(f"{flag(name)} {value!r} cannot be used: torch is not installed "
+                         "(pip install -e '.[train]')") from None
+    try:
+        dev = torch.device(value)
+    except (RuntimeError, TypeError, ValueError) as exc:
+        hint = "cpu, cuda, cuda:0" + (", auto" if allow_auto else "")
+        raise UsageError(f"{flag(name)} {value!r} is invalid: not a torch device "
+                         f"({_why(exc)}); e.g. {hint}") from None
+    if dev.type == "cuda" and (need_available or dev.index is not None):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if need_available and count == 0:
+            raise UsageError(f"{flag(name)} {value!r} is invalid: CUDA is not available on "
+                             "this machine; use cpu")
+        if count and dev.index is not None and dev.index >= count:
+            raise UsageError(f"{flag(name)} {value!r} is invalid: this machine has {count} "
+                             f"CUDA device(s), cuda:0 .. cuda:{count - 1}")
+
+
+def check_residual(args: Args) -> None:
+    """UsageError for a bad --residual / --residual-scale: an unknown name, a scale outside
+    (0, 2], a scale without --residual, the central form or absolute actions, or a
+    controller whose preconditions fail on the env's parameters."""
     if args.residual is None:
         if args.residual_scale != 1.0:
-            fail(prog, f"--residual-scale {args.residual_scale} is invalid without --residual")
+            raise UsageError(f"--residual-scale {args.residual_scale} is invalid without "
+                             "--residual")
         return
-    from agents.residual import check_residual, make_base
+    from agents.residual import check_residual as check
+    from agents.residual import make_base
 
     try:
-        check_residual({"base": args.residual})
+        check({"base": args.residual})
     except ValueError as exc:
-        fail(prog, f"--residual {args.residual!r} is invalid: {str(exc).split(': ', 1)[1]}")
+        raise UsageError(f"--residual {args.residual!r} is invalid: "
+                         f"{str(exc).split(': ', 1)[-1]}") from None
     try:
-        check_residual({"base": args.residual, "scale": args.residual_scale})
+        check({"base": args.residual, "scale": args.residual_scale})
     except ValueError:
-        fail(prog, f"--residual-scale {args.residual_scale} is invalid: must be a number in "
-             "(0, 2]")
+        raise UsageError(f"--residual-scale {args.residual_scale} is invalid: must be a "
+                         "number in (0, 2]") from None
     if args.form != "shared" or args.action_scale != "normalized":
-        fail(prog, f"--residual {args.residual!r} is invalid with --form {args.form} "
-             f"--action-scale {args.action_scale}: needs the shared form and normalized "
-             "actions")
+        raise UsageError(f"--residual {args.residual!r} is invalid with --form {args.form} "
+                         f"--action-scale {args.action_scale}: needs the shared form and "
+                         "normalized actions")
     from vicsek_env.registry import resolve
 
     try:
         params, config = resolve(args.env_id, **env_overrides(args))
         make_base(args.residual, config).check(params)
     except ValueError as exc:
-        fail(prog, f"--residual {args.residual!r} is invalid on {args.env_id}: {exc}")
+        raise UsageError(f"--residual {args.residual!r} is invalid on {args.env_id}: "
+                         f"{exc}") from None
+
+
+def check_residual_args(args: Args) -> None:
+    """``check_residual`` as one line on stderr and exit 2."""
+    try:
+        check_residual(args)
+    except ValueError as exc:
+        fail(PROG, str(exc))
 
 
 def residual_meta(args: Any) -> dict[str, Any]:
@@ -273,10 +510,7 @@ def env_overrides(args: EnvArgs) -> dict[str, Any]:
         if getattr(args, name) is not None:
             kw[name] = getattr(args, name)
     kw["action_scale"] = args.action_scale
-    extra = json.loads(args.overrides)
-    if not isinstance(extra, dict):
-        raise ValueError(f"--overrides = {args.overrides!r} is invalid: must be a JSON object")
-    kw.update(extra)
+    kw.update(overrides_dict(args.overrides))
     return kw
 
 
@@ -525,6 +759,7 @@ def train(args: Args, command: str | None = None) -> dict:
 
     from agents.sb3_policy import SB3Policy
 
+    args.validate()  # every option, before the run directory exists
     command = command or command_line("train_sb3.py", None)
     torch.set_num_threads(max(1, args.torch_threads))
     overrides = env_overrides(args)
