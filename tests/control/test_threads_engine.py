@@ -105,7 +105,19 @@ def test_cores_crowded_reads_the_runnable_count(monkeypatch, tmp_path):
     loadavg.write_text("1.50 1.40 1.30 2/120 999\n")  # one other job running
     assert engine.cores_crowded(2) is True
     assert engine.cores_crowded(1) is False  # one thread needs one core: it has it
+    # Runnable threads of this process (a pool's spinning worker) are not foreign load.
+    monkeypatch.setattr(engine, "_own_running", lambda: 2)
+    assert engine.cores_crowded(2) is False
+    loadavg.write_text("2.50 1.40 1.30 3/120 999\n")
+    assert engine.cores_crowded(2) is True
+    monkeypatch.setattr(engine, "_own_running", lambda: 1)
     loadavg.write_text("garbled\n")
     assert engine.cores_crowded(2) is False
     loadavg.unlink()
     assert engine.cores_crowded(2) is False
+
+
+def test_own_running_counts_this_process():
+    from vicsek_env.control import engine
+
+    assert engine._own_running() >= 1  # the caller itself runs

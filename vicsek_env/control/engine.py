@@ -604,17 +604,38 @@ def _lists_of(state: VicsekState, params: VicsekParams, plan: Plan, method: Meth
     return neighbourhood(state, params, plan, lists=True, method=method).lists
 
 
+def _own_running() -> int:
+    """This process's runnable threads (Linux ``/proc/self/task``; the caller among them):
+    a pool's worker still spinning after a parallel call is one, and is not foreign load."""
+    count = 0
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return 1
+    for tid in tasks:
+        try:
+            with open(f"/proc/self/task/{tid}/stat", "rb") as f:
+                # The state follows the ")" that closes the thread's name.
+                count += f.read().rsplit(b")", 1)[1].split()[0] == b"R"
+        except (OSError, IndexError):
+            continue
+    return max(count, 1)
+
+
 def cores_crowded(threads: int) -> bool:
     """Whether other jobs hold the cores that ``threads`` threads of this process need now:
-    more runnable tasks besides the caller than ``os.cpu_count() - threads`` (the instant
-    count of Linux's ``/proc/loadavg``; False where it cannot be read). A parallel call waits
-    for its slowest thread, so a worker without a core costs the call a time slice."""
+    more runnable tasks outside this process than ``os.cpu_count() - threads`` (the
+    instant count of Linux's ``/proc/loadavg`` less this process's runnable threads; False
+    where it cannot be read). A parallel call waits for its slowest thread, so a worker
+    without a core costs the call a time slice."""
     try:
         with open("/proc/loadavg", "rb") as f:
             running = int(f.read().split()[3].split(b"/")[0])
     except (OSError, ValueError, IndexError):
         return False
-    return running - 1 > (os.cpu_count() or 1) - threads
+    room = (os.cpu_count() or 1) - threads
+    # The caller is one of the runnable tasks; count the others only when there are many.
+    return running - 1 > room and running - _own_running() > room
 
 
 class ThreadChoice:
