@@ -231,22 +231,21 @@ def _rank_of(hd, ko, e):
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_of(hd, hj, hk, ko, K, bd, be, bk):
-    """The K nearest of the ko candidates (hd distances, hj ids, hk tie keys: their agent
-    indices) into bd, be, nearest first, equal distances by key: the first K of a sort by
-    (distance, agent index), what ``observations._obs_rows`` picks from the lists. Few
-    candidates: each one's rank counted (the equal ones of lower key added where there is
-    a tie); many: the insertion (``_push_nearest``, keys kept in bk; bk may be be where
-    the ids are their own keys). Returns the number kept."""
+def _k_nearest_of(hd, hj, ko, K, bd, be):
+    """The K nearest of the ko candidates (hd distances, hj agent indices, increasing) into
+    bd, be, nearest first, equal distances by agent index (the earlier candidate): the
+    first K of a stable sort by distance, what ``observations._obs_rows`` picks from the
+    lists. Few candidates: each one's rank counted (the equal ones before it added where
+    there is a tie); many: the insertion. Returns the number kept. The dense path's; the
+    cell list's candidates come in block order (``_k_nearest_in_block``)."""
     if ko <= 32:
         for e in range(ko):
             rank, eq = _rank_of(hd, ko, e)
             if rank < K:
                 if eq > 1:
                     de = hd[e]
-                    ke = hk[e]
-                    for f in range(ko):
-                        rank += (hd[f] == de) & (hk[f] < ke)
+                    for f in range(e):
+                        rank += hd[f] == de
                     if rank >= K:
                         continue
                 bd[rank] = hd[e]
@@ -254,8 +253,48 @@ def _k_nearest_of(hd, hj, hk, ko, K, bd, be, bk):
         return min(ko, K)
     m = 0
     for e in range(ko):
-        m = _push_nearest(bd, be, bk, m, K, hd[e], hj[e], hk[e])
+        m = _push_nearest(bd, be, be, m, K, hd[e], hj[e], hj[e])
     return m
+
+
+@njit(cache=True)
+def _lower_ties(hd, hj, qi, order, ko, e):
+    """How many of the ko block candidates lie at candidate e's distance with a lower agent
+    index (order[qi[hj]]): a call, out of the hot loop, since exact ties are rare."""
+    de = hd[e]
+    ke = order[qi[hj[e]]]
+    lower = 0
+    for f in range(ko):
+        lower += (hd[f] == de) & (order[qi[hj[f]]] < ke)
+    return lower
+
+
+@njit(cache=True)
+def _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
+    """The insertion of ``_k_nearest_in_block`` (many candidates), keys by agent index."""
+    m = 0
+    for e in range(ko):
+        m = _push_nearest(bd, be, bk, m, K, hd[e], hj[e], order[qi[hj[e]]])
+    return m
+
+
+@njit(cache=True, inline="always")
+def _k_nearest_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
+    """``_k_nearest_of`` for candidates in block order: hj their positions in the block,
+    whose agent index order[qi[hj]] breaks a tie (``_lower_ties``; the insertion keeps the
+    keys in bk), so the K are the dense path's."""
+    if ko <= 32:
+        for e in range(ko):
+            rank, eq = _rank_of(hd, ko, e)
+            if rank < K:
+                if eq > 1:
+                    rank += _lower_ties(hd, hj, qi, order, ko, e)
+                    if rank >= K:
+                        continue
+                bd[rank] = hd[e]
+                be[rank] = hj[e]
+        return min(ko, K)
+    return _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk)
 
 
 @njit(cache=True, inline="always")
@@ -354,7 +393,7 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
             hv[1, i] = cnt
         # The K nearest others, as ``observations._obs_rows`` picks them from the lists;
         # the candidates are agent indices, their own tie keys.
-        m = _k_nearest_of(hd, hj, hj, ko, K, bd, be, be)
+        m = _k_nearest_of(hd, hj, ko, K, bd, be)
         r = b * n + i
         ci = cs[i]
         si = ss[i]
@@ -380,8 +419,8 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     (``_kernels._sums_block``: bitwise ``neighbourhood``'s); then per cell its 3 x 3 block
     gathered once, and per agent its squared distances to all of it (a loop with no carried
     value: SIMD lanes), its neighbours picked out in block order (the order the lists hold,
-    ``_kernels._scan_sorted``) and their K nearest by ``_k_nearest_of`` (ties by agent
-    index): the K the list path picks, with the offsets the lists hold, bitwise."""
+    ``_kernels._scan_sorted``) and their K nearest by ``_k_nearest_in_block`` (ties
+    by agent index): the K the list path picks, with the offsets the lists hold, bitwise."""
     n = TH.shape[1]
     X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
     Tb = TH[b]
@@ -409,7 +448,6 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
     bd = np.empty(kk)
     be = np.empty(kk, np.int64)
     bk = np.empty(kk, np.int64)
-    ck = np.empty(n + 1, np.int64)
     seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     inv_n = 1.0 / max(n - 1, 1)
     for gx in range(mx):
@@ -443,9 +481,8 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
                     ko += (dd[c] <= r2) & (qi[c] != p)
                 for e in range(ko):
                     cd[e] = dd[cj[e]]
-                    ck[e] = order[qi[cj[e]]]  # the tie key: the agent index
                 i = order[p]
-                m = _k_nearest_of(cd, cj, ck, ko, K, bd, be, bk) if K > 0 else 0
+                m = _k_nearest_in_block(cd, cj, qi, order, ko, K, bd, be, bk) if K > 0 else 0
                 r = b * n + i
                 ci = C[i]
                 si = S[i]
