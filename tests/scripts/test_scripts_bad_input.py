@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from extras import require
 from script_loader import ROOT, load_script
 
 
@@ -103,7 +104,7 @@ def test_train_sb3_refuses_bad_input_before_the_run_directory(argv, says, work, 
 
 
 def test_train_sb3_refuses_a_bad_device(work, capsys, monkeypatch):
-    pytest.importorskip("torch")
+    require("torch", "train")  # a skip locally, a failure under CI
     mod = load_script("train_sb3")
     monkeypatch.setattr(mod, "train", _boom)
     for value in ("bogus", "cuda:x"):
@@ -291,7 +292,7 @@ def test_benchmark_refuses_a_bad_torchrl_device_without_torch(argv, capsys, monk
 
 
 def test_benchmark_parses_the_torchrl_device_with_torch_when_the_rows_run(capsys, monkeypatch):
-    torch = pytest.importorskip("torch")
+    torch = require("torch", "train")  # a skip locally, a failure under CI
     mod = load_script("benchmark")
     for name in ("torchrl_rows", "controlled_case", "core_case"):
         monkeypatch.setattr(mod, name, _boom)
