@@ -864,7 +864,8 @@ def _check_policy(spec: str, option: str, env_given: bool = True) -> None:
         raise UsageError(f"{option} {spec!r} is invalid: {_one_line(exc)}") from None
 
 
-def _check_env(option: str, env_id: str) -> None:
+def check_env_id(option: str, env_id: str) -> None:
+    """UsageError (naming ``option``) unless ``env_id`` is registered (``vicsek envs``)."""
     if env_id in registry.RETIRED:
         raise UsageError(f"{option} {env_id!r} is invalid: {_one_line(registry.RETIRED[env_id])}")
     if env_id not in registry.ENVS:
@@ -918,9 +919,9 @@ class EvaluateConfig:
                 raise UsageError(f"--gif {self.gif!r} is invalid: expected POLICY@ENV, e.g. "
                                  "lem3@vicsek/disorder-v1 (or leave it out: the first pair)")
         for env_id in self.env:
-            _check_env("--env", env_id)
+            check_env_id("--env", env_id)
         if gif_env:
-            _check_env("--gif", gif_env)
+            check_env_id("--gif", gif_env)
         for spec in self.policy:
             _check_policy(spec, "--policy", env_given=bool(self.env))
         if gif_spec:

@@ -62,7 +62,7 @@ from typing import Literal
 import numpy as np
 
 from vicsek_env import UniformNoise, VicsekModel, VicsekParams
-from vicsek_env.cli import parse
+from vicsek_env.cli import check_torch_device, parse
 from vicsek_env.core.dynamics import initial_state, run_steps
 
 DENSITY = 4.0
@@ -725,26 +725,10 @@ class Args:
                 raise ValueError(f"{name} {value!r} is invalid: must be a torch device, e.g. "
                                  "cpu, cuda, cuda:0")
             return
-        try:
-            import torch
-        except ImportError:
-            raise ValueError(f"{name} {value!r} cannot be used: torch is not installed (the "
-                             "TorchRL rows need the torchrl extra: pip install -e "
-                             "'.[torchrl]'; or give --skip-torchrl)") from None
-        try:
-            dev = torch.device(value)
-        except (RuntimeError, TypeError, ValueError) as exc:
-            why = " ".join(str(exc).split())
-            raise ValueError(f"{name} {value!r} is invalid: not a torch device ({why}); e.g. "
-                             "cpu, cuda, cuda:0") from None
-        if dev.type == "cuda":
-            count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-            if count == 0:
-                raise ValueError(f"{name} {value!r} is invalid: CUDA is not available on this "
-                                 "machine; use cpu (or --skip-torchrl)")
-            if dev.index is not None and dev.index >= count:
-                raise ValueError(f"{name} {value!r} is invalid: this machine has {count} CUDA "
-                                 f"device(s), cuda:0 .. cuda:{count - 1}")
+        check_torch_device(name, value, need_cuda=True,
+                           missing="the TorchRL rows need the torchrl extra: pip install -e "
+                                   "'.[torchrl]'; or give --skip-torchrl",
+                           fallback=" (or --skip-torchrl)")
 
 
 def main(argv: list[str] | None = None) -> int:

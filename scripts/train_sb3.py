@@ -63,8 +63,17 @@ from typing import Any, Literal
 import numpy as np
 
 import agents
+from agents.evaluate import check_env_id
 from agents.sb3_policy import ALGOS
-from vicsek_env.cli import UsageError, check_output_dir, check_output_file, fail, flag, parse
+from vicsek_env.cli import (
+    UsageError,
+    check_output_dir,
+    check_output_file,
+    check_torch_device,
+    fail,
+    flag,
+    parse,
+)
 
 #: The program name of the one-line messages.
 PROG = "train_sb3.py"
@@ -317,18 +326,6 @@ def need_real(args: Any, name: str, ok, allowed: str) -> None:
         raise UsageError(f"{flag(name)} {value!r} is invalid: must be {allowed}")
 
 
-def check_env_id(name: str, env_id: str) -> None:
-    """UsageError unless ``env_id`` is registered (``vicsek envs``)."""
-    from vicsek_env import registry
-
-    if env_id in registry.RETIRED:
-        why = " ".join(str(registry.RETIRED[env_id]).split())
-        raise UsageError(f"{flag(name)} {env_id!r} is invalid: {why}")
-    if env_id not in registry.ENVS:
-        raise UsageError(f"{flag(name)} {env_id!r} is invalid: not a registered env id "
-                         "(`vicsek envs` lists them)")
-
-
 #: Keywords the env classes take beside the params' and config's (not resolved).
 ENV_CLASS_KEYWORDS = ("method", "render_mode", "threads")
 
@@ -350,7 +347,7 @@ def check_env_args(args: Any):
     """(VicsekParams, ControlConfig) of the run, or UsageError naming the bad flag: the env
     id, --exp-name, --seed, --max-minutes, --n / --eta / --max-steps (each resolved alone on
     the id) and --overrides (resolved with the rest). Builds nothing."""
-    check_env_id("env_id", args.env_id)
+    check_env_id("--env-id", args.env_id)
     name = args.exp_name
     if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
         raise UsageError(f"--exp-name {name!r} is invalid: must be a non-empty name without "
@@ -413,34 +410,14 @@ def check_baselines(name: str, text: str) -> list[str]:
     return names
 
 
-def check_device(name: str, value: str, allow_auto: bool = False,
-                 need_available: bool = False) -> None:
+def check_device(name: str, value: str, allow_auto: bool = False) -> None:
     """UsageError unless ``value`` is a torch device string (cpu, cuda, cuda:0, ...; 'auto'
-    with ``allow_auto``); ``need_available``: a CUDA device must exist here too. Imports
-    torch only for a string other than cpu / auto (and plain cuda without the check)."""
-    if value == "cpu" or (allow_auto and value == "auto"):
+    with ``allow_auto``): ``vicsek_env.cli.check_torch_device``, with torch imported only
+    for a string other than cpu, auto and plain cuda."""
+    if value in ("cpu", "cuda") or (allow_auto and value == "auto"):
         return
-    if value == "cuda" and not need_available:
-        return
-    try:
-        import torch
-    except ImportError:
-        raise UsageError(f"{flag(name)} {value!r} cannot be used: torch is not installed "
-                         "(pip install -e '.[train]')") from None
-    try:
-        dev = torch.device(value)
-    except (RuntimeError, TypeError, ValueError) as exc:
-        hint = "cpu, cuda, cuda:0" + (", auto" if allow_auto else "")
-        raise UsageError(f"{flag(name)} {value!r} is invalid: not a torch device "
-                         f"({_why(exc)}); e.g. {hint}") from None
-    if dev.type == "cuda" and (need_available or dev.index is not None):
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if need_available and count == 0:
-            raise UsageError(f"{flag(name)} {value!r} is invalid: CUDA is not available on "
-                             "this machine; use cpu")
-        if count and dev.index is not None and dev.index >= count:
-            raise UsageError(f"{flag(name)} {value!r} is invalid: this machine has {count} "
-                             f"CUDA device(s), cuda:0 .. cuda:{count - 1}")
+    check_torch_device(flag(name), value,
+                       examples="cpu, cuda, cuda:0" + (", auto" if allow_auto else ""))
 
 
 def check_residual(args: Args) -> None:
@@ -477,14 +454,6 @@ def check_residual(args: Args) -> None:
     except ValueError as exc:
         raise UsageError(f"--residual {args.residual!r} is invalid on {args.env_id}: "
                          f"{exc}") from None
-
-
-def check_residual_args(args: Args) -> None:
-    """``check_residual`` as one line on stderr and exit 2."""
-    try:
-        check_residual(args)
-    except ValueError as exc:
-        fail(PROG, str(exc))
 
 
 def residual_meta(args: Any) -> dict[str, Any]:

@@ -315,6 +315,34 @@ def check_output_dir(name: str, path: str | os.PathLike) -> Path:
     return p
 
 
+def check_torch_device(name: str, value: str, *, need_cuda: bool = False,
+                       missing: str = "pip install -e '.[train]'",
+                       examples: str = "cpu, cuda, cuda:0", fallback: str = "") -> None:
+    """Refuse (UsageError naming the flag ``name``) a ``value`` that torch (imported here)
+    does not parse as a device; a CUDA index must name a device of this machine, and with
+    ``need_cuda`` a CUDA device must exist. ``missing``: how to install torch; ``examples``
+    and ``fallback`` finish the messages (e.g. ", auto" devices, "or --skip-torchrl")."""
+    try:
+        import torch
+    except ImportError:
+        raise UsageError(f"{name} {value!r} cannot be used: torch is not installed "
+                         f"({missing})") from None
+    try:
+        dev = torch.device(value)
+    except (RuntimeError, TypeError, ValueError) as exc:
+        why = " ".join(str(exc).split())
+        raise UsageError(f"{name} {value!r} is invalid: not a torch device ({why}); e.g. "
+                         f"{examples}") from None
+    if dev.type == "cuda" and (need_cuda or dev.index is not None):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if need_cuda and count == 0:
+            raise UsageError(f"{name} {value!r} is invalid: CUDA is not available on this "
+                             f"machine; use cpu{fallback}")
+        if count and dev.index is not None and dev.index >= count:
+            raise UsageError(f"{name} {value!r} is invalid: this machine has {count} CUDA "
+                             f"device(s), cuda:0 .. cuda:{count - 1}")
+
+
 def available_memory() -> int | None:
     """Bytes of memory available now (MemAvailable, else the physical memory); None unknown.
     ``VICSEK_MEMORY_LIMIT`` (bytes) overrides it (tests, shared machines)."""
