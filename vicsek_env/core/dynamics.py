@@ -86,27 +86,11 @@ class VicsekState:
         return VicsekState(self.positions.copy(), self.headings.copy(), self.radii.copy(), self.t)
 
     def validate(self, params: VicsekParams | None = None) -> VicsekState:
-        """Check shapes, finiteness and ranges; return self. Raises ValueError naming the field."""
-        B, n = np.shape(self.headings) if np.ndim(self.headings) == 2 else (None, None)
-        if B is None:
-            raise ValueError(
-                f"VicsekState.headings has shape {np.shape(self.headings)}: expected (B, n)"
-            )
-        if params is not None and n != params.n:
-            raise ValueError(f"VicsekState.headings has n = {n} agents: expected {params.n}")
-        h = check_array("VicsekState.headings", self.headings, (B, n))
-        check_array("VicsekState.positions", self.positions, (B, n, 2))
-        r = check_array("VicsekState.radii", self.radii, (B, n))
-        if np.any(r < 0):
-            raise ValueError("VicsekState.radii is invalid: radii must be >= 0")
-        if np.any(h < -PI) or np.any(h >= PI):
-            raise ValueError("VicsekState.headings is invalid: every heading must lie in [-pi, pi)")
-        if params is not None and params.periodic:
-            p = np.asarray(self.positions)
-            if np.any(p < 0) or np.any(p >= params.L):
-                raise ValueError(
-                    f"VicsekState.positions is invalid: must lie in [0, L) = [0, {params.L})"
-                )
+        """Check shapes, finiteness and ranges (against ``params``' n and periodic box when
+        given: ``neighbors.check_arrays``); return self. Raises ValueError naming the field."""
+        check_arrays(self.positions, self.radii, None if params is None else params.box,
+                     self.headings, None if params is None else params.n,
+                     prefix="VicsekState.")
         return self
 
 
@@ -117,8 +101,8 @@ def check_state(state: Any, params: VicsekParams) -> VicsekState:
     usual case."""
     if not isinstance(state, VicsekState):
         raise ValueError(f"state = {type(state).__name__} is invalid: must be a VicsekState")
+    state.validate(params)
     p, h, r = state.positions, state.headings, state.radii
-    check_arrays(p, r, params.box, h, params.n)
     if all(type(a) is np.ndarray and a.dtype == np.float64 for a in (p, h, r)):
         return state
     return VicsekState(np.array(p, float), np.array(h, float), np.array(r, float), state.t)

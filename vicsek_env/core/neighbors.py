@@ -58,13 +58,14 @@ def check_method(method: Any) -> Method:
 
 
 def check_arrays(positions: Any, radii: Any, box: float | None, headings: Any = None,
-                 n: int | None = None) -> None:
-    """Raise ValueError naming the argument unless positions (B, n, 2), radii (B, n) and,
-    when given, headings (B, n) match in shape (n agents when ``n`` is given) and hold what
-    the kernels assume: finite entries, radii >= 0, headings in [-pi, pi), positions in
-    [0, box) when periodic. A kernel given shorter arrays would read out of bounds, and one
-    given positions outside the box would sum the wrong neighbours. The usual case,
-    float64 arrays, is one compiled pass (``_kernels.state_in_range``)."""
+                 n: int | None = None, prefix: str = "") -> None:
+    """Raise ValueError naming the argument (``prefix`` + its name) unless positions
+    (B, n, 2), radii (B, n) and, when given, headings (B, n) match in shape (n agents when
+    ``n`` is given) and hold what the kernels assume: finite entries, radii >= 0, headings
+    in [-pi, pi), positions in [0, box) when periodic. A kernel given shorter arrays would
+    read out of bounds, and one given positions outside the box would sum the wrong
+    neighbours. The usual case, float64 arrays, is one compiled pass
+    (``_kernels.state_in_range``); ``VicsekState.validate`` is this check."""
     p, r, h = positions, radii, headings
     with_h = h is not None
     if (type(p) is np.ndarray and type(r) is np.ndarray and p.dtype == np.float64
@@ -75,17 +76,27 @@ def check_arrays(positions: Any, radii: Any, box: float | None, headings: Any = 
             and K.state_in_range(p, h if with_h else r, r, float(box or 0.0),
                                  box is not None, with_h)):
         return
-    r = check_array("radii", r, (None, None) if n is None else (None, n))
+    if with_h:  # the headings say n first, when given
+        shape = np.shape(h)
+        if len(shape) != 2:
+            raise ValueError(f"{prefix}headings has shape {shape}: expected (B, n)")
+        if n is not None and shape[1] != n:
+            raise ValueError(f"{prefix}headings has shape {shape}: n = {shape[1]} agents, "
+                             f"expected {n}")
+        n = shape[1]
+    r = check_array(f"{prefix}radii", r, (None, None) if n is None else (None, n))
     B, m = r.shape
-    p = check_array("positions", p, (B, m, 2))
+    p = check_array(f"{prefix}positions", p, (B, m, 2))
     if np.any(r < 0):
-        raise ValueError("radii is invalid: every radius must be >= 0")
+        raise ValueError(f"{prefix}radii is invalid: radii must be >= 0")
     if with_h:
-        h = check_array("headings", h, (B, m))
+        h = check_array(f"{prefix}headings", h, (B, m))
         if np.any(h < -np.pi) or np.any(h >= np.pi):
-            raise ValueError("headings is invalid: every heading must lie in [-pi, pi)")
+            raise ValueError(f"{prefix}headings is invalid: every heading must lie in "
+                             "[-pi, pi)")
     if box is not None and (np.any(p < 0) or np.any(p >= box)):
-        raise ValueError(f"positions is invalid: must lie in [0, L) = [0, {box}) (periodic)")
+        raise ValueError(f"{prefix}positions is invalid: must lie in [0, L) = [0, {box}) "
+                         "(periodic)")
 
 
 def _split(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
