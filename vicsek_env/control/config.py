@@ -267,10 +267,7 @@ def split_overrides(
         if leader is None:
             raise ValueError(f"leader_gain = {gain!r} does not apply without leader (the "
                              "index of the agent every other one follows)")
-        if isinstance(gain, bool) or not isinstance(gain, (int, float, np.integer,
-                                                           np.floating)) \
-                or not 0.0 < float(gain) < math.inf:
-            raise ValueError(f"leader_gain = {gain!r} is invalid: must be a finite number > 0")
+        check_positive_finite("leader_gain", gain)
     if p_kw:
         params = params.replace(**p_kw)
     if leader is not None:

@@ -95,7 +95,7 @@ from vicsek_env.core.dynamics import (
 from vicsek_env.core.neighbors import Method, Neighbors, check_method
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import DefaultWeights, VicsekParams
-from vicsek_env.core.validation import check_int
+from vicsek_env.core.validation import check_int, check_nonneg_finite
 from vicsek_env.tasks.base import Snapshot
 
 __all__ = ["StepResult", "ControlledVicsek", "controlled_step", "flock_positions"]
@@ -807,12 +807,9 @@ class ControlledVicsek:
                              "delta) -> b (or give fn itself as the uncertainty)")
         self.adversary = adversary
         self.observing = bool(observe)
-        if clip_tol is not None and (isinstance(clip_tol, bool)
-                                     or not isinstance(clip_tol, (int, float, np.integer,
-                                                                  np.floating))
-                                     or not 0.0 <= float(clip_tol) < math.inf):
-            raise ValueError(f"clip_tol = {clip_tol!r} is invalid: must be a finite number "
-                             ">= 0, or None (CLIP_TOL * eta)")
+        if clip_tol is not None:
+            check_nonneg_finite("clip_tol", clip_tol,
+                                "a finite number >= 0, or None (CLIP_TOL * eta)")
         self.clip_tol = CLIP_TOL * params.eta if clip_tol is None else float(clip_tol)
         self.task = get_task(self.config.task)
         self.reward_task = get_task(self.config.reward_name)
