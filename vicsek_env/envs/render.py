@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from vicsek_env.core.params import VicsekParams
+from vicsek_env.core.validation import check_int, check_positive_finite
 
 __all__ = ["Renderer", "EngineRenderer", "save_episode", "RENDER_OPTIONS", "ENGINE_OPTIONS",
            "check_render_options"]
@@ -54,14 +55,10 @@ def _check_option(field: str, key: str, value, params: VicsekParams,
         if not isinstance(value, (bool, np.bool_)):
             raise bad("True or False")
     elif key == "trail":
-        if not _is_int(value) or value < 0:
-            raise bad("an integer >= 0")
+        check_int(field, value, 0)
     elif key == "arrow_length":
-        ok = value is None or (isinstance(value, (int, float, np.integer, np.floating))
-                               and not isinstance(value, (bool, np.bool_))
-                               and math.isfinite(float(value)) and float(value) > 0)
-        if not ok:
-            raise bad("None (L / 25) or a finite number > 0")
+        if value is not None:
+            check_positive_finite(field, value, "None (L / 25) or a finite number > 0")
     elif key == "circle_agent":
         if value is not None and not (_is_int(value) and 0 <= value < params.n):
             raise bad(f"None or an agent index in [0, {params.n})")
@@ -73,12 +70,10 @@ def _check_option(field: str, key: str, value, params: VicsekParams,
                                       and callable(getattr(value[0], "value", None))):
             raise bad("None or a pair (Plotted, ControlConfig)")
     elif key == "fps":
-        if not _is_int(value) or value < 1:
-            raise bad("an integer >= 1")
+        check_int(field, value, 1)
     elif key == "copy":
         if copies is None:
-            if not _is_int(value) or value < 0:
-                raise bad("a copy index >= 0")
+            check_int(field, value, 0, "a copy index >= 0")
         elif not (_is_int(value) and 0 <= value < copies):
             raise bad(f"a copy index in [0, {copies})")
 
