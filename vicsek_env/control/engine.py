@@ -92,6 +92,7 @@ from vicsek_env.core.dynamics import (
     wrap_angle,
     wrap_position,
 )
+from vicsek_env.core.metrics import order_of
 from vicsek_env.core.neighbors import Method, Neighbors, check_method
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import DefaultWeights, VicsekParams
@@ -301,15 +302,10 @@ def _k_nearest_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
 def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf):
     """phi, d_theta, max |theta| of copy b (its (n,) headings, cosines, sines) into phi[b],
     d_theta[b], max_abs[b]."""
-    n = ts.shape[0]
-    tc = 0.0
-    tsn = 0.0
     mx = 0.0
-    for i in range(n):
-        tc += cs[i]
-        tsn += ss[i]
+    for i in range(ts.shape[0]):
         mx = max(mx, abs(ts[i]))
-    phi[b] = math.sqrt(tc * tc + tsn * tsn) / n
+    phi[b] = order_of(cs, ss)
     max_abs[b] = mx
     d_theta[b] = _arc(ts, buf)
 

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit, prange
 
 from vicsek_env.core._trig import atan2_finite, sin_cos, sin_cos_small
+from vicsek_env.core.metrics import order_of
 from vicsek_env.core.threading_layer import preload_tbb
 
 preload_tbb()  # before any parallel call picks numba's threading layer
@@ -714,17 +715,6 @@ def _cos_sin_rows(TH):
     return C, S
 
 
-@njit(cache=True, inline="always")
-def _order(cs, ss):
-    """phi of one copy from its cosines and sines (n,), summed in agent (slot) order."""
-    sc = 0.0
-    sn = 0.0
-    for p in range(cs.shape[0]):
-        sc += cs[p]
-        sn += ss[p]
-    return np.sqrt(sc * sc + sn * sn) / cs.shape[0]
-
-
 @njit(cache=True)
 def align_all(X, Y, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis):
     """thetã of B copies (B, n): the first half of ``step_all``, the same sums in the same
@@ -1153,7 +1143,7 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
             inc[p] = row[perm[p]]
         _aligned_row(out, system_one, tilde, buf)
         _move_row(tilde, inc, xs, ys, v, L, periodic, ts, cs, ss, xs, ys, bad)
-        phi[t, b] = _order(cs, ss)
+        phi[t, b] = order_of(cs, ss)
         if with_arc:
             arc[t, b] = _arc(ts, buf)
     for p in range(n):
@@ -1185,7 +1175,7 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
         _aligned_row(acc[0], system_one, tilde, buf)
         _move_row(tilde, INCS[t, b], Xb[0], Yb[0], v, L, periodic, THb[0], Cb[0], Sb[0], Xb[0],
                   Yb[0], bad)
-        phi[t, b] = _order(Cb[0], Sb[0])
+        phi[t, b] = order_of(Cb[0], Sb[0])
         if with_arc:
             arc[t, b] = _arc(THb[0], buf)
     X[b] = Xb[0]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from vicsek_env.core._trig import arctan2, cos_sin
 
@@ -20,10 +21,67 @@ __all__ = [
 TWO_PI = 2.0 * math.pi
 
 
+# phi's two sums are taken in fixed point, so that phi is a function of the set of headings,
+# bit for bit, whatever order the agents are stored in: the engine sums in agent order, the
+# long-run kernel in cell order, numpy pairwise, and before this they differed in the last
+# bit. Each value x in [-1, 1] is split as x s = hi + lo / s with hi, lo integers (rounded
+# by adding and removing 1.5 * 2^52), s = 2^(52 - bits(n)); every partial sum of n such
+# integers stays below 2^52, so it is exact, and exact sums do not depend on their order.
+# Then sum = sum(hi) / s + sum(lo) / s^2, one rounding. Each lo drops what lies below
+# 2^-(105 - 2 bits(n)) (2^-65 at n = 1e6), so the sum is within 1 ulp plus n times that of
+# the true one: phi to about 1e-16, absolute, however much the sums cancel.
+_ROUND = 6755399441055744.0  # 1.5 * 2^52
+
+
+@njit(cache=True, inline="always")
+def _fixed_sum(xs, s):
+    """The sum of xs (n,), |x| <= 1, in fixed point of scale s (see above): any order, the
+    same bits."""
+    hi = 0.0
+    lo = 0.0
+    for p in range(xs.shape[0]):
+        a = xs[p] * s
+        h = (a + _ROUND) - _ROUND  # round(a): an integer, |h| <= s
+        r = (a - h) * s            # a - h is exact (Sterbenz), |r| <= s / 2
+        hi += h
+        lo += (r + _ROUND) - _ROUND
+    return hi / s + lo / (s * s)
+
+
+@njit(cache=True, inline="always")
+def order_of(cs, ss):
+    """phi of one copy from its cosines and sines (n,), n >= 1: the one definition every
+    kernel and ``order_parameter`` use (the order of the agents does not change a bit)."""
+    n = cs.shape[0]
+    bits = 1
+    while (1 << bits) <= n:
+        bits += 1
+    s = 2.0 ** (52 - bits)
+    sc = _fixed_sum(cs, s)
+    sn = _fixed_sum(ss, s)
+    return np.sqrt(sc * sc + sn * sn) / n
+
+
+@njit(cache=True)
+def _order_rows(C, S, out):
+    for b in range(C.shape[0]):
+        out[b] = order_of(C[b], S[b])
+
+
 def order_parameter(headings: np.ndarray) -> np.ndarray:
-    """phi = |mean_i (cos theta_i, sin theta_i)|. headings: (..., n) -> (...)."""
+    """phi = |mean_i (cos theta_i, sin theta_i)|. headings: (..., n) -> (...).
+
+    Bitwise what the env, the engine and ``run_steps`` report, and the same for any order
+    of the agents (the sums are exact, see ``order_of``); NaN where n = 0."""
     c, s = cos_sin(headings)
-    return np.hypot(c.mean(axis=-1), s.mean(axis=-1))
+    if c.ndim == 0:
+        raise ValueError("headings must have at least one axis (..., n): got a scalar")
+    shape, n = c.shape[:-1], c.shape[-1]
+    if n == 0:
+        return np.full(shape, np.nan)[()]
+    out = np.empty(math.prod(shape))
+    _order_rows(c.reshape(-1, n), s.reshape(-1, n), out)
+    return out.reshape(shape)[()]
 
 
 def mean_heading(headings: np.ndarray) -> np.ndarray:
