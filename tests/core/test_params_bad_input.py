@@ -197,3 +197,55 @@ def test_from_dict_round_trips_valid_params():
     w = {"kind": "leader_follower", "leader_of": [1, -1, 1, 1]}  # gain, exclusive: defaults
     assert VicsekParams.from_dict({**minimal, "weights": w}).weights == \
         LeaderFollowerWeights((1, -1, 1, 1))
+
+
+# ---- numpy scalars, huge and meaningless noise widths (second review) ----------------------
+
+
+def test_numpy_scalars_are_stored_as_python_numbers():
+    """A fixed-width int kept as given overflowed in the observation size (n * K in int8)
+    and json could not write it."""
+    import json
+
+    import vicsek_env
+    from vicsek_env.control import ControlConfig
+
+    p = VicsekParams(n=np.int8(100), L=np.float32(5.0), v=np.float64(0.03),
+                     radius=np.float32(1.0), noise=UniformNoise(np.float32(0.5)))
+    assert type(p.n) is int and p.n == 100
+    assert type(p.L) is float and type(p.v) is float and type(p.radius) is float
+    assert type(p.noise.eta) is float
+    assert json.loads(p.to_json())["n"] == 100
+    c = ControlConfig(K=np.int8(30), max_steps=np.int16(300), eps=np.float32(0.25),
+                      egocentric=np.True_)
+    assert type(c.K) is int and type(c.max_steps) is int and type(c.eps) is float
+    assert c.egocentric is True
+    env = vicsek_env.make("vicsek/order-v1", n=np.int8(100), K=np.int8(30))
+    obs, _ = env.reset(seed=0)
+    assert obs["agent_0"].shape == (5 + 5 * 30,)
+    with pytest.raises(ValueError, match="VicsekParams.n = True is invalid"):
+        VicsekParams(n=np.True_)
+
+
+def test_uniform_noise_needs_a_finite_width():
+    assert UniformNoise(8.9e307).eta == 8.9e307
+    with pytest.raises(ValueError, match=r"UniformNoise.eta = 1e\+308 is invalid: must be a "
+                                         r"half-width in \(0, 8.988e\+307\]"):
+        UniformNoise(1e308)
+
+
+@pytest.mark.parametrize("eta", ["x", None, math.nan, 0.5, -1.0, True, [0.0]])
+def test_zero_noise_has_no_width(eta):
+    from vicsek_env.core.noise import ZeroNoise
+
+    with pytest.raises(ValueError, match=r"ZeroNoise.eta = .* is invalid: must be 0"):
+        ZeroNoise(eta=eta)
+
+
+def test_zero_noise_takes_zero_in_any_number_type():
+    from vicsek_env.core.noise import ZeroNoise
+
+    for zero in (0, 0.0, np.float32(0.0), np.int64(0), -0.0):
+        z = ZeroNoise(zero)
+        assert z.eta == 0.0 and type(z.eta) is float
+    assert noise_from_dict(ZeroNoise().to_dict()) == ZeroNoise()

@@ -16,13 +16,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import special
 
-from vicsek_env.core.validation import check_positive_finite
+from vicsek_env.core.validation import check_positive_finite, plain_numbers
 
 __all__ = ["Noise", "UniformNoise", "GaussianNoise", "CustomNoise", "ZeroNoise"]
 
 #: The stds whose variance std^2 is a finite float64 > 0 (about 2.2e-162 to 1.3e154).
 _STD_MIN = math.sqrt(5e-324) * 1.0000001
 _STD_MAX = math.sqrt(1.7976931348623157e308) * 0.9999999
+_ETA_MAX = 1.7976931348623157e308 / 2  # a uniform draw needs its width 2 eta finite
 
 
 class Noise:
@@ -72,7 +73,11 @@ class UniformNoise(Noise):
     name: str = field(default="uniform", init=False)
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         check_positive_finite("UniformNoise.eta", self.eta, "a finite half-width > 0 (radians)")
+        if not math.isfinite(2.0 * self.eta):  # the draw's width, high - low
+            raise ValueError(f"UniformNoise.eta = {self.eta!r} is invalid: must be a half-width "
+                             f"in (0, {_ETA_MAX:.4g}] (radians), so that 2 eta is finite")
 
     def sample(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
         return rng.uniform(-self.eta, self.eta, size=shape)
@@ -121,6 +126,7 @@ class GaussianNoise(Noise):
     name: str = field(default="gaussian", init=False)
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         if (self.std is None) == (self.variance is None):
             raise ValueError(
                 f"GaussianNoise needs exactly one of std and variance, got std={self.std!r}, "
@@ -185,6 +191,14 @@ class ZeroNoise(Noise):
     eta: float = 0.0
     name: str = field(default="zero", init=False)
 
+    def __post_init__(self) -> None:
+        plain_numbers(self)
+        if isinstance(self.eta, bool) or not isinstance(self.eta, (int, float)) \
+                or self.eta != 0:
+            raise ValueError(f"ZeroNoise.eta = {self.eta!r} is invalid: must be 0 (there is no "
+                             "noise); for noise of half-width eta use UniformNoise(eta)")
+        object.__setattr__(self, "eta", 0.0)
+
     def sample(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
         return np.zeros(shape)
 
@@ -212,6 +226,7 @@ class CustomNoise(Noise):
     name: str = field(default="custom", init=False)
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         if not callable(self.sampler):
             raise ValueError(f"CustomNoise.sampler = {self.sampler!r} is invalid: must be callable")
         if not callable(self.cdf_fn):

@@ -21,6 +21,7 @@ from vicsek_env.core.validation import (
     check_int,
     check_nonneg_finite,
     check_positive_finite,
+    plain_numbers,
 )
 
 __all__ = [
@@ -46,6 +47,7 @@ class UniformRadius:
     high: float
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         check_nonneg_finite("UniformRadius.low", self.low)
         check_nonneg_finite("UniformRadius.high", self.high)
         if self.high < self.low:
@@ -83,6 +85,7 @@ class LeaderFollowerWeights:
     exclusive: bool = True
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         lo = self.leader_of
         if isinstance(lo, (str, bytes)) or not isinstance(lo, (tuple, list, np.ndarray)) \
                 or np.ndim(lo) != 1:
@@ -143,6 +146,7 @@ class CustomWeights:
     label: str = "custom"
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         if not callable(self.fn):
             raise ValueError(f"CustomWeights.fn = {self.fn!r} is invalid: must be callable")
 
@@ -165,6 +169,7 @@ class InitialCondition:
     headings: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         if self.kind not in ("uniform", "given"):
             raise ValueError(
                 f"InitialCondition.kind = {self.kind!r} is invalid: must be 'uniform' or 'given'"
@@ -240,6 +245,7 @@ class VicsekParams:
     initial: InitialCondition = field(default_factory=InitialCondition)
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
         check_int("VicsekParams.n", self.n, 2, "an integer >= 2")
         if self.system not in ("I", "II"):
             raise ValueError(f"VicsekParams.system = {self.system!r} is invalid: must be 'I' or 'II'")

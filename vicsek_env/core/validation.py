@@ -5,6 +5,7 @@ Every failure is a ``ValueError`` whose message names the field, the value and w
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -16,7 +17,23 @@ __all__ = [
     "check_int",
     "check_array",
     "check_seed",
+    "plain_numbers",
+    "check_mask",
 ]
+
+
+def plain_numbers(obj: Any) -> None:
+    """Store a frozen dataclass's numpy scalar fields as Python bool / int / float, before
+    its checks: a fixed-width int would overflow later shape arithmetic (n = np.int8(100)
+    makes n * obs_dim negative) and ``json`` writes none of them."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, np.bool_):
+            object.__setattr__(obj, f.name, bool(value))
+        elif isinstance(value, np.integer):
+            object.__setattr__(obj, f.name, int(value))
+        elif isinstance(value, np.floating):
+            object.__setattr__(obj, f.name, float(value))
 
 
 def _is_real(value: Any) -> bool:
@@ -83,6 +100,22 @@ def check_array(
             f"{field} contains {float(arr[tuple(bad)])!r} at index {tuple(int(i) for i in bad)}: "
             "all entries must be finite"
         )
+    return arr
+
+
+def check_mask(field: str, value: Any, B: int) -> np.ndarray:
+    """A (B,) bool mask (an array or a list of bools; not ints, which numpy would cast), as
+    a new bool array, or a ValueError naming the field."""
+    arr = None
+    if isinstance(value, (np.ndarray, list, tuple)):
+        try:
+            arr = np.array(value)
+        except (TypeError, ValueError):
+            arr = None
+    if arr is None or arr.dtype != np.bool_ or arr.shape != (B,):
+        got = f"dtype {arr.dtype}, shape {arr.shape}" if arr is not None else repr(value)
+        raise ValueError(f"{field} is invalid ({got}): must be a bool mask of shape ({B},), "
+                         "one entry per copy")
     return arr
 
 
