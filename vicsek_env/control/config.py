@@ -17,7 +17,12 @@ import numpy as np
 from vicsek_env.control.uncertainty import UNCERTAINTIES, Adversary
 from vicsek_env.core.noise import CustomNoise, UniformNoise, ZeroNoise
 from vicsek_env.core.params import LeaderFollowerWeights, VicsekParams
-from vicsek_env.core.validation import check_int, check_nonneg_finite, check_positive_finite
+from vicsek_env.core.validation import (
+    check_int,
+    check_nonneg_finite,
+    check_positive_finite,
+    plain_numbers,
+)
 
 __all__ = ["ControlConfig", "ACTION_MODES", "ACTION_SCALES", "STARTS", "SHORTHANDS",
            "split_overrides", "task_names"]
@@ -39,6 +44,10 @@ def task_names() -> tuple[str, ...]:
     return tuple(TASKS)
 
 
+# The most neighbour slots beyond n - 1 (empty ones): room for one observation size across n.
+K_SPARE = 1024
+
+
 @dataclass(frozen=True)
 class ControlConfig:
     """Env-level options of the control problem; with ``VicsekParams`` it fixes an env.
@@ -47,7 +56,8 @@ class ControlConfig:
         task: a task of ``vicsek_env.tasks`` ("order": S1_alpha, "disorder": S2_eps,
             "spread": (S3_pi)^c, "turn": S1_alpha rotated to ``target_heading``,
             "disconnect": G not weakly connected).
-        K: neighbour slots in the observation (>= 0).
+        K: neighbour slots in the observation, in [0, max(n - 1, 1024)] (slots past the
+            n - 1 other agents stay empty: a fixed K keeps one observation size across n).
         action_mode: "fixed" (action = u, delta = ``delta``) or "adaptive" (action =
             (u, delta_i), delta_i in [delta_min, eta]).
         action_scale: "absolute" (the action is (u[, delta]) itself) or "normalized" (every
@@ -111,6 +121,8 @@ class ControlConfig:
     egocentric: bool = False
 
     def __post_init__(self) -> None:
+        plain_numbers(self)
+
         def choice(name: str, value: Any, allowed: tuple) -> None:
             if not isinstance(value, str) or value not in allowed:
                 raise ValueError(
@@ -189,6 +201,18 @@ class ControlConfig:
             raise ValueError(
                 f"VicsekParams.noise = {params.noise!r} is invalid for the control view: it "
                 "needs a noise with eta > 0 (the interval [-eta, eta] of `noise_cond_2`)"
+            )
+        k_max = max(params.n - 1, K_SPARE)
+        if self.K > k_max:  # past n - 1 every slot is empty: only the memory would grow
+            raise ValueError(
+                f"ControlConfig.K = {self.K!r} is invalid for n = {params.n}: must be <= "
+                f"max(n - 1, {K_SPARE}) = {k_max} (slots past the n - 1 other agents are always "
+                f"empty; up to {K_SPARE} keep one observation size across n)"
+            )
+        if self.alpha is None and eta > TWO_PI:
+            raise ValueError(
+                f"ControlConfig.alpha is not given, so it defaults to eta = {eta!r}, which is "
+                "above 2 pi: give alpha in (0, 2 pi] (the width of S1_alpha), or eta <= 2 pi"
             )
         delta = eta / 4.0 if self.delta is None else float(self.delta)
         delta_min = eta / 100.0 if self.delta_min is None else float(self.delta_min)
