@@ -96,7 +96,7 @@ from vicsek_env.core.metrics import order_of
 from vicsek_env.core.neighbors import Method, Neighbors, check_method
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import DefaultWeights, VicsekParams
-from vicsek_env.core.validation import check_int, check_nonneg_finite
+from vicsek_env.core.validation import check_int, check_mask, check_nonneg_finite
 from vicsek_env.tasks.base import Snapshot
 
 __all__ = ["StepResult", "ControlledVicsek", "controlled_step", "flock_positions"]
@@ -992,13 +992,18 @@ class ControlledVicsek:
 
     def reset(self, rng: np.random.Generator, which: np.ndarray | None = None) -> np.ndarray:
         """Draw new initial states (all copies, or those where ``which`` (B,) bool is true)
-        and clear their bookkeeping. Returns obs (B, n, obs_dim)."""
+        and clear their bookkeeping. Returns obs (B, n, obs_dim). Checked before anything
+        is drawn: ``rng`` a Generator, ``which`` None or a (B,) bool mask."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng = {rng!r} is invalid: must be a numpy.random.Generator "
+                             "(np.random.default_rng(seed))")
+        if which is not None:
+            which = check_mask("which", which, self.B)
         if which is None or self.state is None:
             self.state = self.draw_states(rng, self.B)
             self._clear()
             which = None
         else:
-            which = np.asarray(which, bool)
             k = int(which.sum())
             if k == 0:
                 return self.obs

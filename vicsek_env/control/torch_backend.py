@@ -416,7 +416,15 @@ class TorchControlledVicsek:
 
     def reset(self, which: torch.Tensor | None = None) -> torch.Tensor:
         """New initial states (all copies, or where ``which`` (B,) bool is true; drawn for all
-        B on the host and selected on the device, so no mask is read back). Returns obs."""
+        B on the host and selected on the device, so no mask is read back). Returns obs.
+        ``which`` is checked before anything is drawn."""
+        if which is not None and not (isinstance(which, torch.Tensor)
+                                      and which.dtype == torch.bool
+                                      and tuple(which.shape) == (self.B,)):
+            got = (f"dtype {which.dtype}, shape {tuple(which.shape)}"
+                   if isinstance(which, torch.Tensor) else repr(which))
+            raise ValueError(f"which is invalid ({got}): must be a bool tensor of shape "
+                             f"({self.B},), one entry per copy")
         self._load(self.host.draw_states(self.rng, self.B), which)
         return self.obs
 

@@ -31,7 +31,7 @@ from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.noise import Noise, UniformNoise
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["UNCERTAINTIES", "Adversary", "sample_uncertainty", "log_prob_agents",
+__all__ = ["UNCERTAINTIES", "Adversary", "sample_uncertainty", "check_rng", "log_prob_agents",
            "log_path_prob", "uses_adversary"]
 
 UNCERTAINTIES = ("uniform", "zero", "plus", "minus", "extreme", "noise", "adversary")
@@ -116,13 +116,15 @@ def sample_uncertainty(
     adversary: Adversary | None = None,
 ) -> np.ndarray:
     """b: (B, n), |b| <= delta, by ``kind`` (see the module docstring). u, delta: (B, n);
-    rng: one generator, or one per copy."""
-    if not isinstance(rng, np.random.Generator) and len(rng) != u.shape[0]:
-        raise ValueError(f"rng is a sequence of {len(rng)} generators: expected one per copy, "
-                         f"B = {u.shape[0]}")
+    rng: one generator, or one per copy. If anything raises (a bad rng, an adversary that
+    fails or breaks its bound, a custom noise's failing inverse CDF), no generator has
+    moved: a retry draws what the failed call would have."""
+    gens = check_rng(rng, u.shape[0])
     if callable(kind):
         return _checked(kind(state, u, delta), u, delta)
     if not isinstance(kind, tuple):
+        if kind == "noise":  # user code (the noise's ppf) may fail after some draws
+            return _restoring(gens, _one_mode, kind, params, rng, state, u, delta, adversary)
         return _one_mode(kind, params, rng, state, u, delta, adversary)
     modes = np.asarray(kind)
     if modes.shape != (u.shape[0],):
@@ -130,14 +132,57 @@ def sample_uncertainty(
                          f"B = {u.shape[0]}")
     present = list(dict.fromkeys(kind))
     if len(present) == 1:
-        return _one_mode(present[0], params, rng, state, u, delta, adversary)
+        return sample_uncertainty(present[0], params, rng, state, u, delta, adversary)
+    # The adversary first: it draws nothing, so if it fails no generator has moved.
+    adv = (_one_mode("adversary", params, rng, state, u, delta, adversary)
+           if "adversary" in present else None)
+    return _restoring(gens, _mixed, modes, present, params, rng, state, u, delta, adversary,
+                      adv) if "noise" in present else \
+        _mixed(modes, present, params, rng, state, u, delta, adversary, adv)
+
+
+def check_rng(rng: Rng, B: int) -> list[np.random.Generator]:
+    """The generators of ``rng`` (one, or a sequence of B: one per copy), or a ValueError
+    naming what is wrong, before anything is drawn."""
+    if isinstance(rng, np.random.Generator):
+        return [rng]
+    if isinstance(rng, (list, tuple)):
+        if len(rng) != B:
+            raise ValueError(f"rng is a sequence of {len(rng)} generators: expected one per "
+                             f"copy, B = {B}")
+        bad = next((k for k, g in enumerate(rng) if not isinstance(g, np.random.Generator)),
+                   None)
+        if bad is None:
+            return list(rng)
+        raise ValueError(f"rng[{bad}] = {rng[bad]!r} is invalid: must be a "
+                         "numpy.random.Generator (np.random.default_rng(seed))")
+    raise ValueError(f"rng = {rng!r} is invalid: must be a numpy.random.Generator "
+                     f"(np.random.default_rng(seed)) or a list of B = {B} of them, one per copy")
+
+
+def _restoring(gens: list[np.random.Generator], fn: Callable, *args):
+    """fn(*args), with every generator put back where it was if fn raises."""
+    saved = [g.bit_generator.state for g in gens]
+    try:
+        return fn(*args)
+    except BaseException:
+        for g, st in zip(gens, saved):
+            g.bit_generator.state = st
+        raise
+
+
+def _mixed(modes: np.ndarray, present: list[str], params: VicsekParams, rng: Rng,
+           state: VicsekState, u: np.ndarray, delta: np.ndarray,
+           adversary: Adversary | None, adv: np.ndarray | None) -> np.ndarray:
+    """b of per-copy modes, more than one present."""
     # One draw of the random numbers serves every random mode, so the stream does not depend
     # on which copies use which mode.
     r = _uniform01(rng, u.shape) if {"uniform", "extreme"} & set(present) else None
     b = np.zeros_like(u)
     for m in present:
-        b = np.where((modes == m)[:, None], _one_mode(m, params, rng, state, u, delta, adversary,
-                                                      r), b)
+        bm = adv if m == "adversary" else _one_mode(m, params, rng, state, u, delta,
+                                                    adversary, r)
+        b = np.where((modes == m)[:, None], bm, b)
     return b
 
 
