@@ -101,10 +101,11 @@ def make(env_id: str, **overrides: Any):
 
 
 def make_aec(env_id: str, **overrides: Any):
-    """The AEC form (``parallel_to_aec``) of ``make(env_id, **overrides)``."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The AEC form (``parallel_to_aec``, each action checked at its own step) of
+    ``make(env_id, **overrides)``."""
+    from vicsek_env.envs.parallel_env import aec_of
 
-    return parallel_to_aec(make(env_id, **overrides))
+    return aec_of(make(env_id, **overrides))
 
 
 def gym_id(env_id: str) -> str:

@@ -366,3 +366,47 @@ def test_vec_env_good_slot_indices():
     assert v.env_method("seed", 5, indices=[1]) == [[5] * 10]
     v.set_attr("custom", 3, indices=np.arange(10))
     assert v.custom == 3
+
+
+# ---- the AEC form and the Gymnasium env's messages (second review) -------------------------
+
+
+def test_the_aec_form_checks_each_action_at_its_own_step():
+    """The plain parallel-to-AEC conversion buffered a NaN until the last agent's step, and
+    kept it there: every later step failed the same way until reset."""
+    from vicsek_env.registry import make_aec
+
+    env, ref = make_aec("vicsek/order-v1", n=3), make_aec("vicsek/order-v1", n=3)
+    env.reset(seed=9)
+    ref.reset(seed=9)
+    bad = [np.array([np.nan], np.float32), np.array([np.inf]), np.array([0.1, 0.2]), "x",
+           np.array([True]), None]
+    for _ in range(9):  # three joint steps: each agent's bad actions refused at its turn
+        agent = env.agent_selection
+        for a in bad:
+            with pytest.raises(ValueError, match=rf"actions\['{agent}'\]"):
+                env.step(a)
+            assert env.agent_selection == agent
+        env.step(np.array([0.05]))
+        ref.step(np.array([0.05]))
+    for a in env.agents:
+        assert np.array_equal(env.observe(a), ref.observe(a))
+    from vicsek_env.envs.parallel_env import aec_env
+
+    other = aec_env(n=3)  # the module's constructor (PettingZoo's ``env``) checks as well
+    other.reset(seed=1)
+    with pytest.raises(ValueError, match=r"actions\['agent_0'\]"):
+        other.step(np.array([np.nan]))
+
+
+def test_the_gym_env_names_the_entry_of_the_action_given():
+    env = _gym()
+    env.reset(seed=0)
+    flat = np.zeros(N)
+    flat[1] = np.nan
+    with pytest.raises(ValueError, match=r"action\[1\] = .*nan.* is invalid"):
+        env.step(flat)
+    shaped = np.zeros((N, 1))
+    shaped[3, 0] = np.inf
+    with pytest.raises(ValueError, match=r"action\[3, 0\] = .*inf.* is invalid"):
+        env.step(shaped)

@@ -95,3 +95,57 @@ def test_the_options_of_each_backend_still_work():
     assert _env("torch", dtype="float32").core.dtype == torch.float32
     assert _env("torch").core.dtype == torch.float64
     assert VicsekTorchRLEnv("vicsek/order-v1", 2, n=70, method="cells").backend == "numba"
+
+
+# ---- reset masks and missing actions (second review) ---------------------------------------
+
+BAD_MASKS = [torch.full((2, 1), 0.7), torch.full((2, 1), 2), torch.zeros((2, 1), dtype=torch.int8),
+             torch.ones((2, 2), dtype=torch.bool)]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("mask", BAD_MASKS, ids=lambda m: f"{m.dtype}{tuple(m.shape)}")
+def test_a_bad_reset_mask_is_refused_before_any_copy_resets(backend, mask):
+    from tensordict import TensorDict
+
+    env, ref = _env(backend, seed=3), _env(backend, seed=3)
+    env.reset()
+    ref.reset()
+    before = env.core.global_state().copy() if backend == "numba" else \
+        env.core.global_state().clone()
+    with pytest.raises(ValueError, match=r'"_reset" is invalid .*: must be a bool mask of '
+                                         r"shape \(2, 1\)"):
+        env.reset(TensorDict({"_reset": mask}, batch_size=(2,)))
+    after = env.core.global_state()
+    assert (after == before).all()
+    a = torch.full((2, 4, env.action_dim), 0.05)
+    for e in (env, ref):
+        e.step(TensorDict({("agents", "action"): a}, batch_size=(2,)))
+    assert (torch.as_tensor(env.core.global_state()) ==
+            torch.as_tensor(ref.core.global_state())).all()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_step_without_actions_names_the_key(backend):
+    from tensordict import TensorDict
+
+    env = _env(backend, seed=0)
+    env.reset()
+    with pytest.raises(ValueError, match=r"the tensordict has no \('agents', 'action'\) "
+                                         r"tensor"):
+        env.step(TensorDict({}, batch_size=(2,)))
+
+
+def test_the_torch_backend_checks_its_reset_mask_before_drawing():
+    from vicsek_env.control.torch_backend import TorchControlledVicsek
+
+    env = _env("torch", seed=5)
+    env.reset()
+    core = env.core
+    assert isinstance(core, TorchControlledVicsek)
+    state = core.rng.bit_generator.state
+    for bad in (torch.tensor([True, False, True]), torch.tensor([1, 0]), [True, False]):
+        with pytest.raises(ValueError, match=r"which is invalid .*: must be a bool tensor of "
+                                             r"shape \(2,\)"):
+            core.reset(bad)
+    assert core.rng.bit_generator.state == state

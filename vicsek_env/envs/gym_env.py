@@ -153,13 +153,19 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
         a = np.asarray(action)
         if a.shape not in (self.action_space.shape, self._shape[1:], self._shape):
             raise ValueError(f"action has shape {a.shape}: expected {self.action_space.shape}")
-        r = self.core.step(a.reshape(self._shape), self.np_random)
+        r = self.core.step(a.reshape(self._shape), self.np_random,
+                           label=lambda index: self._label(index, a.shape))
         term, trunc = bool(r.terminated[0]), bool(r.truncated[0])
         self._done = term or trunc
         info = self._info(float(r.phi[0]), float(r.d_theta[0]), bool(r.in_target[0]))
         if self.render_mode == "human":
             self.render()
         return self._observation(), float(r.rewards[0].mean()), term, trunc, info
+
+    def _label(self, index: tuple[int, ...], shape: tuple[int, ...]) -> str:
+        """The engine's (0, i, k) as an index of the action the caller gave (shape)."""
+        flat = int(np.ravel_multi_index(index, self._shape))
+        return f"action[{', '.join(str(int(j)) for j in np.unravel_index(flat, shape))}]"
 
     def __repr__(self) -> str:
         return (f"VicsekCentralEnv(env_id={self.env_id!r}, n={self.n}, "

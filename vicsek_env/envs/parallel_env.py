@@ -14,9 +14,10 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from vicsek_env.control.actions import stack_agent_actions
+from vicsek_env.control.actions import check_actions, stack_agent_actions
 from vicsek_env.control.config import ControlConfig, split_overrides
 from vicsek_env.control.engine import ControlledVicsek
 from vicsek_env.control.observations import observation_layout
@@ -27,7 +28,8 @@ from vicsek_env.envs.frontend import OneCopyFrontEnd, ResetNeeded, check_reset
 from vicsek_env.envs.render import EngineRenderer, check_render_options
 from vicsek_env.envs.spaces import agent_spaces, state_space
 
-__all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "aec_env", "env"]
+__all__ = ["VicsekParallelEnv", "ResetNeeded", "given_state", "parallel_env", "aec_env", "aec_of",
+           "env"]
 
 _NDARRAY = {np.ndarray}
 _DTYPE = operator.attrgetter("dtype")
@@ -233,7 +235,11 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     ``target_bonus``, ``bound_weight``. A fix within v1: neighbours at exactly equal
     distances fill the K slots by agent index on every neighbour search (the cell list, for
     n > 64, and the torch backend had ordered them by their own traversal), so a state's
-    observation no longer depends on ``method``.
+    observation no longer depends on ``method``. Fixes within v1: ``phi`` in the infos is
+    ``order_parameter`` of the state bit for bit, in any agent order (the sums are taken in
+    fixed point; before, each path rounded its own sum, a last-bit difference); the AEC form
+    checks each action at its agent's own step (a NaN had stayed in PettingZoo's buffer and
+    failed every later step); ``K`` is refused above max(n - 1, 1024).
     """
 
     metadata = {
@@ -393,6 +399,16 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     def _label(self, index: tuple[int, ...]) -> str:
         return f"actions[{self.agents[index[1]]!r}]"
 
+    def check_action(self, agent: str, action: Any) -> None:
+        """One agent's action checked as ``step`` checks it (dtype, shape, NaN or inf), with
+        the same message: the AEC form runs this at each agent's own step, before it buffers
+        the action for the joint step (``aec_of``)."""
+        if agent not in self._index:
+            raise ValueError(f"agent = {agent!r} is not one of this env's agents")
+        ad = self.core.action_dim
+        one = stack_agent_actions([action], [agent], ad)
+        check_actions(one[None], 1, 1, ad, lambda index: f"actions[{agent!r}]")
+
     def step(self, actions: dict[str, np.ndarray]):
         if self._done:
             if self._rng is None:
@@ -429,9 +445,27 @@ def parallel_env(**kwargs: Any) -> VicsekParallelEnv:
     return VicsekParallelEnv(**kwargs)
 
 
+class _CheckedAEC(parallel_to_aec_wrapper):
+    """PettingZoo's parallel-to-AEC conversion, but each agent's action is checked at that
+    agent's own ``step``: the plain conversion buffers a NaN until the last agent's step,
+    where the joint step refuses it, and the buffer keeps it, so every later step fails."""
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):
+            self.env.check_action(agent, action)
+        super().step(action)
+
+
+def aec_of(par_env: VicsekParallelEnv):
+    """The AEC form of a parallel env: PettingZoo's ``parallel_to_aec`` (its order
+    enforcement included), with every action checked when it is given."""
+    return OrderEnforcingWrapper(_CheckedAEC(par_env))
+
+
 def aec_env(**kwargs: Any):
-    """The AEC form (``pettingzoo.utils.parallel_to_aec``) of the parallel env."""
-    return parallel_to_aec(VicsekParallelEnv(**kwargs))
+    """The AEC form (``aec_of``) of the parallel env."""
+    return aec_of(VicsekParallelEnv(**kwargs))
 
 
 #: PettingZoo's module convention: ``env`` is the AEC constructor.

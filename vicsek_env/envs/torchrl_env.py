@@ -217,6 +217,13 @@ class VicsekTorchRLEnv(EnvBase):
     # -- EnvBase API
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
+        B = self.batch_size[0]
+        if mask is not None and not (isinstance(mask, torch.Tensor) and mask.dtype == torch.bool
+                                     and tuple(mask.shape) in ((B, 1), (B,))):
+            got = (f"dtype {mask.dtype}, shape {tuple(mask.shape)}"
+                   if isinstance(mask, torch.Tensor) else type(mask).__name__)
+            raise ValueError(f'"_reset" is invalid ({got}): must be a bool mask of shape '
+                             f"({B}, 1), one entry per copy")
         if self.backend == "numba":
             which = None if mask is None else mask.reshape(-1).cpu().numpy()
             obs = self.core.reset(self._rng, which=which)
@@ -226,7 +233,11 @@ class VicsekTorchRLEnv(EnvBase):
         return self._out(obs)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        a = tensordict.get((GROUP, "action"))
+        a = tensordict.get((GROUP, "action"), None)
+        if not isinstance(a, torch.Tensor):
+            raise ValueError(f"the tensordict has no {(GROUP, 'action')!r} tensor (got "
+                             f"{type(a).__name__}): the agents' actions, shape "
+                             f"({self.batch_size[0]}, {self.n}, action_dim)")
         if self.backend == "numba":
             r = self.core.step(a.detach().cpu().numpy(), self._rng)
         else:
