@@ -3,6 +3,8 @@ refused, bad densities refused before any work (review of bad-input defects 1, 2
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from vicsek_env.cli import UsageError, main
@@ -89,3 +91,38 @@ def test_gaussian_and_L_sweeps_still_validate(tmp_path):
     cfg = sw.SweepConfig(noise="gaussian", sigma=(0.1, 0.2), n=(5,), L=(3.0,), steps=20,
                          seeds=1, out_dir=str(tmp_path / "o"))
     assert cfg.validate() is cfg and len(sw.grid_points(cfg)) == 2
+
+
+# ---- output paths checked before any point runs (second review) ----------------------------
+
+
+@pytest.mark.parametrize("blocker, match", [
+    ("results.csv", r"--out-dir '.*results.csv' is invalid: it is a directory"),
+    ("sweep_info.json", r"--out-dir '.*sweep_info.json' is invalid: it is a directory"),
+    ("phase.png", r"--out-dir '.*phase.png' is invalid: it is a directory"),
+])
+def test_an_output_the_sweep_cannot_write_is_refused_before_work(blocker, match, capsys,
+                                                                 tmp_path):
+    out = tmp_path / "o"
+    (out / blocker).mkdir(parents=True)
+    with pytest.raises(SystemExit) as info:
+        main(["sweep", "--n", "10", "--eta", "0.5", "--steps", "20", "--seeds", "1",
+              "--jobs", "1", "--quiet", "--out-dir", str(out)])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert re.search(match, err), err
+    assert not (out / "points").exists()  # no point ran
+
+
+def test_a_points_file_in_the_way_is_refused(capsys, tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "points").write_text("x")
+    with pytest.raises(SystemExit) as info:
+        main(["sweep", "--n", "10", "--eta", "0.5", "--steps", "20", "--seeds", "1",
+              "--jobs", "1", "--quiet", "--no-plots", "--out-dir", str(out)])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "points' is a file" in err, err
+    assert (out / "points").read_text() == "x"

@@ -44,7 +44,7 @@ from typing import Literal, get_type_hints
 
 import numpy as np
 
-from vicsek_env.cli import Command, UsageError, check_output_dir, fail
+from vicsek_env.cli import Command, UsageError, check_output_dir, check_output_file, fail
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
 from vicsek_env.core.params import UniformRadius, VicsekParams
 from vicsek_env.science.checkpoint import atomic_write_bytes
@@ -176,7 +176,15 @@ class SweepConfig:
                 _pyarrow()
             except ImportError as exc:
                 raise UsageError(str(exc)) from None
-        check_output_dir("--out-dir", c.out_dir)
+        out = check_output_dir("--out-dir", c.out_dir)
+        # What the sweep will write there, checked now: not after every point has run.
+        pdir = out / "points"
+        if pdir.exists() and not pdir.is_dir():
+            raise UsageError(f"--out-dir {str(c.out_dir)!r} is invalid: {str(pdir)!r} is a file; "
+                             "the sweep keeps its points in that directory")
+        names = [f"results.{c.format}", "sweep_info.json"] + (["phase.png"] if c.plots else [])
+        for name in names:
+            check_output_file("--out-dir", out / name)
         return self
 
 
@@ -570,7 +578,8 @@ def run_cli(cfg: SweepConfig) -> int:
     except ValueError as exc:
         fail(prog, str(exc), 2)
     except OSError as exc:
-        fail(prog, exc.strerror or str(exc), 1)
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        fail(prog, f"{exc.strerror or exc}{where}", 1)
     if not cfg.quiet:
         print(format_results(rep.rows))
         print(f"{len(rep.rows)} runs ({rep.ran} run now, {rep.skipped} already finished); "
