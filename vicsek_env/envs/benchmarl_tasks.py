@@ -7,7 +7,7 @@ over ``VicsekTorchRLEnv``) and the enum ``VicsekTask`` with one member per id, n
     from benchmarl.models.mlp import MlpConfig
     from vicsek_env.envs.benchmarl_tasks import VicsekTask
 
-    task = VicsekTask.ORDER.get_from_yaml()          # vicsek_env/envs/benchmarl_conf/order.yaml
+    task = VicsekTask.ORDER_V1.get_from_yaml()       # vicsek_env/envs/benchmarl_conf/order_v1.yaml
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
                model_config=MlpConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml(),
                seed=0, config=ExperimentConfig.get_from_yaml()).run()
@@ -155,7 +155,7 @@ class _VicsekTaskBase(Task):
         return self.get_task(config=_read_yaml_config(str(path)))
 
 
-#: One member per registered id (``VicsekTask.ORDER``, ``VicsekTask.ORDER_II``, ...).
+#: One member per registered id (``VicsekTask.ORDER_V1``, ``VicsekTask.ORDER_II``, ...).
 VicsekTask = _VicsekTaskBase("VicsekTask", {name.upper(): None for name in _NAMES})
 
 
