@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vicsek_env.core.metrics import order_parameter
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.core.validation import check_int, check_positive_finite
 
@@ -285,7 +286,7 @@ class Renderer:
             text.set_position((pos[i, 0] + 0.72 * r_i, pos[i, 1] + 0.72 * r_i))
         if self.gauge is not None and value is not None:
             self._draw_gauge(float(value))
-        phi = float(np.hypot(np.cos(th).mean(), np.sin(th).mean()))
+        phi = float(order_parameter(th))  # the infos' phi, bit for bit
         head = self.label or f"System {p.system}, n = {p.n}"
         sep = "\n" if self.label else ", "
         ax.set_title(f"{head}{sep}t = {t}, phi = {phi:.3f}", fontsize=10)
