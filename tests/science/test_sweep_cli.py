@@ -97,9 +97,12 @@ def test_gaussian_and_L_sweeps_still_validate(tmp_path):
 
 
 @pytest.mark.parametrize("blocker, match", [
-    ("results.csv", r"--out-dir '.*results.csv' is invalid: it is a directory"),
-    ("sweep_info.json", r"--out-dir '.*sweep_info.json' is invalid: it is a directory"),
-    ("phase.png", r"--out-dir '.*phase.png' is invalid: it is a directory"),
+    ("results.csv", r"--out-dir '.*o' is invalid: the sweep writes '.*results.csv', which is a directory; "
+                r"remove it or choose another --out-dir"),
+    ("sweep_info.json", r"--out-dir '.*o' is invalid: the sweep writes '.*sweep_info.json', which is a directory; "
+                r"remove it or choose another --out-dir"),
+    ("phase.png", r"--out-dir '.*o' is invalid: the sweep writes '.*phase.png', which is a directory; "
+                r"remove it or choose another --out-dir"),
 ])
 def test_an_output_the_sweep_cannot_write_is_refused_before_work(blocker, match, capsys,
                                                                  tmp_path):

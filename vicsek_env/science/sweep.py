@@ -44,7 +44,7 @@ from typing import Literal, get_type_hints
 
 import numpy as np
 
-from vicsek_env.cli import Command, UsageError, check_output_dir, check_output_file, fail
+from vicsek_env.cli import Command, UsageError, check_output_dir, fail
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
 from vicsek_env.core.params import UniformRadius, VicsekParams
 from vicsek_env.science.checkpoint import atomic_write_bytes
@@ -182,9 +182,18 @@ class SweepConfig:
         if pdir.exists() and not pdir.is_dir():
             raise UsageError(f"--out-dir {str(c.out_dir)!r} is invalid: {str(pdir)!r} is a file; "
                              "the sweep keeps its points in that directory")
+        # results and sweep_info are written beside and renamed over (the folder's write
+        # permission is what counts, checked above); phase.png is written in place.
         names = [f"results.{c.format}", "sweep_info.json"] + (["phase.png"] if c.plots else [])
         for name in names:
-            check_output_file("--out-dir", out / name)
+            target = out / name
+            why = ("a directory" if target.is_dir() else
+                   "a file that is not writable" if name == "phase.png" and target.exists()
+                   and not os.access(target, os.W_OK) else None)
+            if why:
+                raise UsageError(f"--out-dir {str(c.out_dir)!r} is invalid: the sweep writes "
+                                 f"{str(target)!r}, which is {why}; remove it or choose another "
+                                 "--out-dir")
         return self
 
 
