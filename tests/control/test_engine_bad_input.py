@@ -107,26 +107,36 @@ def test_a_failing_adversary_among_mixed_modes_leaves_the_generator(adversary, e
     assert np.array_equal(e.state.headings, h)
 
 
-def test_a_failing_inverse_cdf_moves_no_generator():
+def _noise_engine(fail_on: int | None):
     calls = {"k": 0}
 
     def ppf(q):
         calls["k"] += 1
-        if calls["k"] == 2:  # the second copy's conditioned draw fails
+        if calls["k"] == fail_on:  # e.g. the second copy's conditioned draw fails
             raise RuntimeError("ppf failed")
-        return -0.5 + q
+        return -0.5 + np.asarray(q)
 
     noise = CustomNoise(sampler=lambda rng, shape: rng.uniform(-0.5, 0.5, shape),
                         cdf_fn=lambda x: np.clip(x + 0.5, 0, 1), eta=0.5, ppf_fn=ppf)
-    p = VicsekParams(n=N, noise=noise)
-    e = ControlledVicsek(p, ControlConfig(uncertainty="noise"), batch=B)
+    e = ControlledVicsek(VicsekParams(n=N, noise=noise), ControlConfig(uncertainty="noise"),
+                         batch=B)
     e.reset(np.random.default_rng(1))
-    gens = [np.random.default_rng(k) for k in range(B)]
+    return e, [np.random.default_rng(k) for k in range(B)]
+
+
+def test_a_failing_inverse_cdf_moves_no_generator():
+    e, gens = _noise_engine(fail_on=2)
+    ref, ref_gens = _noise_engine(fail_on=None)
     before = [g.bit_generator.state for g in gens]
     with pytest.raises(RuntimeError, match="ppf failed"):
         e.step(ZERO, gens)
     assert [g.bit_generator.state for g in gens] == before
-    e.step(ZERO, gens)  # the retry draws what the failed call would have
+    assert np.array_equal(e.state.headings, ref.state.headings)
+    for _ in range(3):  # the retry and later steps draw what an engine never failed draws
+        r, r_ref = e.step(ZERO, gens), ref.step(ZERO, ref_gens)
+        assert np.array_equal(r.b, r_ref.b)
+        assert np.array_equal(e.state.headings, ref.state.headings)
+        assert np.array_equal(e.state.positions, ref.state.positions)
 
 
 def test_check_rng_and_sample_uncertainty_agree_on_a_good_rng():

@@ -113,8 +113,8 @@ def test_a_bad_reset_mask_is_refused_before_any_copy_resets(backend, mask):
     ref.reset()
     before = env.core.global_state().copy() if backend == "numba" else \
         env.core.global_state().clone()
-    with pytest.raises(ValueError, match=r'"_reset" is invalid .*: must be a bool mask of '
-                                         r"shape \(2, 1\)"):
+    with pytest.raises(ValueError, match=r'"_reset" is invalid .*: must be a bool tensor of '
+                                         r"shape \(2, 1\) or \(2,\), one entry per copy"):
         env.reset(TensorDict({"_reset": mask}, batch_size=(2,)))
     after = env.core.global_state()
     assert (after == before).all()

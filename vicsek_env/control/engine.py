@@ -61,6 +61,7 @@ from vicsek_env.control.observations import (
 from vicsek_env.control.uncertainty import (
     Adversary,
     Rng,
+    check_generator,
     log_prob_agents,
     sample_uncertainty,
     uses_adversary,
@@ -994,9 +995,7 @@ class ControlledVicsek:
         """Draw new initial states (all copies, or those where ``which`` (B,) bool is true)
         and clear their bookkeeping. Returns obs (B, n, obs_dim). Checked before anything
         is drawn: ``rng`` a Generator, ``which`` None or a (B,) bool mask."""
-        if not isinstance(rng, np.random.Generator):
-            raise ValueError(f"rng = {rng!r} is invalid: must be a numpy.random.Generator "
-                             "(np.random.default_rng(seed))")
+        check_generator("rng", rng)
         if which is not None:
             which = check_mask("which", which, self.B)
         if which is None or self.state is None:

@@ -228,6 +228,19 @@ def wrap_position(x: torch.Tensor, L: float) -> torch.Tensor:
     return torch.where(x >= L, torch.zeros_like(x), x)
 
 
+def check_torch_mask(field: str, value: Any, shapes: list[tuple[int, ...]]) -> None:
+    """Refuse (ValueError naming ``field``) anything but a bool tensor of one of ``shapes``
+    (one entry per copy): torch would cast a float or int mask, or fail after the draw."""
+    if isinstance(value, torch.Tensor) and value.dtype == torch.bool \
+            and tuple(value.shape) in shapes:
+        return
+    got = (f"dtype {value.dtype}, shape {tuple(value.shape)}" if isinstance(value, torch.Tensor)
+           else repr(value))
+    want = " or ".join(map(str, shapes))
+    raise ValueError(f"{field} is invalid ({got}): must be a bool tensor of shape {want}, one "
+                     "entry per copy")
+
+
 @dataclass
 class TorchStepResult:
     """What one batched step returns (tensors on the engine's device; as ``StepResult``)."""
@@ -418,13 +431,8 @@ class TorchControlledVicsek:
         """New initial states (all copies, or where ``which`` (B,) bool is true; drawn for all
         B on the host and selected on the device, so no mask is read back). Returns obs.
         ``which`` is checked before anything is drawn."""
-        if which is not None and not (isinstance(which, torch.Tensor)
-                                      and which.dtype == torch.bool
-                                      and tuple(which.shape) == (self.B,)):
-            got = (f"dtype {which.dtype}, shape {tuple(which.shape)}"
-                   if isinstance(which, torch.Tensor) else repr(which))
-            raise ValueError(f"which is invalid ({got}): must be a bool tensor of shape "
-                             f"({self.B},), one entry per copy")
+        if which is not None:
+            check_torch_mask("which", which, [(self.B,)])
         self._load(self.host.draw_states(self.rng, self.B), which)
         return self.obs
 

@@ -24,6 +24,7 @@ per copy (a sequence of B), so that copy b's draws do not depend on the other co
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -31,8 +32,8 @@ from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.noise import Noise, UniformNoise
 from vicsek_env.core.params import VicsekParams
 
-__all__ = ["UNCERTAINTIES", "Adversary", "sample_uncertainty", "check_rng", "log_prob_agents",
-           "log_path_prob", "uses_adversary"]
+__all__ = ["UNCERTAINTIES", "Adversary", "sample_uncertainty", "check_rng", "check_generator",
+           "log_prob_agents", "log_path_prob", "uses_adversary"]
 
 UNCERTAINTIES = ("uniform", "zero", "plus", "minus", "extreme", "noise", "adversary")
 
@@ -150,14 +151,17 @@ def check_rng(rng: Rng, B: int) -> list[np.random.Generator]:
         if len(rng) != B:
             raise ValueError(f"rng is a sequence of {len(rng)} generators: expected one per "
                              f"copy, B = {B}")
-        bad = next((k for k, g in enumerate(rng) if not isinstance(g, np.random.Generator)),
-                   None)
-        if bad is None:
-            return list(rng)
-        raise ValueError(f"rng[{bad}] = {rng[bad]!r} is invalid: must be a "
-                         "numpy.random.Generator (np.random.default_rng(seed))")
-    raise ValueError(f"rng = {rng!r} is invalid: must be a numpy.random.Generator "
-                     f"(np.random.default_rng(seed)) or a list of B = {B} of them, one per copy")
+        return [check_generator(f"rng[{k}]", g) for k, g in enumerate(rng)]
+    check_generator("rng", rng, f" or a list of B = {B} of them, one per copy")
+
+
+def check_generator(field: str, value: Any, more: str = "") -> np.random.Generator:
+    """``value`` if it is a numpy Generator, else a ValueError naming ``field`` (``more``
+    ends the message: the other forms allowed)."""
+    if not isinstance(value, np.random.Generator):
+        raise ValueError(f"{field} = {value!r} is invalid: must be a numpy.random.Generator "
+                         f"(np.random.default_rng(seed)){more}")
+    return value
 
 
 def _restoring(gens: list[np.random.Generator], fn: Callable, *args):

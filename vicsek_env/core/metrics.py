@@ -29,7 +29,8 @@ TWO_PI = 2.0 * math.pi
 # integers stays below 2^52, so it is exact, and exact sums do not depend on their order.
 # Then sum = sum(hi) / s + sum(lo) / s^2, one rounding. Each lo drops what lies below
 # 2^-(105 - 2 bits(n)) (2^-65 at n = 1e6), so the sum is within 1 ulp plus n times that of
-# the true one: phi to about 1e-16, absolute, however much the sums cancel.
+# the true one: phi to about 1e-16, absolute, however much the sums cancel, up to n = 1e7
+# (the bound on the dropped parts grows as n: 2^-51 at n = 2^27).
 _ROUND = 6755399441055744.0  # 1.5 * 2^52
 
 

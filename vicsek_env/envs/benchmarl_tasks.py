@@ -160,7 +160,7 @@ VicsekTask = _VicsekTaskBase("VicsekTask", {name.upper(): None for name in _NAME
 
 
 def get_task(name: str, config: dict[str, Any] | None = None) -> VicsekClass:
-    """``name`` (``order``, ``order_ii``, or an env id) -> its task, config from YAML unless
+    """``name`` (``order_v1``, ``order_ii``, or an env id) -> its task, config from YAML unless
     given."""
     name = task_name(name) if name in ENV_IDS else name.lower()
     if name not in _NAMES:

@@ -56,6 +56,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
     raise missing_extra("vicsek_env.envs.torchrl_env", "torchrl", exc) from exc
 
 from vicsek_env.control.config import ControlConfig
+from vicsek_env.control.torch_backend import check_torch_mask
 from vicsek_env.core.neighbors import Method
 from vicsek_env.core.params import VicsekParams
 from vicsek_env.core.validation import check_seed
@@ -217,13 +218,9 @@ class VicsekTorchRLEnv(EnvBase):
     # -- EnvBase API
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        B = self.batch_size[0]
-        if mask is not None and not (isinstance(mask, torch.Tensor) and mask.dtype == torch.bool
-                                     and tuple(mask.shape) in ((B, 1), (B,))):
-            got = (f"dtype {mask.dtype}, shape {tuple(mask.shape)}"
-                   if isinstance(mask, torch.Tensor) else type(mask).__name__)
-            raise ValueError(f'"_reset" is invalid ({got}): must be a bool mask of shape '
-                             f"({B}, 1), one entry per copy")
+        if mask is not None:
+            B = self.batch_size[0]
+            check_torch_mask('"_reset"', mask, [(B, 1), (B,)])
         if self.backend == "numba":
             which = None if mask is None else mask.reshape(-1).cpu().numpy()
             obs = self.core.reset(self._rng, which=which)
