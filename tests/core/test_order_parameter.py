@@ -45,6 +45,31 @@ def test_within_rounding_of_the_exact_sums(h):
     assert abs(float(order_parameter(h)) - exact_phi(h)) <= 4e-16
 
 
+def _parts_in_python(xs, s):
+    """The fixed-point parts in plain Python floats: the same IEEE operations, one by one."""
+    r15 = 1.5 * 2.0**52
+    hi = lo = 0.0
+    for x in xs.tolist():
+        a = x * s
+        h = (a + r15) - r15
+        hi += h
+        lo += ((a - h) * s + r15) - r15
+    return hi, lo
+
+
+@pytest.mark.parametrize("n", [1, 3, 40, 1000, 4097, 50_000])
+def test_the_simd_sums_are_the_serial_python_ones(n):
+    """The loop runs in SIMD lanes (its two sums may be reassociated), the rounding of each
+    value must not be: the parts equal a plain Python loop's, bit for bit."""
+    from vicsek_env.core.metrics import _fixed_parts
+
+    rng = np.random.default_rng(n)
+    xs = np.cos(rng.uniform(-math.pi, math.pi, n)) * rng.uniform(0.0, 1.0, n)
+    s = 2.0 ** (52 - n.bit_length())
+    assert _fixed_parts(xs, s) == _parts_in_python(xs, s)
+    assert _fixed_parts(xs[::-1].copy(), s) == _parts_in_python(xs, s)
+
+
 def test_large_n_and_the_aligned_and_antipodal_cases():
     rng = np.random.default_rng(5)
     h = rng.uniform(-math.pi, math.pi, 10**6)

@@ -34,18 +34,34 @@ TWO_PI = 2.0 * math.pi
 _ROUND = 6755399441055744.0  # 1.5 * 2^52
 
 
-@njit(cache=True, inline="always")
-def _fixed_sum(xs, s):
-    """The sum of xs (n,), |x| <= 1, in fixed point of scale s (see above): any order, the
-    same bits."""
+@njit(cache=True)
+def _split(x, s):
+    """x s = h + l / s, h and l integers (x in [-1, 1]). Strict IEEE arithmetic: compiled on
+    its own (never inlined by numba), so no caller's fast-math flag reaches the rounding."""
+    a = x * s
+    h = (a + _ROUND) - _ROUND  # round(a): an integer, |h| <= s
+    r = (a - h) * s            # a - h is exact (Sterbenz), |r| <= s / 2
+    return h, (r + _ROUND) - _ROUND
+
+
+@njit(cache=True, fastmath={"reassoc"})
+def _fixed_parts(xs, s):
+    """(sum of h, sum of l) over xs (n,), see above. Only these two sums may be reassociated,
+    which lets LLVM run the loop in SIMD lanes (about 0.4 ns a value against 1.4): they are
+    sums of integers below 2^52, exact in any grouping, so the bits are the serial loop's."""
     hi = 0.0
     lo = 0.0
     for p in range(xs.shape[0]):
-        a = xs[p] * s
-        h = (a + _ROUND) - _ROUND  # round(a): an integer, |h| <= s
-        r = (a - h) * s            # a - h is exact (Sterbenz), |r| <= s / 2
+        h, low = _split(xs[p], s)
         hi += h
-        lo += (r + _ROUND) - _ROUND
+        lo += low
+    return hi, lo
+
+
+@njit(cache=True, inline="always")
+def _fixed_sum(xs, s):
+    """The sum of xs (n,), |x| <= 1, in fixed point of scale s: any order, the same bits."""
+    hi, lo = _fixed_parts(xs, s)
     return hi / s + lo / (s * s)
 
 
