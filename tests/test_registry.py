@@ -31,6 +31,16 @@ def test_every_id_is_constructible_three_ways():
         assert registry.describe(env_id)
 
 
+def test_metadata_names_the_id_in_pettingzoo_form():
+    for env_id in registry.list_envs():
+        name = registry.make(env_id).metadata["name"]
+        assert re.fullmatch(r"vicsek_[a-zA-Z0-9_]+_v[0-9]+", name), name
+        assert name == env_id.replace("/", "_").replace("-", "_")
+    assert pettingzoo.make("aec", "vicsek/order-v1").metadata["name"] == "vicsek_order_v1"
+    assert VicsekParallelEnv().metadata["name"] == "vicsek_v1"
+    assert VicsekParallelEnv.metadata["name"] == "vicsek_v1"  # the class default is untouched
+
+
 def test_required_variants_are_present():
     envs = {i: registry.make(i) for i in registry.list_envs()}
     assert {e.config.task for e in envs.values()} == set(TASKS)

@@ -97,7 +97,11 @@ def make(env_id: str, **overrides: Any):
     """Build the parallel env ``env_id`` with keyword overrides (see the module docstring)."""
     from vicsek_env.envs.parallel_env import VicsekParallelEnv
 
-    return VicsekParallelEnv(**env_kwargs(env_id, **overrides))
+    env = VicsekParallelEnv(**env_kwargs(env_id, **overrides))
+    # PettingZoo's name_vN form of the id, for wrappers and logs ("vicsek/order-v1" ->
+    # "vicsek_order_v1"); the class default stays shared.
+    env.metadata = {**env.metadata, "name": env_id.replace("/", "_").replace("-", "_")}
+    return env
 
 
 def make_aec(env_id: str, **overrides: Any):

@@ -239,11 +239,13 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     ``order_parameter`` of the state bit for bit, in any agent order (the sums are taken in
     fixed point; before, each path rounded its own sum, a last-bit difference); the AEC form
     checks each action at its agent's own step (a NaN had stayed in PettingZoo's buffer and
-    failed every later step); ``K`` is refused above max(n - 1, 1024).
+    failed every later step); ``K`` is refused above max(n - 1, 1024); ``metadata["name"]``
+    is PettingZoo's form of the id (``vicsek_order_v1``), or ``vicsek_v1`` for an env built
+    directly (it had said ``vicsek_v0`` for every id).
     """
 
     metadata = {
-        "name": "vicsek_v0",
+        "name": "vicsek_v1",  # registry.make: the id's own, e.g. "vicsek_order_v1"
         "render_modes": ["human", "rgb_array"],
         "render_fps": 20,
         "is_parallelizable": True,
