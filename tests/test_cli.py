@@ -241,3 +241,39 @@ def test_the_cli_module_loads_tyro_only_when_parsing():
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout.strip().splitlines()[-1]) is False
+
+
+def test_a_new_run_dir_is_never_shared(tmp_path, monkeypatch):
+    """Two runs started in the same second had shared one folder (and one model.zip)."""
+    monkeypatch.setattr(cli.time, "time", lambda: 1798085007.4)
+    a = cli.new_run_dir(tmp_path / "runs", "vicsek/order-v1", "ppo", 3)
+    b = cli.new_run_dir(tmp_path / "runs", "vicsek/order-v1", "ppo", 3)
+    c = cli.new_run_dir(tmp_path / "runs", "vicsek/order-v1", "ppo", 3, stamp="20261224-041500")
+    assert a.name == "vicsek_order-v1__ppo__3__1798085007"
+    assert b.name == "vicsek_order-v1__ppo__3__1798085007_2"
+    assert c.name == "vicsek_order-v1__ppo__3__20261224-041500"
+    assert all(p.is_dir() and not any(p.iterdir()) for p in (a, b, c))
+
+
+@pytest.mark.parametrize("out", ["sub/", "sub//"])
+def test_an_output_file_path_ending_in_a_slash_is_refused(out, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as info:
+        main(["simulate", "--n", "5", "--steps", "3", "--out", out])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("is invalid: it is a directory; give a file path") and \
+        len(err.splitlines()) == 1, err
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_cuda_index_needs_a_cuda_device():
+    from extras import require
+
+    torch = require("torch", "train")
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    index = max(7, count)  # names no device of this machine
+    why = r"this machine has" if count else r"CUDA is not available on this machine"
+    with pytest.raises(cli.UsageError, match=rf"--device 'cuda:{index}' is invalid: {why}"):
+        cli.check_torch_device("--device", f"cuda:{index}")
+    cli.check_torch_device("--device", "cpu")

@@ -37,6 +37,7 @@ import os
 import sys
 import tempfile
 import textwrap
+import time
 import typing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -287,7 +288,7 @@ def check_output_file(name: str, path: str | os.PathLike) -> Path:
     if str(path) == "":
         raise UsageError(f"{name} '' is invalid: must be a file path")
     p = Path(path)
-    if p.is_dir():
+    if p.is_dir() or str(path).endswith(("/", os.sep)):  # Path drops a trailing slash
         raise UsageError(f"{name} {str(path)!r} is invalid: it is a directory; give a file path")
     base = _nearest_existing(p.parent if p.parent != Path("") else Path("."))
     if not base.is_dir():
@@ -338,9 +339,30 @@ def check_torch_device(name: str, value: str, *, need_cuda: bool = False,
         if need_cuda and count == 0:
             raise UsageError(f"{name} {value!r} is invalid: CUDA is not available on this "
                              f"machine; use cpu{fallback}")
-        if count and dev.index is not None and dev.index >= count:
-            raise UsageError(f"{name} {value!r} is invalid: this machine has {count} CUDA "
-                             f"device(s), cuda:0 .. cuda:{count - 1}")
+        if dev.index is not None and dev.index >= count:
+            raise UsageError(
+                f"{name} {value!r} is invalid: "
+                + (f"this machine has {count} CUDA device(s), cuda:0 .. cuda:{count - 1}"
+                   if count else f"CUDA is not available on this machine; use cpu{fallback}"))
+
+
+def new_run_dir(runs_dir: str | os.PathLike, env_id: str, exp_name: str, seed: int,
+                stamp: str | None = None) -> Path:
+    """A new, empty run folder ``runs_dir/{env}__{exp}__{seed}__{time}`` (CleanRL's name,
+    ``time`` in whole seconds unless ``stamp`` is given), created here and never reused: a
+    second run started in the same second gets ``..._2``, ``..._3`` (it had shared the first
+    one's folder and overwritten its model)."""
+    base = f"{env_id.replace('/', '_')}__{exp_name}__{seed}__{stamp or int(time.time())}"
+    root = Path(runs_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 10_000):
+        run_dir = root / (base if k == 1 else f"{base}_{k}")
+        try:
+            run_dir.mkdir()
+        except FileExistsError:
+            continue
+        return run_dir
+    raise OSError(f"no free run folder name for {str(root / base)!r}")
 
 
 def available_memory() -> int | None:
