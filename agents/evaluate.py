@@ -101,10 +101,8 @@ from __future__ import annotations
 import csv
 import inspect
 import math
-import os
 import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -123,6 +121,7 @@ from vicsek_env import registry
 from vicsek_env.cli import Command, UsageError, check_output_dir, flag
 from vicsek_env.control.engine import ControlledVicsek
 from vicsek_env.core.dynamics import VicsekState
+from vicsek_env.science.checkpoint import publish, staging_dir
 from vicsek_env.tasks import TASKS
 
 __all__ = ["EpisodeResult", "run_episodes", "run_episode", "evaluate", "summarise",
@@ -730,35 +729,6 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def _staging(outdir: Path) -> Path:
-    """A fresh folder for this run's files: beside their final place (so publishing them is
-    a rename on one filesystem), else in the temp directory."""
-    try:
-        outdir.mkdir(parents=True, exist_ok=True)
-        return Path(tempfile.mkdtemp(prefix=".evaluate-", dir=outdir))
-    except OSError:
-        return Path(tempfile.mkdtemp(prefix="vicsek-evaluate-"))
-
-
-def _publish(staged: list[Path], stage: Path, outdir: Path, log) -> list[Path]:
-    """Move the ``staged`` files (in this order) into ``outdir``, each an atomic rename over
-    the old one. If that fails, the rest stay in ``stage`` and the message says where:
-    nothing finished is lost."""
-    moved: list[Path] = []
-    try:
-        outdir.mkdir(parents=True, exist_ok=True)
-        for f in staged:
-            dest = outdir / f.name
-            os.replace(f, dest)
-            moved.append(dest)
-        shutil.rmtree(stage, ignore_errors=True)
-    except OSError as exc:
-        log(f"vicsek evaluate: could not write into {str(outdir)!r} ({exc}): the results are "
-            f"in {str(stage)!r}")
-        moved += [f for f in staged if f.exists()]
-    return moved
-
-
 def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
          overrides: dict | None = None, max_steps: int = 5000, uncertainty: str = "uniform",
          pairing: str = "task", gif: str | None = "", plots: bool = True, log=print,
@@ -782,7 +752,7 @@ def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
         f"(pairing {pairing}, uncertainty {uncertainty})")
     for w in warnings:
         log(w)
-    stage = _staging(outdir)
+    stage = staging_dir(outdir, "evaluate")
     gifs: list[Path] = []
     filmed: list[tuple[str, str]] = []
     want = None
@@ -833,7 +803,7 @@ def main(policies=None, envs=None, seeds: int = 3, out: str = "runs/evaluate",
                 except ValueError as e:
                     log(f"  no GIF: {e}")
             staged += gifs
-            files = _publish(staged, stage, outdir, log)
+            files = publish(staged, stage, outdir, log, "vicsek evaluate")
         else:
             shutil.rmtree(stage, ignore_errors=True)
     except BaseException:

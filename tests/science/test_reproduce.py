@@ -170,3 +170,26 @@ def test_script_arguments_mirror_the_options():
     assert set(docs) == {f.name for f in fields(mod.Args)}  # a docstring per field
     args = mod.parse_args(["--full", "--fig4-noise", "std", "--figures", "1", "4"])
     assert args.full and args.fig4_noise == "std" and args.figures == (1, 4)
+
+
+def test_an_interrupted_rerun_leaves_the_complete_result(monkeypatch, tmp_path):
+    """The outputs are staged and moved in only when all are written: a rerun killed while
+    writing them (here: in its figures, after the summaries) leaves the earlier complete
+    result byte for byte, with no half-made staging folder."""
+    out = tmp_path / "rep"
+    opts = dict(steps=2000, jobs=1, figures=(1,), burn_in=100, out_dir=str(out))
+    first = rp.reproduce(rp.ReproduceOptions(**opts))
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["claims.json", "fig1.png", "run_info.json", "summary.csv",
+                            "summary_ci.csv", "survival.png", "tail_qq.png"])
+    assert sorted(first.files) == sorted(str(out / n) for n in names)
+    before = {n: (out / n).read_bytes() for n in names}
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp, "_plot_all", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        rp.reproduce(rp.ReproduceOptions(**{**opts, "steps": 3000, "seed": 7}))
+    assert sorted(p.name for p in out.iterdir()) == names
+    assert {n: (out / n).read_bytes() for n in names} == before

@@ -39,8 +39,10 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import socket
 import sys
+import tempfile
 import time
 import zipfile
 import zlib
@@ -156,6 +158,36 @@ def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically."""
     return _atomic_write(path, lambda f: f.write(data))
+
+
+def staging_dir(outdir: Path, prefix: str) -> Path:
+    """A fresh folder for a command's output files, beside their final place (so publishing
+    them is a rename on one filesystem), else in the temp directory: a run that fails or is
+    interrupted leaves the previous complete output as it was."""
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=f".{prefix}-", dir=outdir))
+    except OSError:
+        return Path(tempfile.mkdtemp(prefix=f"vicsek-{prefix}-"))
+
+
+def publish(staged: list[Path], stage: Path, outdir: Path, log, prog: str) -> list[Path]:
+    """Move the ``staged`` files (in this order) into ``outdir``, each an atomic rename over
+    the old one, then remove ``stage``. If that fails, the rest stay in ``stage`` and
+    ``log`` says where (``prog``: the command, for the message): nothing finished is lost."""
+    moved: list[Path] = []
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+        for f in staged:
+            dest = outdir / f.name
+            os.replace(f, dest)
+            moved.append(dest)
+        shutil.rmtree(stage, ignore_errors=True)
+    except OSError as exc:
+        log(f"{prog}: could not write into {str(outdir)!r} ({exc}): the results are in "
+            f"{str(stage)!r}")
+        moved += [f for f in staged if f.exists()]
+    return moved
 
 
 def rng_from_state(state: dict) -> np.random.Generator:

@@ -48,10 +48,11 @@ import io
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Literal
@@ -61,7 +62,7 @@ import numpy as np
 from vicsek_env.cli import Command, UsageError, check_memory, check_output_dir, fail
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
 from vicsek_env.core.params import PAPER_SIM, UniformRadius, VicsekParams
-from vicsek_env.science.checkpoint import atomic_write_bytes
+from vicsek_env.science.checkpoint import atomic_write_bytes, publish, staging_dir
 from vicsek_env.science.switching import (
     count_excursions,
     plot_tail_fit,
@@ -657,8 +658,6 @@ class ReproduceReport:
 
 def all_settings(opts: ReproduceOptions) -> list[Setting]:
     """Every run: the settings of replicate k = 0 .. n_seeds - 1 (base seed ``seed + k``)."""
-    from dataclasses import replace
-
     out = []
     for k in range(opts.n_seeds):
         out += [replace(s, replicate=k) for s in paper_settings(
@@ -676,9 +675,14 @@ def reproduce(opts: ReproduceOptions) -> ReproduceReport:
     out.mkdir(parents=True, exist_ok=True)
     series = run_settings(settings, opts.n_steps, opts.jobs,
                           out / "runs" if opts.save_runs else None)
+    # Summaries, claims and figures go into a staging folder and are moved into ``out``
+    # only once all are written: an interrupted or failed rerun leaves the previous complete
+    # result as it was, never a mix of the two runs' files.
+    stage = staging_dir(out, "reproduce")
     try:
-        return _finish(opts, settings, series, out, t_start)
+        rep = _finish(opts, settings, series, stage, t_start)
     except OSError as exc:  # the runs are done: never lose them
+        shutil.rmtree(stage, ignore_errors=True)
         import tempfile
 
         alt = Path(tempfile.mkdtemp(prefix="vicsek-reproduce-"))
@@ -689,6 +693,12 @@ def reproduce(opts: ReproduceOptions) -> ReproduceReport:
                           f"nor into {alt}") from None
         raise OSError(exc.errno, f"could not write into {out} ({exc.strerror or exc}); the "
                       f"finished results are in {alt}") from None
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    moved = publish([Path(f) for f in rep.files], stage, out,
+                    lambda m: print(m, file=sys.stderr), "vicsek reproduce")
+    return replace(rep, files=[str(f) for f in moved])
 
 
 def _finish(opts: ReproduceOptions, settings, series, out: Path, t_start: float
