@@ -55,12 +55,25 @@ def sidecar_of(ckpt: str | Path) -> Path:
     return Path(ckpt) / SIDECAR
 
 
+def checkpoint_to_load(ckpt: str | Path) -> Path:
+    """The checkpoint directory to load for ``ckpt``: itself, or, when it is missing,
+    ``<ckpt>.prev``, the last complete save (``scripts/train_rllib.py`` swaps a new save in by
+    two renames and a kill between them leaves that). FileNotFoundError when neither is."""
+    p = Path(ckpt)
+    if p.is_dir():
+        return p
+    prev = p.with_name(f"{p.name}.prev")
+    if prev.is_dir():
+        return prev
+    raise FileNotFoundError(f"no checkpoint at {str(p)!r} (nor {str(prev)!r})")
+
+
 def _checkpoint(rest: str | Path) -> Path:
-    p = Path(rest)
-    if not p.is_dir():
+    try:
+        return checkpoint_to_load(rest)
+    except FileNotFoundError:
         raise ValueError(f"rllib checkpoint {str(rest)!r} is not a directory (give the "
-                         "directory algo.save_to_path wrote)")
-    return p
+                         "directory algo.save_to_path wrote)") from None
 
 
 def module_dir(ckpt: str | Path, module_id: str | None = None) -> Path:

@@ -24,7 +24,9 @@ finished episodes whose target set was reached at some step: the env's ``success
 engine's ``reached``), ``rollout/held_rate``, ``rollout/phi_mean``, ``rollout/log10_bound``
 (from a custom-metrics callback), and ``rllib/*`` (env steps, learner losses); the RLlib
 checkpoint of the algorithm in ``checkpoint/`` (every ``--checkpoint-every`` iterations and
-at the end; ``Algorithm.from_checkpoint`` restores it) with the sidecar
+at the end; ``Algorithm.from_checkpoint`` restores it; each save is written beside it and
+swapped in whole, ``save_checkpoint_atomically``: after a kill at the swap the last complete
+save is ``checkpoint.prev/``, which the ``rllib:`` loader picks) with the sidecar
 ``checkpoint/policy.vicsek.json`` (env id, overrides, params, config, module id and the
 command; ``vicsek evaluate --policy rllib:PATH`` reads it), ``summary.json`` and, unless
 ``--eval-episodes 0``, an evaluation of the learned policy (deterministic, the mean action)
@@ -38,8 +40,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,7 +64,7 @@ from train_sb3 import (  # shared with the sibling script
 )
 
 import agents
-from vicsek_env.cli import UsageError, check_output_dir, fail
+from vicsek_env.cli import UsageError, check_output_dir, fail, new_run_dir
 
 PROG = "train_rllib.py"
 
@@ -259,6 +264,52 @@ def write_policy_sidecar(checkpoint_dir: Path, args: Args, overrides: dict[str, 
                                 "iterations": iterations})
 
 
+def make_run_dir(args: Args, stamp: str | None = None) -> Path:
+    """A new run directory ``runs_dir/{env}__{exp}__{seed}__{time}`` (absolute; ``time``:
+    ``stamp``, default now in whole seconds), created here and never another run's
+    (``vicsek_env.cli.new_run_dir``: a second run started in the same second gets
+    ``..._2``)."""
+    return new_run_dir(args.runs_dir, args.env_id, args.exp_name, args.seed,
+                       stamp=stamp).resolve()
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
+def save_checkpoint_atomically(save: Callable[[Path], Any], ckpt_dir: str | os.PathLike) -> Path:
+    """Write a checkpoint with ``save(folder)`` (``folder``: a new, empty directory) and put
+    it in place of ``ckpt_dir`` whole, so a kill never leaves a mix of two saves there.
+
+    ``save`` writes into ``<ckpt_dir>.tmp-<pid>`` beside it; if it raises, that folder is
+    removed and ``ckpt_dir`` is left as it was. Then the swap: the old ``ckpt_dir`` is
+    renamed ``<ckpt_dir>.prev`` (replacing an older one), the new folder is renamed
+    ``ckpt_dir``, and ``.prev`` is removed. Each rename is atomic on one file system; a kill
+    between the two leaves no ``ckpt_dir`` but the last complete save in ``<ckpt_dir>.prev``
+    (``agents.rllib_policy.checkpoint_to_load``, the ``rllib:`` loader's rule, falls back to
+    it). A kill during ``save`` leaves only a stale ``.tmp-<pid>`` folder beside the intact checkpoint. Returns ``ckpt_dir`` as a Path."""
+    ckpt = Path(ckpt_dir)
+    tmp = ckpt.with_name(f"{ckpt.name}.tmp-{os.getpid()}")
+    prev = ckpt.with_name(f"{ckpt.name}.prev")
+    _remove(tmp)  # a leftover of a failed save of this process
+    tmp.mkdir(parents=True)
+    try:
+        save(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if ckpt.exists() or ckpt.is_symlink():
+        _remove(prev)
+        ckpt.rename(prev)
+    # a kill here: no ckpt, the previous complete save is prev (agents.rllib_policy.checkpoint_to_load)
+    tmp.rename(ckpt)
+    _remove(prev)
+    return ckpt
+
+
 def _scalar(d: dict, key: str):
     v = d.get(key)
     return v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
@@ -273,9 +324,7 @@ def train(args: Args, command: str | None = None) -> dict:
 
     command = command or command_line("train_rllib.py", None)
     overrides = env_overrides(args)
-    run_name = f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    run_dir = (Path(args.runs_dir) / run_name).resolve()
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = make_run_dir(args)  # a fresh folder: never shared with a run of the same second
     (run_dir / "args.json").write_text(json.dumps({**dataclasses.asdict(args),
                                                    "command": command}, indent=2))
     env = make(args.env_id, **overrides)  # the params and config of the run
@@ -292,6 +341,20 @@ def train(args: Args, command: str | None = None) -> dict:
     t0 = time.time()
     deadline = t0 + 60.0 * args.max_minutes if args.max_minutes else math.inf
     ckpt = run_dir / "checkpoint"
+
+    def save(it: int) -> Path:
+        """The algorithm and its sidecar, swapped into ``ckpt`` whole (a kill mid-save
+        leaves the previous save intact: ``save_checkpoint_atomically``)."""
+        names = []
+
+        def write(folder: Path) -> None:
+            algo.save_to_path(str(folder))
+            names.append(write_policy_sidecar(folder, args, overrides, params, config,
+                                              command, it, algo.config.normalize_actions).name)
+
+        save_checkpoint_atomically(write, ckpt)
+        return ckpt / names[-1]  # the sidecar, now inside ckpt
+
     from tqdm import tqdm
 
     bar = tqdm(total=args.iterations, unit="iter", desc="train_rllib", file=sys.stderr,
@@ -328,15 +391,11 @@ def train(args: Args, command: str | None = None) -> dict:
             print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v)
                               for k, v in row.items()}), flush=True)
             if args.checkpoint_every and it % args.checkpoint_every == 0:
-                algo.save_to_path(str(ckpt))
-                write_policy_sidecar(ckpt, args, overrides, params, config, command, it,
-                                     algo.config.normalize_actions)
+                save(it)
             if time.time() >= deadline:
                 break  # --max-minutes
         train_s = time.time() - t0
-        algo.save_to_path(str(ckpt))
-        side = write_policy_sidecar(ckpt, args, overrides, params, config, command, it,
-                                    algo.config.normalize_actions)
+        side = save(it)
         result: dict[str, Any] = {"run_dir": str(run_dir), "checkpoint": str(ckpt),
                                   "sidecar": str(side), "train_s": train_s,
                                   "iterations": it, "command": command, "history": history}
