@@ -23,7 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vicsek_env.cli import parse
+from vicsek_env.cli import UsageError, flag, parse
+
+PROG = "bench_vecenv.py"
+#: The env of both figures.
+ENV_ID = "vicsek/order-v1"
 
 
 @dataclass
@@ -43,9 +47,25 @@ class Args:
     timesteps: int = 200_000
     """timesteps of the measured PPO run"""
 
+    def validate(self) -> None:
+        """Every option, before any timing: raises ``UsageError`` (one line naming the flag,
+        the value, what is allowed); --n is resolved on the env of the figures."""
+        for name in ("B", "steps", "repeats", "ppo_copies", "timesteps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise UsageError(f"{flag(name)} {value!r} is invalid: must be an integer >= 1")
+        from vicsek_env.registry import resolve
+
+        try:
+            params, config = resolve(ENV_ID, n=self.n, max_steps=200)  # the PPO run's env
+            config.resolved(params)
+        except (ValueError, TypeError) as exc:
+            why = " ".join(str(exc).split())
+            raise UsageError(f"--n {self.n!r} is invalid for {ENV_ID}: {why}") from None
+
 
 def vecenv_rate(B: int = 64, n: int = 40, steps: int = 200, repeats: int = 3,
-                env_id: str = "vicsek/order-v1") -> dict:
+                env_id: str = ENV_ID) -> dict:
     from vicsek_env.envs.vec_env import VicsekVecEnv
 
     venv = VicsekVecEnv(env_id, B, n=n, seed=0)
@@ -92,7 +112,7 @@ def ppo_env_share(B: int = 16, n: int = 40, timesteps: int = 200_000, seed: int 
             return out
 
     torch.set_num_threads(1)
-    venv = Timed(VicsekVecEnv("vicsek/order-v1", B, n=n, max_steps=200, seed=seed))
+    venv = Timed(VicsekVecEnv(ENV_ID, B, n=n, max_steps=200, seed=seed))
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=1024, n_epochs=2, seed=seed,
                 device="cpu", policy_kwargs={"log_std_init": -1.5})
     model.learn(2 * venv.num_envs * 32)  # warm-up: kernels, torch
@@ -119,7 +139,8 @@ def measure(args: Args | None = None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse(Args, argv, prog="bench_vecenv.py", description=(__doc__ or "").splitlines()[0])
+    args = parse(Args, argv, prog=PROG, description=(__doc__ or "").splitlines()[0],
+                 validate=True)
     print(json.dumps(measure(args), indent=2))
     return 0
 

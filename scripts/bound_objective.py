@@ -39,7 +39,7 @@ from pathlib import Path
 
 import train_sb3
 
-from vicsek_env.cli import parse
+from vicsek_env.cli import check_output_dir, check_output_file, parse
 
 #: The paper's controller on each bound id's setting (the open plane).
 CONTROLLER = {"disorder": "lem3", "spread": "lem3_new"}
@@ -83,6 +83,11 @@ class Args:
             raise ValueError(f"--timesteps = {self.timesteps} is invalid: must be >= 1")
         if self.zoo and Path(self.zoo_dir).exists() and not Path(self.zoo_dir).is_dir():
             raise ValueError(f"--zoo-dir = {self.zoo_dir!r} is invalid: not a directory")
+        # the outputs, before minutes of training: a path under a file, a directory as --doc
+        check_output_dir("--out", self.out)
+        check_output_file("--doc", self.doc)
+        if self.zoo:
+            check_output_dir("--zoo-dir", self.zoo_dir)
 
 
 #: The training copies' uncertainty, one mode per copy (16 copies): half of them the

@@ -10,7 +10,11 @@ the task's YAML (``vicsek_env/envs/benchmarl_conf/<task>.yaml``), with ``--n``,
 ``--max-steps``, ``--backend`` and ``--overrides`` on top. The algorithm, model and experiment
 configs are BenchMARL's own YAML defaults with the budget flags below applied (CPU by default).
 
-Output, under ``runs/benchmarl_{task}__{algorithm}__{seed}__{time}/``: BenchMARL's run folder
+Every option is checked before any work (the task's env is built once, one copy, to check
+the env options): a bad one is one line on stderr and exit status 2, and no folder is made.
+
+Output, under ``runs/benchmarl_{task}__{algorithm}__{seed}__{time}/`` (a new folder per run,
+``..._2`` for a second run started in the same second): BenchMARL's run folder
 (CSV logs, ``<run>.json`` with the evaluations), ``args.json``, ``curve.csv`` (per collected
 batch: frames, mean per-agent reward, mean phi of the collected states), ``baselines.json``
 (each ``--baselines`` policy's mean reward per step over ``--eval-episodes`` episodes of the
@@ -28,7 +32,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -38,7 +42,24 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
     raise SystemExit('train_benchmarl.py needs benchmarl: pip install torch==2.13.0 && '
                      'pip install "vicsek-env[torchrl]"') from exc
 
-from vicsek_env.cli import parse
+from train_sb3 import (  # shared with the sibling script
+    SEED_LIMIT,
+    check_baselines,
+    need_int,
+    need_real,
+    overrides_dict,
+)
+
+from vicsek_env.cli import (
+    UsageError,
+    check_output_dir,
+    check_torch_device,
+    flag,
+    new_run_dir,
+    parse,
+)
+
+PROG = "train_benchmarl.py"
 
 #: BenchMARL algorithms with continuous actions (the vicsek actions are continuous).
 Algorithm = Literal["mappo", "ippo", "masac", "isac", "maddpg", "iddpg"]
@@ -86,20 +107,97 @@ class Args:
     plot: bool = True
     """write learning_curve.png"""
 
+    def validate(self) -> None:
+        """Every option, before any work (no folder exists yet): raises ``UsageError`` (one
+        line naming the flag, the value, what is allowed). The env options (--task, --n,
+        --max-steps, --backend, --overrides, --seed) are checked by building the task's env
+        (one copy, on the cpu), so whatever the env refuses is refused here."""
+        need_int(self, "seed", 0, "an integer in [0, 2**32) (numpy's seed range), e.g. 0")
+        if self.seed >= SEED_LIMIT:
+            raise UsageError(f"--seed {self.seed!r} is invalid: must be an integer in "
+                             "[0, 2**32)")
+        for name in ("num_envs", "frames_per_batch", "max_n_frames", "minibatch_size",
+                     "minibatch_iters", "eval_episodes"):
+            need_int(self, name, 1)
+        if self.max_n_frames % self.frames_per_batch:
+            raise UsageError(f"--max-n-frames {self.max_n_frames!r} is invalid: must be a "
+                             f"multiple of --frames-per-batch ({self.frames_per_batch}): "
+                             "BenchMARL evaluates at the end")
+        if self.eval_interval is not None:
+            need_int(self, "eval_interval", 1, "an integer >= 1, or None")
+            if self.eval_interval % self.frames_per_batch:
+                raise UsageError(f"--eval-interval {self.eval_interval!r} is invalid: must "
+                                 "be a multiple of --frames-per-batch "
+                                 f"({self.frames_per_batch})")
+        need_real(self, "lr", lambda x: x > 0, "a finite number > 0")
+        check_torch_device("--device", self.device, need_cuda=self.device.startswith("cuda"),
+                           missing='pip install "vicsek-env[torchrl]"')
+        check_baselines("baselines", self.baselines)
+        check_env_options(self)
+        check_output_dir("--out-dir", self.out_dir)
 
-def make_task(args: Args):
+
+def make_task(args: Args, only: tuple[str, ...] | None = None):
+    """The BenchMARL task of ``args``: ``--task``'s YAML config with ``--overrides``, ``--n``,
+    ``--max-steps`` and ``--backend`` on top (``only``: just these of them)."""
     from vicsek_env.envs.benchmarl_tasks import get_task
+
+    def given(name: str) -> bool:
+        return only is None or name in only
 
     task = get_task(args.task)
     c = dict(task.config)
-    c["overrides"] = {**c["overrides"], **json.loads(args.overrides)}
-    if args.n is not None:
+    c["overrides"] = {**c["overrides"],
+                      **(json.loads(args.overrides) if given("overrides") else {})}
+    if args.n is not None and given("n"):
         c["overrides"]["n"] = args.n
-    if args.max_steps is not None:
+    if args.max_steps is not None and given("max_steps"):
         c["max_steps"] = args.max_steps
-    if args.backend is not None:
+    if args.backend is not None and given("backend"):
         c["backend"] = args.backend
     return get_task(task.name, c)
+
+
+def _why(exc: Exception) -> str:
+    return " ".join(str(exc).split())
+
+
+def _build(args: Args, only: tuple[str, ...] | None = None) -> Any:
+    """The task of ``args`` (``make_task``) with its env built once (one copy, on the cpu, the
+    run's seed): ValueError when the task or the env refuses an option."""
+    task = make_task(args, only)
+    env = task.get_env_fun(1, True, args.seed, "cpu")()
+    env.close()
+    return task
+
+
+def check_env_options(args: Args):
+    """The task of the run, or UsageError naming the bad flag: --task, --overrides (JSON),
+    then the env of the task's config with --overrides, --n, --max-steps and --backend, built
+    (one copy, no file); when it is refused, the flag to blame: --n / --max-steps /
+    --backend alone on the task's config, else --overrides with the rest."""
+    from vicsek_env.envs.benchmarl_tasks import get_task
+
+    extra = overrides_dict(args.overrides)
+    try:
+        name = get_task(args.task).name
+    except ValueError as exc:
+        raise UsageError(f"--task {args.task!r} is invalid: {_why(exc)}") from None
+    try:
+        return _build(args)
+    except (ValueError, TypeError) as exc:
+        why = _why(exc)
+    given = [k for k in ("n", "max_steps", "backend") if getattr(args, k) is not None]
+    for key in given:
+        try:
+            _build(args, (key,))
+        except (ValueError, TypeError) as exc:
+            raise UsageError(f"{flag(key)} {getattr(args, key)!r} is invalid for task "
+                             f"{name}: {_why(exc)}") from None
+    shown = " ".join(f"{flag(k)} {getattr(args, k)!r}" for k in given)
+    what = f"--overrides {args.overrides!r}" if extra else shown or f"--task {args.task!r}"
+    raise UsageError(f"{what} is invalid for task {name}"
+                     + (f" with {shown}" if extra and shown else "") + f": {why}")
 
 
 def make_experiment(args: Args, task, folder: Path, callbacks=()):
@@ -219,12 +317,18 @@ def plot_curve(rows: list[dict], base: dict[str, float], path: Path, title: str)
     plt.close(fig)
 
 
+def make_run_dir(args: Args, task_name: str, stamp: str | None = None) -> Path:
+    """A new run folder ``out_dir/benchmarl_{task}__{algorithm}__{seed}__{stamp}`` (stamp:
+    now, %Y%m%d-%H%M%S), created here and never another run's: a second run started in the
+    same second gets ``..._2`` (``vicsek_env.cli.new_run_dir``)."""
+    return new_run_dir(args.out_dir, f"benchmarl_{task_name}", args.algorithm, args.seed,
+                       stamp=stamp or time.strftime("%Y%m%d-%H%M%S"))
+
+
 def main(argv=None) -> dict:
-    args = parse(Args, argv, description=__doc__)
+    args = parse(Args, argv, prog=PROG, description=__doc__, validate=True)
     task = make_task(args)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    folder = Path(args.out_dir) / f"benchmarl_{task.name}__{args.algorithm}__{args.seed}__{stamp}"
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = make_run_dir(args, task.name)
     (folder / "args.json").write_text(json.dumps(
         {**dataclasses.asdict(args), "task_config": task.config}, indent=2))
     names = [b.strip() for b in args.baselines.split(",") if b.strip()]
