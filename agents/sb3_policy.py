@@ -101,7 +101,8 @@ def sidecar_path(model_path: str | Path) -> Path:
 def write_sidecar(model_path: str | Path, *, algo: str, form: str, env_id: str | None,
                   overrides: dict[str, Any], params: VicsekParams, config: ControlConfig,
                   observation: str = "local", extra: dict | None = None) -> Path:
-    """Write the sidecar of ``model_path`` (see the module docstring). Returns its path."""
+    """Write the sidecar of ``model_path`` (see the module docstring), atomically. Returns
+    its path."""
     if algo not in ALGOS:
         raise ValueError(f"algo = {algo!r} is invalid: must be one of {list(ALGOS)}")
     if form not in ("shared", "central"):
@@ -110,7 +111,11 @@ def write_sidecar(model_path: str | Path, *, algo: str, form: str, env_id: str |
             "overrides": {k: v for k, v in overrides.items() if _jsonable(v)},
             "params": params.to_dict(), "config": config.to_dict(), **(extra or {})}
     path = sidecar_path(model_path)
-    path.write_text(json.dumps(data, indent=2))
+    # Atomically (a temp file beside it, then os.replace): an interrupt mid-write leaves the
+    # previous sidecar or none, never a truncated JSON that refuses the model beside it.
+    from vicsek_env.science.checkpoint import atomic_write_bytes
+
+    atomic_write_bytes(path, json.dumps(data, indent=2).encode())
     return path
 
 

@@ -24,7 +24,8 @@ timestep is one agent-step), wrapped in SB3's ``VecMonitor``; ``--form central``
 centralised agent on ``gymnasium.make("vicsek_env/<task>-v0")`` through SB3's
 ``make_vec_env`` (Monitor-wrapped; a timestep is one env step of all n agents).
 
-Output, under ``runs/{env}__{exp}__{seed}__{time}/`` (``env`` = the id with "/" as "_"):
+Output, under ``runs/{env}__{exp}__{seed}__{time}/`` (``env`` = the id with "/" as "_"; a
+new folder per run, ``..._2``, ``..._3`` for runs started in the same second):
 TensorBoard event files and ``progress.csv`` (SB3's ``train/*``; ``rollout/ep_rew_mean`` and
 ``rollout/ep_len_mean`` (per agent in the shared form); ``rollout/success_rate``: the finished
 episodes whose target set was reached at some step (the engine's ``reached``, the one
@@ -35,7 +36,11 @@ definition of success, ``is_success`` in the VecEnv's terminal infos), ``rollout
 ``checkpoints/`` (every ``--checkpoint-every`` timesteps, with sidecars), ``model.zip`` +
 ``model.vicsek.json`` (the final model; ``agents.sb3_policy.load`` and ``vicsek evaluate
 --policy sb3:PATH`` read them), ``args.json``, ``eval.csv`` (the evaluations),
-``learning_curve.png`` and ``summary.json``.
+``learning_curve.png`` and ``summary.json``. These are written atomically (a temp file
+beside each, then renamed), so an interrupt never leaves a half-written one (progress.csv and
+the event files are SB3's, appended and flushed row by row). Ctrl-C stops the
+training and saves what was learned (model.zip, its sidecar, summary.json with
+``"interrupted": true``, no final evaluation), says so in one line on stderr, exit 130.
 
 Evaluation: every ``--eval-every`` timesteps the current model (deterministic) and, once,
 each baseline of ``--baselines`` (names for ``agents.make``, plus "zero" and "random"
@@ -51,8 +56,10 @@ from __future__ import annotations
 import collections
 import csv
 import dataclasses
+import io
 import json
 import math
+import os
 import shlex
 import sys
 import time
@@ -72,8 +79,10 @@ from vicsek_env.cli import (
     check_torch_device,
     fail,
     flag,
+    new_run_dir,
     parse,
 )
+from vicsek_env.science.checkpoint import atomic_write_bytes
 
 #: The program name of the one-line messages.
 PROG = "train_sb3.py"
@@ -205,9 +214,8 @@ class Args(EnvArgs):
         check_net_arch("net_arch", self.net_arch)
         check_baselines("baselines", self.baselines)
         check_device("device", self.device, allow_auto=True)
-        if self.init_model is not None and not Path(self.init_model).is_file():
-            raise UsageError(f"--init-model {self.init_model!r} is invalid: no such file")
         check_residual(self)
+        check_init_model(self)
         check_output_dir("--runs-dir", self.runs_dir)
         if self.figure is not None:
             check_output_file("--figure", self.figure)
@@ -456,6 +464,84 @@ def check_residual(args: Args) -> None:
                          f"{exc}") from None
 
 
+def _zip_data(path: Path) -> dict:
+    """The JSON ``data`` member of an SB3 zip (reads no pickle), or UsageError."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+    except (OSError, KeyError, zipfile.BadZipFile, ValueError, UnicodeDecodeError) as exc:
+        data = exc
+    if not isinstance(data, dict):
+        raise UsageError(f"--init-model {str(path)!r} is invalid: its 'data' member is not "
+                         "stable-baselines3's JSON")
+    return data
+
+
+def _zip_algos(data: dict) -> set[str] | None:
+    """The --algo values an SB3 zip's ``data`` fits, from its policy class's module (SAC and
+    TD3/DDPG have their own; PPO and A2C share ActorCriticPolicy, and only PPO saves
+    n_epochs); None when it names no known policy class."""
+    pc = data.get("policy_class")
+    module = str(pc.get("__module__", "")) if isinstance(pc, dict) else ""
+    if ".sac." in module:
+        return {"sac"}
+    if ".td3." in module:
+        return {"td3", "ddpg"}
+    if module == "stable_baselines3.common.policies":
+        return {"ppo"} if "n_epochs" in data else {"a2c"}
+    return None
+
+
+def _zip_shape(data: dict, name: str) -> tuple | None:
+    shape = data.get(name, {}).get("_shape") if isinstance(data.get(name), dict) else None
+    return tuple(shape) if isinstance(shape, list) else None
+
+
+def check_init_model(args: Args) -> None:
+    """UsageError (one line, before any folder exists) unless ``--init-model`` is a saved
+    stable-baselines3 model this run can continue: an existing file that passes the check of
+    ``vicsek evaluate --policy sb3:PATH`` (``agents.sb3_policy.check``: its sidecar if it has
+    one, the zip's structure and CRCs; no unpickling), of the run's ``--algo`` (its sidecar's
+    algo, else its policy class) and with the observation and action shapes of the run's env
+    (the zip's JSON against the env built here, which writes nothing)."""
+    if args.init_model is None:
+        return
+    value = args.init_model
+    what = f"--init-model {value!r} is invalid"
+    path = Path(value)
+    if not path.is_file():
+        raise UsageError(f"{what}: no such file")
+    from agents import sb3_policy
+
+    try:
+        sb3_policy.check(str(path), env_given=True)  # a plain SB3 zip (no sidecar) is fine
+        side = sb3_policy.sidecar_path(path)
+        algos = ({sb3_policy.read_sidecar(side).get("algo", "ppo")} if side.exists()
+                 else None)
+    except ValueError as exc:
+        raise UsageError(f"{what}: {_why(exc)}") from None
+    data = _zip_data(path)
+    algos = algos or _zip_algos(data)
+    if algos is not None and args.algo not in algos:
+        names = "/".join(ALGOS[a] for a in sorted(algos))
+        raise UsageError(f"{what}: it is a {names} model, not --algo {args.algo} "
+                         f"({ALGOS[args.algo]})")
+    obs, act = _zip_shape(data, "observation_space"), _zip_shape(data, "action_space")
+    if obs is None or act is None:
+        raise UsageError(f"{what}: its 'data' member records no observation or action space")
+    venv, _, _ = build_env(args, env_overrides(args))
+    try:
+        want = (tuple(venv.observation_space.shape), tuple(venv.action_space.shape))
+    finally:
+        venv.close()
+    if (obs, act) != want:
+        raise UsageError(f"{what}: its spaces {obs} -> {act} differ from the env's "
+                         f"{want[0]} -> {want[1]} ({args.env_id}, --form {args.form}): it was "
+                         "trained on another env, form or overrides")
+
+
 def residual_meta(args: Any) -> dict[str, Any]:
     """The sidecar's residual entry of the run ({"residual": {...}}), or {} without one."""
     if not getattr(args, "residual", None):
@@ -680,18 +766,61 @@ def vicsek_evaluate_table(model_path: Path, baselines: list[str], env_id: str,
     return rows
 
 
+def write_json(path: Path, data: Any) -> Path:
+    """``data`` as indented JSON at ``path``, atomically (the old file or the whole new one)."""
+    return atomic_write_bytes(path, json.dumps(data, indent=2, default=str).encode())
+
+
+def save_zip(model, path: Path) -> Path:
+    """``model.save`` onto ``path`` atomically: into a temp file beside it (an open file,
+    so SB3 adds no ".zip"; the name does not end in .zip, so no ``*.zip`` glob sees it),
+    fsynced, then ``os.replace``d onto ``path``. A failure or an interrupt midway removes the
+    temp file and leaves what was at ``path`` before, whole."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            model.save(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
 def save_model(model, path: Path, args: Args, overrides, params, config,
                command: str | None = None) -> Path:
-    from agents.sb3_policy import write_sidecar
+    """Save ``model`` at ``path`` (an SB3 zip) with its sidecar, each atomically.
 
-    model.save(str(path))
+    Order: the sidecar first, then the zip. ``agents.sb3_policy.load`` reads the sidecar,
+    then the zip, so a reader never finds a model.zip without its sidecar (a new zip becomes
+    visible only after its sidecar is complete), while a sidecar without its zip is refused
+    as a missing model. What the loader uses of the sidecar (algo, form, env, params,
+    config) is the same for every save of one run: only its "timesteps" can run ahead of an
+    older zip it replaces, for the instant between the two renames. If the zip's save fails,
+    the sidecar is put back as it was (or removed when there was none)."""
+    from agents.sb3_policy import sidecar_path, write_sidecar
+
+    path = Path(path)
     extra = {"timesteps": int(model.num_timesteps), "task": args.task, "seed": args.seed,
              **residual_meta(args)}
     if command is not None:
         extra["command"] = command
+    side = sidecar_path(path)
+    before = side.read_bytes() if side.is_file() else None
     write_sidecar(path, algo=args.algo, form=args.form, env_id=args.env_id,
                   overrides=overrides, params=params, config=config,
                   observation=args.observation, extra=extra)
+    try:
+        save_zip(model, path)
+    except BaseException:
+        if before is None:
+            side.unlink(missing_ok=True)
+        else:
+            atomic_write_bytes(side, before)
+        raise
     return path
 
 
@@ -713,16 +842,33 @@ def plot_curve(rows: list[dict], baselines: dict[str, dict], path: Path, title: 
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    buf = io.BytesIO()  # written whole, atomically: the format from the suffix, as savefig
+    fig.savefig(buf, format=Path(path).suffix.lstrip(".").lower() or None)
     plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 # ---- the run -------------------------------------------------------------------------------
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during ``train``'s learning, raised after the model learned so far was saved
+    (model.zip, its sidecar, summary.json with ``"interrupted": true``): ``summary`` is that
+    summary. A KeyboardInterrupt still, so a caller that trains in a loop stops there."""
+
+    def __init__(self, summary: dict) -> None:
+        super().__init__(f"interrupted at {summary['timesteps']} timesteps")
+        self.summary = summary
+
+
 def train(args: Args, command: str | None = None) -> dict:
     """Train, evaluate, save. Returns a summary dict (also written as summary.json).
-    ``command``: the command line recorded in the sidecar (default: this process's)."""
+    ``command``: the command line recorded in the sidecar (default: this process's).
+
+    Ctrl-C (KeyboardInterrupt) while learning stops it and saves what was learned as a
+    finished run does (model.zip and sidecar, eval.csv, learning_curve.png, summary.json),
+    without the final evaluations (``"interrupted": true``, ``"final"``: the last evaluation
+    made, or None), then raises ``TrainingInterrupted``. A second Ctrl-C while saving aborts
+    the save; every file is written atomically, so none is left half-written."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -732,11 +878,12 @@ def train(args: Args, command: str | None = None) -> dict:
     command = command or command_line("train_sb3.py", None)
     torch.set_num_threads(max(1, args.torch_threads))
     overrides = env_overrides(args)
-    run_name = f"{args.env_id.replace('/', '_')}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    run_dir = Path(args.runs_dir) / run_name
-    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    (run_dir / "args.json").write_text(json.dumps({**dataclasses.asdict(args),
-                                                   "command": command}, indent=2))
+    # A fresh folder, never shared with a run started in the same second (..._2, ...);
+    # its name is also the TensorBoard run's (the event files are written in it).
+    run_dir = new_run_dir(args.runs_dir, args.env_id, args.exp_name, args.seed)
+    run_name = run_dir.name
+    (run_dir / "checkpoints").mkdir()
+    write_json(run_dir / "args.json", {**dataclasses.asdict(args), "command": command})
     venv, params, config = build_env(args, overrides)
     n_slots = params.n if args.form == "shared" else 1
     model = build_model(args, venv, run_dir, n_slots)
@@ -764,10 +911,11 @@ def train(args: Args, command: str | None = None) -> dict:
                 if isinstance(v, float):
                     model.logger.record(f"eval/{b}/{k}", v)
         model.logger.dump(model.num_timesteps)
-        with csv_path.open("w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        buf = io.StringIO(newline="")  # the whole table, replaced atomically
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+        atomic_write_bytes(csv_path, buf.getvalue().encode())
         return row
 
     class Periodic(BaseCallback):
@@ -818,36 +966,69 @@ def train(args: Args, command: str | None = None) -> dict:
         def _on_training_end(self) -> None:
             if self.bar is not None:
                 self.bar.close()
+                self.bar = None
 
     t_start = time.time()
     periodic = Periodic()
-    model.learn(total_timesteps=args.total_timesteps, callback=periodic)
+    interrupted = False
+    try:
+        model.learn(total_timesteps=args.total_timesteps, callback=periodic)
+    except KeyboardInterrupt:
+        # Ctrl-C: keep what was learned; SB3 skipped the callback's end, so close it here.
+        interrupted = True
+        periodic._on_training_end()
     train_s = time.time() - t_start
-    final = do_eval()
+    if not interrupted:  # interrupted: no final evaluation, the user asked to stop
+        try:
+            do_eval()
+        except KeyboardInterrupt:  # in the final evaluation: the model is saved all the same
+            interrupted = True
+    final = rows[-1] if rows else None
     model_path = save_model(model, run_dir / "model.zip", args, overrides, params, config,
                             command)
     title = f"{args.env_id} n={params.n} eta={params.eta:g} ({args.algo}, {args.form})"
     metric = "mean_d_theta" if config.task == "spread" else "mean_phi"
-    plot_curve(rows, base, run_dir / "learning_curve.png", title, metric)
-    if args.figure:
-        plot_curve(rows, base, Path(args.figure), title, metric)
+    if rows:
+        plot_curve(rows, base, run_dir / "learning_curve.png", title, metric)
+        if args.figure:
+            plot_curve(rows, base, Path(args.figure), title, metric)
     summary = {"run_dir": str(run_dir), "model": str(model_path), "train_s": train_s,
-               "timesteps": int(model.num_timesteps), "stopped_by_clock": periodic.stopped_by_clock,
+               "timesteps": int(model.num_timesteps), "interrupted": interrupted,
+               "stopped_by_clock": periodic.stopped_by_clock,
                "command": command, "env_id": args.env_id, "overrides": overrides,
                "episodes": stats.episodes, "rollout": stats.means(), "final": final,
                "baselines": base}
-    if args.vicsek_evaluate:
-        summary["vicsek_evaluate"] = vicsek_evaluate_table(
-            model_path, names, args.env_id, overrides, args.eval_episodes, eval_seed,
-            run_dir / "vicsek_evaluate.csv")
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    if args.vicsek_evaluate and not interrupted:
+        try:
+            summary["vicsek_evaluate"] = vicsek_evaluate_table(
+                model_path, names, args.env_id, overrides, args.eval_episodes, eval_seed,
+                run_dir / "vicsek_evaluate.csv")
+        except KeyboardInterrupt:  # the model is saved: write the summary all the same
+            summary["vicsek_evaluate"] = "interrupted"
+            summary["interrupted"] = interrupted = True
+    write_json(run_dir / "summary.json", summary)
     venv.close()
+    if interrupted:
+        raise TrainingInterrupted(summary)
     return summary
+
+
+#: The exit status of a run stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    summary = train(args, command_line("train_sb3.py", argv))
+    try:
+        summary = train(args, command_line("train_sb3.py", argv))
+    except TrainingInterrupted as exc:  # the model learned so far was saved
+        s = exc.summary
+        print(f"{PROG}: interrupted at {s['timesteps']} timesteps; model saved to "
+              f"{s['model']} (summary: {Path(s['run_dir']) / 'summary.json'})", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:  # before learning began, or a second Ctrl-C while saving
+        print(f"{PROG}: interrupted before the run's files were all saved", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(json.dumps({"run_dir": summary["run_dir"], "train_s": round(summary["train_s"], 1),
                       "learned": summary["final"], "baselines": summary["baselines"]},
                      indent=2, default=str))
