@@ -10,22 +10,9 @@ from pathlib import Path
 
 import pytest
 from extras import require
+from refusal import boom as _boom
+from refusal import refused as _refused
 from script_loader import ROOT, load_script
-
-
-def _boom(*a, **k):  # pragma: no cover - reached only when validation let a bad value through
-    raise AssertionError("work started on a bad argument")
-
-
-def _refused(fn, argv, capsys) -> str:
-    """Call ``fn(argv)``: it must exit 2 with one line on stderr; returns that line."""
-    with pytest.raises(SystemExit) as exc:
-        fn(argv)
-    err = capsys.readouterr().err
-    assert exc.value.code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
 
 
 def _files(folder: Path) -> list[str]:
