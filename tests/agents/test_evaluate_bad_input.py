@@ -137,11 +137,12 @@ def test_a_clean_run_exits_0(earlier, capsys):
 def test_results_that_cannot_be_moved_into_out_stay_and_the_message_says_where(
         earlier, capsys, monkeypatch):
     import agents.evaluate as ev
+    from vicsek_env.science import checkpoint
 
     def refuse(src, dst):
         raise PermissionError(13, "Permission denied", str(dst))
 
-    monkeypatch.setattr(ev.os, "replace", refuse)
+    monkeypatch.setattr(checkpoint.os, "replace", refuse)  # publish's renames
     lines: list[str] = []
     out = ev.main(["order"], ["vicsek/order-II-v0"], seeds=1, out=str(earlier / "out"),
                   overrides={"n": 5}, gif=None, plots=False, log=lines.append)
