@@ -64,10 +64,13 @@ def test_the_simd_sums_are_the_serial_python_ones(n):
     from vicsek_env.core.metrics import _fixed_parts
 
     rng = np.random.default_rng(n)
-    xs = np.cos(rng.uniform(-math.pi, math.pi, n)) * rng.uniform(0.0, 1.0, n)
+    th = rng.uniform(-math.pi, math.pi, n)
+    r = rng.uniform(0.0, 1.0, n)
+    cs, ss = np.cos(th) * r, np.sin(th) * r
     s = 2.0 ** (52 - n.bit_length())
-    assert _fixed_parts(xs, s) == _parts_in_python(xs, s)
-    assert _fixed_parts(xs[::-1].copy(), s) == _parts_in_python(xs, s)
+    assert _fixed_parts(cs, ss, s) == _parts_in_python(cs, s) + _parts_in_python(ss, s)
+    assert _fixed_parts(cs[::-1].copy(), ss[::-1].copy(), s) == \
+        _parts_in_python(cs, s) + _parts_in_python(ss, s)
 
 
 def test_large_n_and_the_aligned_and_antipodal_cases():

@@ -45,24 +45,22 @@ def _split(x, s):
 
 
 @njit(cache=True, fastmath={"reassoc"})
-def _fixed_parts(xs, s):
-    """(sum of h, sum of l) over xs (n,), see above. Only these two sums may be reassociated,
-    which lets LLVM run the loop in SIMD lanes (about 0.4 ns a value against 1.4): they are
-    sums of integers below 2^52, exact in any grouping, so the bits are the serial loop's."""
-    hi = 0.0
-    lo = 0.0
-    for p in range(xs.shape[0]):
-        h, low = _split(xs[p], s)
-        hi += h
-        lo += low
-    return hi, lo
-
-
-@njit(cache=True, inline="always")
-def _fixed_sum(xs, s):
-    """The sum of xs (n,), |x| <= 1, in fixed point of scale s: any order, the same bits."""
-    hi, lo = _fixed_parts(xs, s)
-    return hi / s + lo / (s * s)
+def _fixed_parts(cs, ss, s):
+    """(sum h, sum l) of cs, then of ss (each (n,)), see above, in one loop. Only these four
+    sums may be reassociated, which lets LLVM run the loop in SIMD lanes: they are sums of
+    integers below 2^52, exact in any grouping, so the bits are the serial loop's."""
+    hc = 0.0
+    lc = 0.0
+    hs = 0.0
+    ls = 0.0
+    for p in range(cs.shape[0]):
+        h, low = _split(cs[p], s)
+        hc += h
+        lc += low
+        h, low = _split(ss[p], s)
+        hs += h
+        ls += low
+    return hc, lc, hs, ls
 
 
 @njit(cache=True, inline="always")
@@ -73,9 +71,10 @@ def order_of(cs, ss):
     bits = 1
     while (1 << bits) <= n:
         bits += 1
-    s = 2.0 ** (52 - bits)
-    sc = _fixed_sum(cs, s)
-    sn = _fixed_sum(ss, s)
+    s = float(1 << (52 - bits))  # 2^(52 - bits(n)), exactly (no pow call)
+    hc, lc, hs, ls = _fixed_parts(cs, ss, s)
+    sc = hc / s + lc / (s * s)
+    sn = hs / s + ls / (s * s)
     return np.sqrt(sc * sc + sn * sn) / n
 
 
