@@ -64,6 +64,7 @@ from train_sb3 import (  # shared with the sibling script
 )
 
 import agents
+from agents.rllib_policy import sidecar_of
 from vicsek_env.cli import UsageError, check_output_dir, fail, new_run_dir
 
 PROG = "train_rllib.py"
@@ -290,7 +291,8 @@ def save_checkpoint_atomically(save: Callable[[Path], Any], ckpt_dir: str | os.P
     ``ckpt_dir``, and ``.prev`` is removed. Each rename is atomic on one file system; a kill
     between the two leaves no ``ckpt_dir`` but the last complete save in ``<ckpt_dir>.prev``
     (``agents.rllib_policy.checkpoint_to_load``, the ``rllib:`` loader's rule, falls back to
-    it). A kill during ``save`` leaves only a stale ``.tmp-<pid>`` folder beside the intact checkpoint. Returns ``ckpt_dir`` as a Path."""
+    it). A kill during ``save`` leaves only a stale ``.tmp-<pid>`` folder beside the intact
+    checkpoint. Returns ``ckpt_dir`` as a Path."""
     ckpt = Path(ckpt_dir)
     tmp = ckpt.with_name(f"{ckpt.name}.tmp-{os.getpid()}")
     prev = ckpt.with_name(f"{ckpt.name}.prev")
@@ -304,7 +306,7 @@ def save_checkpoint_atomically(save: Callable[[Path], Any], ckpt_dir: str | os.P
     if ckpt.exists() or ckpt.is_symlink():
         _remove(prev)
         ckpt.rename(prev)
-    # a kill here: no ckpt, the previous complete save is prev (agents.rllib_policy.checkpoint_to_load)
+    # a kill here: no ckpt; the previous complete save is prev (checkpoint_to_load takes it)
     tmp.rename(ckpt)
     _remove(prev)
     return ckpt
@@ -345,15 +347,13 @@ def train(args: Args, command: str | None = None) -> dict:
     def save(it: int) -> Path:
         """The algorithm and its sidecar, swapped into ``ckpt`` whole (a kill mid-save
         leaves the previous save intact: ``save_checkpoint_atomically``)."""
-        names = []
-
         def write(folder: Path) -> None:
             algo.save_to_path(str(folder))
-            names.append(write_policy_sidecar(folder, args, overrides, params, config,
-                                              command, it, algo.config.normalize_actions).name)
+            write_policy_sidecar(folder, args, overrides, params, config, command, it,
+                                 algo.config.normalize_actions)
 
         save_checkpoint_atomically(write, ckpt)
-        return ckpt / names[-1]  # the sidecar, now inside ckpt
+        return sidecar_of(ckpt)  # the sidecar, now inside ckpt
 
     from tqdm import tqdm
 
