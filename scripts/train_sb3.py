@@ -59,7 +59,6 @@ import dataclasses
 import io
 import json
 import math
-import os
 import shlex
 import sys
 import time
@@ -82,7 +81,7 @@ from vicsek_env.cli import (
     new_run_dir,
     parse,
 )
-from vicsek_env.science.checkpoint import atomic_write_bytes
+from vicsek_env.science.checkpoint import atomic_write, atomic_write_bytes
 
 #: The program name of the one-line messages.
 PROG = "train_sb3.py"
@@ -772,22 +771,11 @@ def write_json(path: Path, data: Any) -> Path:
 
 
 def save_zip(model, path: Path) -> Path:
-    """``model.save`` onto ``path`` atomically: into a temp file beside it (an open file,
-    so SB3 adds no ".zip"; the name does not end in .zip, so no ``*.zip`` glob sees it),
-    fsynced, then ``os.replace``d onto ``path``. A failure or an interrupt midway removes the
-    temp file and leaves what was at ``path`` before, whole."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            model.save(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    """``model.save`` onto ``path`` atomically (``checkpoint.atomic_write``: a temp file
+    beside it, fsynced, renamed over; a failure or an interrupt midway removes it and leaves
+    what was at ``path`` before, whole). SB3 is given the open file, so it adds no ".zip",
+    and the temp name does not end in .zip, so no ``*.zip`` glob sees it."""
+    return atomic_write(path, model.save)
 
 
 def save_model(model, path: Path, args: Args, overrides, params, config,

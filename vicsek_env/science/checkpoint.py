@@ -58,6 +58,7 @@ __all__ = [
     "CheckpointBusy",
     "CheckpointLock",
     "run_digest",
+    "atomic_write",
     "PREV_FILE",
     "LOCK_FILE",
     "Checkpoint",
@@ -131,7 +132,7 @@ def write_npz_bytes_deterministic(fileobj, arrays: dict[str, np.ndarray],
                 np.lib.format.write_array(f, arr, allow_pickle=False)
 
 
-def _atomic_write(path: str | os.PathLike, write) -> Path:
+def atomic_write(path: str | os.PathLike, write) -> Path:
     """Write ``path`` atomically: ``write(f)`` into a tmp file beside it, fsync, os.replace,
     then fsync the directory, so a reader sees the old file or the whole new one."""
     path = Path(path)
@@ -152,12 +153,12 @@ def _atomic_write(path: str | os.PathLike, write) -> Path:
 
 def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
     """Write ``arrays`` to ``path`` atomically, as a deterministic ``.npz``."""
-    return _atomic_write(path, lambda f: write_npz_bytes_deterministic(f, arrays))
+    return atomic_write(path, lambda f: write_npz_bytes_deterministic(f, arrays))
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically."""
-    return _atomic_write(path, lambda f: f.write(data))
+    return atomic_write(path, lambda f: f.write(data))
 
 
 def staging_dir(outdir: Path, prefix: str) -> Path:
