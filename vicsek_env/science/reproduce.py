@@ -62,7 +62,7 @@ import numpy as np
 from vicsek_env.cli import Command, UsageError, check_memory, check_output_dir, fail
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
 from vicsek_env.core.params import PAPER_SIM, UniformRadius, VicsekParams
-from vicsek_env.science.checkpoint import atomic_write_bytes, publish, staging_dir
+from vicsek_env.science.checkpoint import atomic_write, atomic_write_bytes, publish, staging_dir
 from vicsek_env.science.switching import (
     count_excursions,
     plot_tail_fit,
@@ -762,14 +762,8 @@ def _write_csv(path: Path, rows: list[dict]) -> Path:
 
 
 def _savefig(fig, path: Path) -> None:
-    """``fig.savefig`` atomically (a temporary name beside ``path``, then renamed)."""
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """``fig.savefig`` atomically (``checkpoint.atomic_write``; the format from the suffix)."""
+    atomic_write(path, lambda f: fig.savefig(f, dpi=110, format=path.suffix.lstrip(".").lower()))
 
 
 TABLE_COLUMNS = [("setting", "{}"), ("phi_mean", "{:.3f}"), ("phi_std", "{:.3f}"),
