@@ -409,19 +409,38 @@ def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br
         a1[k] = 0.0
     nseg = _block_segments(start, cx, cy, mx, my, periodic, L, seg_lo, seg_hi, seg_sx, seg_sy)
     for g in range(nseg):
+        lo = seg_lo[g]
+        hi = seg_hi[g]
         sx = seg_sx[g]
         sy = seg_sy[g]
-        for q in range(seg_lo[g], seg_hi[g]):
-            xq = xs[q]
-            yq = ys[q]
-            uq = ua[q]
-            vq = ub[q]
-            for k in range(m):
-                dx = (xq - bx[k]) - sx
-                dy = (yq - by[k]) - sy
-                hit = dx * dx + dy * dy <= br2[k]
-                a0[k] += uq if hit else 0.0
-                a1[k] += vq if hit else 0.0
+        # Views that start at 0: their loads need no negative-index wraparound.
+        xv, yv, uv, vv = xs[lo:hi], ys[lo:hi], ua[lo:hi], ub[lo:hi]
+        if sx == 0.0 and sy == 0.0:
+            # An unwrapped segment (all but the border's): d - 0.0 is d bitwise (-0.0
+            # included), so the shift is left out, two of the lane's eleven operations.
+            for t in range(hi - lo):
+                xq = xv[t]
+                yq = yv[t]
+                uq = uv[t]
+                vq = vv[t]
+                for k in range(m):
+                    dx = xq - bx[k]
+                    dy = yq - by[k]
+                    hit = dx * dx + dy * dy <= br2[k]
+                    a0[k] += uq if hit else 0.0
+                    a1[k] += vq if hit else 0.0
+        else:
+            for t in range(hi - lo):
+                xq = xv[t]
+                yq = yv[t]
+                uq = uv[t]
+                vq = vv[t]
+                for k in range(m):
+                    dx = (xq - bx[k]) - sx
+                    dy = (yq - by[k]) - sy
+                    hit = dx * dx + dy * dy <= br2[k]
+                    a0[k] += uq if hit else 0.0
+                    a1[k] += vq if hit else 0.0
 
 
 @njit(cache=True)
