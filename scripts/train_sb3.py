@@ -603,9 +603,11 @@ def build_env(args: Args, overrides: dict[str, Any]):
     raise ValueError(f"--form = {args.form!r} is invalid: must be 'shared' or 'central'")
 
 
-def build_model(args: Args, venv, run_dir: Path, n_agents: int = 1):
+def build_model(args: Args, venv, n_agents: int = 1):
+    """The model of the run, new or ``--init-model`` loaded (UsageError, one line, when
+    that zip passes ``check_init_model`` but cannot be loaded: built before the run folder
+    exists, so such a failure leaves nothing behind). Its logger is set by the caller."""
     import stable_baselines3 as sb3
-    from stable_baselines3.common.logger import configure
 
     if args.algo not in ALGOS:
         raise ValueError(f"--algo = {args.algo!r} is invalid: must be one of {list(ALGOS)}")
@@ -634,7 +636,13 @@ def build_model(args: Args, venv, run_dir: Path, n_agents: int = 1):
         keep = {"learning_rate": args.learning_rate, "gamma": args.gamma}
         if args.algo in ("ppo", "a2c"):
             keep["ent_coef"] = args.ent_coef
-        model = cls.load(args.init_model, env=venv, device=args.device, custom_objects=keep)
+        try:
+            model = cls.load(args.init_model, env=venv, device=args.device,
+                             custom_objects=keep)
+        except Exception as exc:  # noqa: BLE001 - unpickling a foreign zip raises anything
+            why = (str(exc).strip().splitlines() or [""])[0]
+            raise UsageError(f"--init-model {args.init_model!r} is invalid: it cannot be "
+                             f"loaded ({type(exc).__name__}: {why})") from None
         if (model.observation_space.shape != venv.observation_space.shape
                 or model.action_space.shape != venv.action_space.shape):
             raise ValueError(f"--init-model = {args.init_model!r} is invalid: its spaces "
@@ -643,7 +651,6 @@ def build_model(args: Args, venv, run_dir: Path, n_agents: int = 1):
                              f"{venv.action_space.shape}")
     else:
         model = cls("MlpPolicy", venv, **common, **kw)
-    model.set_logger(configure(str(run_dir), ["tensorboard", "csv"]))
     return model
 
 
@@ -859,6 +866,7 @@ def train(args: Args, command: str | None = None) -> dict:
     the save; every file is written atomically, so none is left half-written."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import configure
 
     from agents.sb3_policy import SB3Policy
 
@@ -866,15 +874,22 @@ def train(args: Args, command: str | None = None) -> dict:
     command = command or command_line("train_sb3.py", None)
     torch.set_num_threads(max(1, args.torch_threads))
     overrides = env_overrides(args)
+    # The env and the model first: neither writes anything, and a model that cannot be
+    # loaded is refused before the run folder exists.
+    venv, params, config = build_env(args, overrides)
+    n_slots = params.n if args.form == "shared" else 1
+    try:
+        model = build_model(args, venv, n_slots)
+    except BaseException:
+        venv.close()
+        raise
     # A fresh folder, never shared with a run started in the same second (..._2, ...);
     # its name is also the TensorBoard run's (the event files are written in it).
     run_dir = new_run_dir(args.runs_dir, args.env_id, args.exp_name, args.seed)
     run_name = run_dir.name
     (run_dir / "checkpoints").mkdir()
     write_json(run_dir / "args.json", {**dataclasses.asdict(args), "command": command})
-    venv, params, config = build_env(args, overrides)
-    n_slots = params.n if args.form == "shared" else 1
-    model = build_model(args, venv, run_dir, n_slots)
+    model.set_logger(configure(str(run_dir), ["tensorboard", "csv"]))
     steps = args.eval_steps or config.max_steps
     eval_seed = args.seed + 10_000
     names = [b.strip() for b in args.baselines.split(",") if b.strip()]
@@ -1009,6 +1024,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         summary = train(args, command_line("train_sb3.py", argv))
+    except UsageError as exc:  # found only when the model is loaded, before any folder
+        fail(PROG, str(exc))
     except TrainingInterrupted as exc:  # the model learned so far was saved
         s = exc.summary
         print(f"{PROG}: interrupted at {s['timesteps']} timesteps; model saved to "

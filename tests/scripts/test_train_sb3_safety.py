@@ -186,10 +186,11 @@ def test_two_runs_in_the_same_second_get_their_own_folders(tmp_path, monkeypatch
     runs = tmp_path / "runs"
     args = mod.parse_args(_tiny(runs))
 
-    def stop(*a, **k):
-        raise _Stop  # after the run folder and args.json, before any training
+    class Model:  # the env and the model come first; stop once the folder is written
+        def set_logger(self, logger):
+            raise _Stop  # after the run folder and args.json, before any training
 
-    monkeypatch.setattr(mod, "build_env", stop)
+    monkeypatch.setattr(mod, "build_model", lambda *a, **k: Model())
     monkeypatch.setattr(time, "time", lambda: 1_700_000_000.5)
     for _ in range(2):
         with pytest.raises(_Stop):
@@ -272,6 +273,26 @@ def test_init_model_of_another_algo_or_env_is_refused(extra, says, tmp_path, cap
     line = _refused(mod, _tiny(tmp_path / "runs", "--init-model", str(tmp_path / "plain.zip"),
                                *extra), capsys)
     assert says in line, line
+    assert not (tmp_path / "runs").exists()
+
+
+def test_init_model_that_cannot_be_loaded_is_one_line_and_no_folder(tmp_path, capsys):
+    """A zip that passes every check of ``check_init_model`` (its structure, CRCs, algo and
+    spaces are fine) but whose weights do not unpickle is refused when the model is loaded:
+    one line, exit 2, and still no run folder (the model is built before it)."""
+    mod = load_script("train_sb3")
+    model, _ = _plain_model()
+    good = tmp_path / "plain.zip"
+    model.save(str(good))
+    bad = tmp_path / "broken.zip"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():  # the same members, the weights replaced by junk
+            dst.writestr(info.filename, b"not a torch file" if info.filename.endswith(".pth")
+                         else src.read(info))
+    mod.parse_args(_tiny(tmp_path / "runs", "--init-model", str(bad)))  # passes the checks
+    line = _refused(mod, _tiny(tmp_path / "runs", "--init-model", str(bad)), capsys)
+    assert line.startswith(f"train_sb3.py: --init-model {str(bad)!r} is invalid: it cannot "
+                           "be loaded ("), line
     assert not (tmp_path / "runs").exists()
 
 
