@@ -396,6 +396,27 @@ def _gather_sorted(order, X, Y, R, C, S, T):
 
 
 @njit(cache=True, inline="always")
+def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1):
+    """One segment's candidates (xv, yv, uv, vv, views from 0: their loads need no
+    negative-index wraparound) added into the m lanes' sums a0, a1, in order: a lane hears
+    a candidate at squared distance <= br2[k], the displacement taken as the difference,
+    then the segment's periodic shift (sx, sy). Called with the literal 0.0 for an
+    unwrapped segment, where LLVM folds the shift away (d - 0.0 is d, -0.0 included):
+    10 operations per vector of lanes instead of 12, bitwise the same sums."""
+    for t in range(xv.shape[0]):
+        xq = xv[t]
+        yq = yv[t]
+        uq = uv[t]
+        vq = vv[t]
+        for k in range(m):
+            dx = (xq - bx[k]) - sx
+            dy = (yq - by[k]) - sy
+            hit = dx * dx + dy * dy <= br2[k]
+            a0[k] += uq if hit else 0.0
+            a1[k] += vq if hit else 0.0
+
+
+@njit(cache=True, inline="always")
 def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br2, a0, a1,
                seg_lo, seg_hi, seg_sx, seg_sy):
     """The sums a0[k] = sum of ua[q], a1[k] = sum of ub[q] over the agents q of cell
@@ -413,34 +434,11 @@ def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br
         hi = seg_hi[g]
         sx = seg_sx[g]
         sy = seg_sy[g]
-        # Views that start at 0: their loads need no negative-index wraparound.
         xv, yv, uv, vv = xs[lo:hi], ys[lo:hi], ua[lo:hi], ub[lo:hi]
-        if sx == 0.0 and sy == 0.0:
-            # An unwrapped segment (all but the border's): d - 0.0 is d bitwise (-0.0
-            # included), so the shift is left out, two of the lane's eleven operations.
-            for t in range(hi - lo):
-                xq = xv[t]
-                yq = yv[t]
-                uq = uv[t]
-                vq = vv[t]
-                for k in range(m):
-                    dx = xq - bx[k]
-                    dy = yq - by[k]
-                    hit = dx * dx + dy * dy <= br2[k]
-                    a0[k] += uq if hit else 0.0
-                    a1[k] += vq if hit else 0.0
+        if sx == 0.0 and sy == 0.0:  # all but the border's segments
+            _lane_pass(xv, yv, uv, vv, 0.0, 0.0, m, bx, by, br2, a0, a1)
         else:
-            for t in range(hi - lo):
-                xq = xv[t]
-                yq = yv[t]
-                uq = uv[t]
-                vq = vv[t]
-                for k in range(m):
-                    dx = (xq - bx[k]) - sx
-                    dy = (yq - by[k]) - sy
-                    hit = dx * dx + dy * dy <= br2[k]
-                    a0[k] += uq if hit else 0.0
-                    a1[k] += vq if hit else 0.0
+            _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1)
 
 
 @njit(cache=True)
