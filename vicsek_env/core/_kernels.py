@@ -22,11 +22,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from vicsek_env.core import kernel_cache
 from vicsek_env.core._trig import atan2_finite, sin_cos, sin_cos_small
 from vicsek_env.core.metrics import order_of
 from vicsek_env.core.threading_layer import preload_tbb
 
 preload_tbb()  # before any parallel call picks numba's threading layer
+# Before any kernel is called (this module is imported by the package's first import):
+# numba's cache does not track code compiled in from another file.
+kernel_cache.sync()
 
 MODE_SUM, MODE_COUNT, MODE_FILL = 0, 1, 2
 MODE_RECORD = 5  # the cell list's pairs as (row, agent, offset) records (``_scan_sorted``)
