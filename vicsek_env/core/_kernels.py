@@ -953,9 +953,13 @@ def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_
 
 
 # From this many headings on, ``_arc`` buckets in two levels: the one-level buckets (two
-# arrays of n doubles) no longer fit in cache, and their random updates miss it.
-ARC_TWO_LEVEL_N = 1 << 15
-ARC_COARSE_BINS = 4096
+# arrays of n doubles, 4 MiB here) no longer fit in the last-level cache, and their random
+# updates miss it. Per heading, uniform on the circle (this project's 2-core EPYC, 32 MiB
+# L3): one level 3.7 ns at n = 1e4, 8.7 at 1e5, 9.1 at 3e5, 30 at 1e6; two levels about 11
+# from 1e5 to 4e6. 1024 coarse bins keep the scatter's write streams (1024 lines) in L1;
+# 4096 took 13 to 15 ns per heading at 1e5 to 4e6.
+ARC_TWO_LEVEL_N = 1 << 18
+ARC_COARSE_BINS = 1024
 
 
 @njit(cache=True, nogil=True, inline="always")
