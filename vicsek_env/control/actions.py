@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from vicsek_env.control.config import ControlConfig
+from vicsek_env.core import kernel_cache
 from vicsek_env.core.params import VicsekParams
 
 __all__ = ["CLIP_TOL", "action_bounds", "check_actions", "clip_actions", "clip_normalized",
@@ -210,3 +211,6 @@ def clip_actions(
     u = np.clip(raw_u, -m, m)
     clipped = (np.abs(raw_u) > m + tol) | (raw_d < cfg.delta_min - tol) | (raw_d > eta + tol)
     return u, delta, clipped
+
+# Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
+kernel_cache.seal(globals())

@@ -66,6 +66,7 @@ from vicsek_env.control.uncertainty import (
     sample_uncertainty,
     uses_adversary,
 )
+from vicsek_env.core import kernel_cache
 from vicsek_env.core._kernels import (
     MODE_SUM_I,
     MODE_SUM_II,
@@ -1144,3 +1145,6 @@ class ControlledVicsek:
         return StepResult(self.obs, rew, hit, term, trunc, self._phi.copy(),
                           self._d_theta.copy(), clipped, lp, u, delta, b,
                           self.reached.copy(), self.first_hit.copy())
+
+# Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
+kernel_cache.seal(globals())

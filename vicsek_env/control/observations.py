@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit, prange
 
 from vicsek_env.control.config import ControlConfig
+from vicsek_env.core import kernel_cache
 from vicsek_env.core._trig import cos_sin, sin_cos
 from vicsek_env.core.dynamics import VicsekState, use_threads
 from vicsek_env.core.neighbors import Neighbors
@@ -312,3 +313,6 @@ def observe(
                 bool(cfg.egocentric), np.ascontiguousarray(tilde, float).reshape(R), out)
     extra_columns(out, state, cfg, params, t)
     return out.reshape(B, n, -1)
+
+# Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
+kernel_cache.seal(globals())

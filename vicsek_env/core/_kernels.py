@@ -28,9 +28,6 @@ from vicsek_env.core.metrics import order_of
 from vicsek_env.core.threading_layer import preload_tbb
 
 preload_tbb()  # before any parallel call picks numba's threading layer
-# Before any kernel is called (this module is imported by the package's first import):
-# numba's cache does not track code compiled in from another file.
-kernel_cache.sync()
 
 MODE_SUM, MODE_COUNT, MODE_FILL = 0, 1, 2
 MODE_RECORD = 5  # the cell list's pairs as (row, agent, offset) records (``_scan_sorted``)
@@ -956,8 +953,8 @@ def step_all(X, Y, TH, R, INC, v, L, periodic, system_one, use_cells, max_cells_
 # arrays of n doubles, 4 MiB here) no longer fit in the last-level cache, and their random
 # updates miss it. Per heading, uniform on the circle (this project's 2-core EPYC, 32 MiB
 # L3): one level 3.7 ns at n = 1e4, 8.7 at 1e5, 9.1 at 3e5, 30 at 1e6; two levels about 11
-# from 1e5 to 4e6. 1024 coarse bins keep the scatter's write streams (1024 lines) in L1;
-# 4096 took 13 to 15 ns per heading at 1e5 to 4e6.
+# from 1e5 to 4e6. 1024 coarse bins: the scatter writes 1024 streams (64 KiB of lines,
+# in L2) instead of 4096 (256 KiB); 4096 took 13 to 15 ns per heading at 1e5 to 4e6.
 ARC_TWO_LEVEL_N = 1 << 18
 ARC_COARSE_BINS = 1024
 
@@ -1239,3 +1236,6 @@ def run_all_par(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_ce
     for b in prange(X.shape[0]):
         _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
                   max_cells_per_axis, phi, arc, with_arc)
+
+# Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
+kernel_cache.seal(globals())

@@ -36,6 +36,8 @@ import math
 import numpy as np
 from numba import njit
 
+from vicsek_env.core import kernel_cache
+
 # pi/2 in three 33-bit parts (fn * part is exact while |fn| < 2^20) and their tails.
 _INV_PIO2 = 6.36619772367581382433e-01
 _PIO2_1 = 1.57079632673412561417e+00
@@ -204,3 +206,6 @@ def arctan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
     out = np.empty(yy.shape)
     _arctan2_flat(yy.reshape(-1), xx.reshape(-1), out.reshape(-1))
     return out
+
+# Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
+kernel_cache.seal(globals())

@@ -8,6 +8,7 @@ import math
 import numpy as np
 from numba import njit
 
+from vicsek_env.core import kernel_cache
 from vicsek_env.core._trig import arctan2, cos_sin
 
 __all__ = [
@@ -142,3 +143,6 @@ def covering_arc_center(headings: np.ndarray) -> np.ndarray:
 def lem2_threshold(eps: float) -> float:
     """`lem2`: d_theta <= arccos((1 - eps)^2) implies phi >= 1 - eps."""
     return math.acos((1.0 - eps) ** 2)
+
+# Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
+kernel_cache.seal(globals())

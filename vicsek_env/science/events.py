@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from vicsek_env.core import kernel_cache
 from vicsek_env.core.metrics import covering_arc, mean_heading
 
 __all__ = [
@@ -342,3 +343,6 @@ def detect_events(headings: np.ndarray, *, turn_angle: float = math.pi / 2,
         "bifurcation": [e for e in bm if e.kind == "bifurcation"],
         "merging": [e for e in bm if e.kind == "merging"],
     }
+
+# Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
+kernel_cache.seal(globals())
