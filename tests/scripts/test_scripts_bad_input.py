@@ -6,26 +6,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 from extras import require
 from refusal import boom as _boom
+from refusal import files, refused_cleanly
 from refusal import refused as _refused
 from script_loader import ROOT, load_script
-
-
-def _files(folder: Path) -> list[str]:
-    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
-
-
-@pytest.fixture
-def work(tmp_path, monkeypatch):
-    """A working folder holding one regular file, ``afile`` (the cwd of the test)."""
-    (tmp_path / "afile").write_text("x")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
-
 
 # ---- train_sb3.py ----------------------------------------------------------------------------
 
@@ -83,11 +70,9 @@ def test_train_sb3_refuses_bad_input_before_the_run_directory(argv, says, work, 
     mod = load_script("train_sb3")
     for name in ("train", "build_env", "build_model"):
         monkeypatch.setattr(mod, name, _boom)
-    before = _files(work)
-    line = _refused(mod.main, ["--runs-dir", str(work / "runs"), "--no-progress", *argv],
-                    capsys)
-    assert line.startswith("train_sb3.py: ") and says in line, line
-    assert _files(work) == before  # no run directory, no args.json
+    # No run directory, no args.json.
+    refused_cleanly(mod.main, ["--runs-dir", str(work / "runs"), "--no-progress", *argv],
+                    capsys, "train_sb3.py", says, work)
 
 
 def test_train_sb3_refuses_a_bad_device(work, capsys, monkeypatch):
@@ -165,10 +150,8 @@ def test_train_rllib_refuses_bad_input_before_ray(argv, says, work, capsys, monk
     mod = load_script("train_rllib")
     monkeypatch.setattr(mod, "_ray", _boom)  # Ray must not be imported, let alone started
     monkeypatch.setattr(mod, "train", _boom)
-    before = _files(work)
-    line = _refused(mod.main, ["--runs-dir", str(work / "runs"), *argv], capsys)
-    assert line.startswith("train_rllib.py: ") and says in line, line
-    assert _files(work) == before
+    refused_cleanly(mod.main, ["--runs-dir", str(work / "runs"), *argv], capsys,
+                    "train_rllib.py", says, work)
 
 
 def test_train_rllib_train_validates_before_ray(work, monkeypatch):
@@ -214,7 +197,7 @@ def test_evaluate_baselines_validates_as_vicsek_evaluate(argv, says, work, capsy
                                                          monkeypatch):
     mod = load_script("evaluate_baselines")
     monkeypatch.setattr(mod, "evaluate_config", _boom)
-    before = _files(work)
+    before = files(work)
     full = argv if "--out" in argv else ["--out", "out", *argv]
     line = _refused(mod.main, full, capsys)
     assert line.startswith("evaluate_baselines.py: ") and says in line, line
@@ -223,7 +206,7 @@ def test_evaluate_baselines_validates_as_vicsek_evaluate(argv, says, work, capsy
 
     line2 = _refused(lambda a: vicsek(["evaluate", *a]), full, capsys)
     assert line2.split(": ", 1)[1] == line.split(": ", 1)[1]
-    assert _files(work) == before
+    assert files(work) == before
 
 
 def test_evaluate_baselines_script_exit_status(tmp_path):
@@ -256,11 +239,8 @@ def test_benchmark_table_checks_outputs_before_training(argv, says, work, capsys
     mod = load_script("benchmark_table")
     for name in ("run", "run_task", "train_task"):
         monkeypatch.setattr(mod, name, _boom)
-    before = _files(work)
     base = ["--tasks", "order", "--out-dir", "bt", "--doc", "bt.md", "--figure", "bt.png"]
-    line = _refused(mod.main, [*base, *argv], capsys)
-    assert line.startswith("benchmark_table.py: ") and says in line, line
-    assert _files(work) == before
+    refused_cleanly(mod.main, [*base, *argv], capsys, "benchmark_table.py", says, work)
 
 
 # ---- benchmark.py --------------------------------------------------------------------------

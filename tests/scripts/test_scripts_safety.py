@@ -14,22 +14,10 @@ from pathlib import Path
 import pytest
 from extras import require
 from refusal import boom as _boom
-from refusal import refused as _refused
+from refusal import refused_cleanly
 from script_loader import ROOT, load_script
 
 from agents.rllib_policy import checkpoint_to_load
-
-
-def _files(folder: Path) -> list[str]:
-    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
-
-
-@pytest.fixture
-def work(tmp_path, monkeypatch):
-    """A working folder holding one regular file, ``afile`` (the cwd of the test)."""
-    (tmp_path / "afile").write_text("x")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
 
 
 def _run_script(name: str, argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
@@ -55,10 +43,7 @@ def test_bench_vecenv_refuses_bad_input_before_timing(argv, says, work, capsys, 
     mod = load_script("bench_vecenv")
     for name in ("measure", "vecenv_rate", "ppo_env_share"):
         monkeypatch.setattr(mod, name, _boom)
-    before = _files(work)
-    line = _refused(mod.main, argv, capsys)
-    assert line.startswith("bench_vecenv.py: ") and says in line, line
-    assert _files(work) == before
+    refused_cleanly(mod.main, argv, capsys, "bench_vecenv.py", says, work)
 
 
 def test_bench_vecenv_good_input_still_runs(work, monkeypatch, capsys):
@@ -100,10 +85,9 @@ def test_bound_objective_checks_its_outputs_before_training(argv, says, work, ca
     base = {"--out": str(work / "o"), "--doc": str(work / "d.md")}
     for k in argv:
         base.pop(k, None)
-    before = _files(work)
-    line = _refused(mod.main, [*argv, *(x for kv in base.items() for x in kv)], capsys)
-    assert line.startswith("bound_objective.py: ") and says in line, line
-    assert _files(work) == before  # no --out folder, no report
+    # No --out folder, no report.
+    refused_cleanly(mod.main, [*argv, *(x for kv in base.items() for x in kv)], capsys,
+                    "bound_objective.py", says, work)
 
 
 # ---- train_benchmarl.py --------------------------------------------------------------------
@@ -149,10 +133,8 @@ def test_train_benchmarl_refuses_bad_input_before_the_run_folder(argv, says, wor
     for name in ("baseline_rewards", "make_experiment", "plot_curve"):
         monkeypatch.setattr(mod, name, _boom)
     argv = argv if "--out-dir" in argv else ["--out-dir", str(work / "runs"), *argv]
-    before = _files(work)
-    line = _refused(mod.main, argv, capsys)
-    assert line.startswith("train_benchmarl.py: ") and says in line, line
-    assert _files(work) == before  # no run folder, no args.json
+    # No run folder, no args.json.
+    refused_cleanly(mod.main, argv, capsys, "train_benchmarl.py", says, work)
 
 
 def test_train_benchmarl_good_input_passes_and_builds_nothing(work):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 
@@ -18,3 +20,18 @@ def refused(fn, argv, capsys) -> str:
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
     return lines[0]
+
+
+def files(folder: Path) -> list[str]:
+    """Every path under ``folder``, relative and sorted (a refusal leaves them as they were)."""
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def refused_cleanly(fn, argv, capsys, prog: str, says: str, folder: Path) -> str:
+    """``refused``, with the line ``PROG: ...`` saying ``says`` and nothing created or removed
+    under ``folder``. Returns the line."""
+    before = files(folder)
+    line = refused(fn, argv, capsys)
+    assert line.startswith(f"{prog}: ") and says in line, line
+    assert files(folder) == before
+    return line
