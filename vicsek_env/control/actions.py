@@ -79,6 +79,18 @@ def _within(x: np.ndarray, lo: float, hi: float) -> bool:
     return True
 
 
+@njit(cache=True)
+def _inside(a: np.ndarray, lo: float, hi: float) -> bool:
+    """lo <= a <= hi at every entry of a (B, n, k) array, in one compiled pass: False at the
+    first entry outside, NaN included (the engine's test for its fast step)."""
+    for b in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            for k in range(a.shape[2]):
+                if not (lo <= a[b, i, k] <= hi):
+                    return False
+    return True
+
+
 def _default_label(index: tuple[int, ...]) -> str:
     return f"actions[{', '.join(map(str, index))}]"
 

@@ -16,7 +16,12 @@ reads no lists (probed once: the order, disorder, spread and turn tasks with sha
 rewards), one kernel does the update, thetã, the observations and the measures
 (``_dense_step_kernel``), each copy on its own path, dense or cell list (``_observe_any``):
 no lists are built, and they are built on demand, the same ones, when something asks
-(``neighbors``, ``snapshot.nb``).
+(``neighbors``, ``snapshot.nb``). With a fixed delta and uniform b, float actions inside their
+box take the fast step: one compiled pass tests them (``actions._inside``: finite and not
+clipped), a second makes u, b and u + b (``_fixed_increments``); anything else (NaN, a clip,
+other dtypes) takes the general path above, before anything is drawn. Either way the step's
+bookkeeping (log-probability sums, phi_sum, reached, first_hit, the end flags) is one
+compiled pass (``_advance``). Both are the numpy operations entry by entry: bitwise the same.
 
 Random stream (one ``np.random.Generator``, owned by the caller): ``reset`` draws
 ``initial_state(params, rng, B)`` exactly as ``VicsekModel.reset`` does (then, with
@@ -33,6 +38,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
+from typing import Any
 
 import numba
 import numpy as np
@@ -40,6 +46,7 @@ from numba import njit, prange
 
 from vicsek_env.control.actions import (
     CLIP_TOL,
+    _inside,
     _within,
     action_bounds,
     check_actions,
@@ -180,6 +187,67 @@ def _measures_kernel_par(theta, cos_t, sin_t, phi, d_theta, max_abs):
     for b in prange(theta.shape[0]):
         _measure_copy(b, theta, cos_t, sin_t, phi, d_theta, max_abs,
                       np.empty(2 * theta.shape[1]))
+
+
+@njit(cache=True)
+def _fixed_increments(a, m, scaled, U, neg_delta, two_delta, out):
+    """u, b, u + b into out[0], out[1], out[2] (each (B, n)) from actions a (B, n, 1) inside
+    their box (``_inside``), the fixed delta and uniform draws U (B, n): u = a m
+    (``scaled``: normalised actions) or a, b = -delta + 2 delta U. ``_controls``' and the
+    uniform draw's numpy operations on each entry, in their order, so bitwise theirs (no
+    fast-math: nothing is contracted)."""
+    B, n = U.shape
+    for k in range(B):
+        for i in range(n):
+            x = np.float64(a[k, i, 0])
+            ui = x * m if scaled else x
+            bi = neg_delta[k, i] + two_delta[k, i] * U[k, i]
+            out[0, k, i] = ui
+            out[1, k, i] = bi
+            out[2, k, i] = ui + bi
+
+
+@njit(cache=True, inline="always")
+def _record_hit(b, hit, reached, first_hit, t):
+    """Copy b's target test into its success bookkeeping: reached, and first_hit = t where
+    it is hit for the first time in the episode."""
+    if hit[b] and not reached[b]:
+        reached[b] = True
+        first_hit[b] = t[b]
+
+
+@njit(cache=True)
+def _record_hits(hit, which, reached, first_hit, t):
+    """``_record_hit`` of the copies where which (B,) is true (a reset's)."""
+    for b in range(hit.shape[0]):
+        if which[b]:
+            _record_hit(b, hit, reached, first_hit, t)
+
+
+@njit(cache=True)
+def _advance(hit, lp, lp_agents, phi, d_theta, max_steps, terminate, t, log_prob,
+             log_prob_agents, phi_sum, reached, first_hit, floats, flags, first):
+    """A step's bookkeeping once its new state is known (hit (B,): its target test, phi and
+    d_theta (B,) its measures, lp (B,) and lp_agents (B, n) this step's log-probability
+    bounds, t (B,) the new time), in one compiled pass, in place: log_prob += lp,
+    log_prob_agents += lp_agents, phi_sum += phi, the test recorded (``_record_hit``); and the
+    step's own outputs, new arrays for the caller: floats = (phi, d_theta), flags =
+    (terminated, truncated, reached), first = first_hit. numpy's additions, one per entry:
+    bitwise theirs."""
+    B, n = lp_agents.shape
+    for b in range(B):
+        log_prob[b] += lp[b]
+        for i in range(n):
+            log_prob_agents[b, i] += lp_agents[b, i]
+        phi_sum[b] += phi[b]
+        _record_hit(b, hit, reached, first_hit, t)
+        term = terminate and hit[b]
+        flags[0, b] = term
+        flags[1, b] = t[b] >= max_steps and not term
+        flags[2, b] = reached[b]
+        floats[0, b] = phi[b]
+        floats[1, b] = d_theta[b]
+        first[b] = first_hit[b]
 
 
 @njit(cache=True, inline="always")
@@ -823,8 +891,19 @@ class ControlledVicsek:
         self._two_delta = self._delta_fixed + self._delta_fixed
         unc = self.config.uncertainty
         self._uniform_fixed = isinstance(unc, str) and unc == "uniform"
-        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed, self._lp_fixed_sum,
-                    self._neg_delta, self._two_delta):
+        # The fast step (``_fast_controls``): fixed delta and uniform b; its box, +-1 for
+        # normalised actions, +-(eta - delta) for absolute ones.
+        self._fast = self.config.action_mode == "fixed" and self._uniform_fixed
+        self._fast_scaled = self.config.action_scale == "normalized"
+        self._fast_m = params.eta - self.config.delta
+        self._fast_bound = 1.0 if self._fast_scaled else self._fast_m
+        self._fast_shape = (B, n, self.config.action_dim)
+        self._uniform_noise = isinstance(params.noise, UniformNoise)
+        self._copies = (B,)
+        self._every_copy = np.ones(B, bool)
+        # Read-only: the step hands these out. (_neg_delta and _two_delta stay private and
+        # writable: numba types a writable array faster.)
+        for arr in (self._no_clip, self._delta_fixed, self._lp_fixed, self._lp_fixed_sum):
             arr.flags.writeable = False
         self.action_low, self.action_high = action_bounds(self.config, params)
         # The kernels' scalar arguments, once (params are frozen; ``box`` is a property).
@@ -984,12 +1063,8 @@ class ControlledVicsek:
         infos, training logs, ``vicsek evaluate``), is ``reached``: the target set was hit at
         some step t in [0, now] of the episode, with the task file's tolerance."""
         hit = self.in_target()
-        new = hit > self.reached  # hit and not reached before (one ufunc on bools)
-        if not isinstance(which, slice):
-            new &= which
-        if np.count_nonzero(new):  # most steps hit nothing new: skip the masked writes
-            self.first_hit[new] = self.t[new]
-            self.reached |= new
+        _record_hits(hit, self._every_copy if isinstance(which, slice) else which,
+                     self.reached, self.first_hit, self.t)
         return hit
 
     def reset(self, rng: np.random.Generator, which: np.ndarray | None = None) -> np.ndarray:
@@ -1035,7 +1110,9 @@ class ControlledVicsek:
 
     def in_target(self) -> np.ndarray:
         """(B,) bool: the current state is in the task's target set (its task file)."""
-        return np.asarray(self.task.target(self.snapshot), bool)
+        hit = np.asarray(self.task.target(self.snapshot), bool)
+        # A task's test is (B,) as a rule; one value for every copy is broadcast.
+        return hit if hit.shape == self._copies else np.broadcast_to(hit, self._copies).copy()
 
     def measures(self) -> tuple[np.ndarray, np.ndarray]:
         """(phi (B,), d_theta (B,)) of the current state."""
@@ -1073,6 +1150,23 @@ class ControlledVicsek:
         u, delta, clipped = clip_actions(a, cfg, p, self.clip_tol)
         return u, delta, clipped, log_prob_agents(p.noise, u, delta)
 
+    def _fast_controls(self, actions: Any, rng: Rng):
+        """(u, b, u + b) of the common step, in two compiled passes, or None: float32 or
+        float64 (B, n, 1) actions inside their box (so finite, and none clipped), fixed delta,
+        uniform b from one Generator. The same values as the general path (``check_actions``,
+        ``_controls``, the uniform draw), bitwise, and the same draw; None (the general path
+        then validates, clips or raises) before anything is drawn."""
+        if not (type(actions) is np.ndarray and actions.shape == self._fast_shape
+                and actions.dtype.char in "fd" and type(rng) is np.random.Generator):
+            return None
+        bound = self._fast_bound
+        if not _inside(actions, -bound, bound):
+            return None
+        out = np.empty((3, self.B, self.n))  # one allocation: u, b, inc are its rows
+        _fixed_increments(actions, self._fast_m, self._fast_scaled,
+                          rng.random((self.B, self.n)), self._neg_delta, self._two_delta, out)
+        return out
+
     def _compose(self, rew: np.ndarray, lp_agents: np.ndarray) -> np.ndarray:
         """The task's (B, n) reward with the config's composition: reward_weight * reward,
         + target_bonus on the step the target set is first reached (first_hit == t), +
@@ -1098,53 +1192,59 @@ class ControlledVicsek:
         state is untouched if validation or the adversary raises."""
         if self.state is None:
             raise ValueError("step() before reset(): call reset(rng) first")
-        a = (check_actions(actions, self.B, self.n, self.action_dim) if label is None
-             else check_actions(actions, self.B, self.n, self.action_dim, label))
         cfg, p = self.config, self.params
-        u, delta, clipped, lp_agents = self._controls(a)
-        if (delta is self._delta_fixed and self._uniform_fixed
-                and isinstance(rng, np.random.Generator)):
-            # ``uncertainty``'s uniform draw, -delta + (delta + delta) * U[0, 1), with the
-            # constant delta's two terms computed once: the same operations, bitwise.
-            b = self._neg_delta + self._two_delta * rng.random((self.B, self.n))
+        fast = self._fast_controls(actions, rng) if self._fast else None
+        if fast is not None:
+            u, b, inc = fast
+            delta, clipped = self._delta_fixed, self._no_clip
+            lp_agents = (self._lp_fixed if self._uniform_noise
+                         else log_prob_agents(p.noise, u, delta))
         else:
-            b = sample_uncertainty(cfg.uncertainty, p, rng, self.state, u, delta,
-                                   self.adversary)
+            a = (check_actions(actions, self.B, self.n, self.action_dim) if label is None
+                 else check_actions(actions, self.B, self.n, self.action_dim, label))
+            u, delta, clipped, lp_agents = self._controls(a)
+            if (delta is self._delta_fixed and self._uniform_fixed
+                    and isinstance(rng, np.random.Generator)):
+                # ``uncertainty``'s uniform draw, -delta + (delta + delta) * U[0, 1), with
+                # the constant delta's two terms computed once: the same operations, bitwise.
+                b = self._neg_delta + self._two_delta * rng.random((self.B, self.n))
+            else:
+                b = sample_uncertainty(cfg.uncertainty, p, rng, self.state, u, delta,
+                                       self.adversary)
+            inc = u + b
         threads = self.threads.pick()
         timed = self.threads.mode == "auto"  # only the timed choice reads the step time
         t0 = time.perf_counter() if timed else 0.0
-        inc = u + b
         new = self._fused_update(inc, threads) if self._fused else None
         if new is None:
             new = update(self.state, self.aligned, inc, p, threads)
-        # Commit only after everything that can raise.
+        # Commit only after everything that can raise (a task's target test aside).
         self.state = new
-        self.t = self.t + 1
+        self.t = self.t + 1  # before the refresh: an observed time column reads it
         if clipped is not self._no_clip:
             self.clip_counts += clipped
         if clipped is not self._no_clip or lp_agents is not self._lp_fixed:
             self.agent_totals_equal = False  # until the next full reset
         lp = self._lp_fixed_sum if lp_agents is self._lp_fixed else lp_agents.sum(axis=1)
-        self.log_prob = self.log_prob + lp
-        self.log_prob_agents = self.log_prob_agents + lp_agents
         self._refresh(threads)
         if timed:
             self.threads.record(threads, time.perf_counter() - t0)
-        hit = self.hit = self._mark()
-        self.phi_sum += self._phi
+        hit = self.hit = self.in_target()
+        # The bookkeeping in one compiled pass (a dozen numpy calls otherwise); the step's
+        # small outputs are rows of three new arrays.
+        B = self.B
+        floats, flags, first = np.empty((2, B)), np.empty((3, B), bool), np.empty(B, np.int64)
+        _advance(hit, lp, lp_agents, self._phi, self._d_theta, cfg.max_steps,
+                 cfg.terminate_on_target, self.t, self.log_prob, self.log_prob_agents,
+                 self.phi_sum, self.reached, self.first_hit, floats, flags, first)
         rew = (self.reward_task.reward(cfg.reward_scope, self.snapshot) if self.observing
                else None)
         if rew is not None and not cfg.default_reward:
             rew = self._compose(rew, lp_agents)
-        if cfg.terminate_on_target:
-            term = hit.copy()
-            trunc = (self.t >= cfg.max_steps) & ~term
-        else:
-            term = np.zeros(self.B, bool)
-            trunc = self.t >= cfg.max_steps
-        return StepResult(self.obs, rew, hit, term, trunc, self._phi.copy(),
-                          self._d_theta.copy(), clipped, lp, u, delta, b,
-                          self.reached.copy(), self.first_hit.copy())
+        phi, d_theta = floats
+        term, trunc, reached = flags
+        return StepResult(self.obs, rew, hit, term, trunc, phi, d_theta, clipped, lp, u,
+                          delta, b, reached, first)
 
 # Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
 kernel_cache.seal(globals())
