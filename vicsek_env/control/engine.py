@@ -601,15 +601,22 @@ def _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axi
                       max_abs, w4, D, hj, hd, bd, be, buf, hv)
 
 
+@njit(cache=True, inline="always")
+def _rows(obs):
+    """obs (B, n, obs_dim) as its (B n, obs_dim) rows, the form the copies write (a view)."""
+    return obs.reshape(obs.shape[0] * obs.shape[1], obs.shape[2])
+
+
 @njit(cache=True)
 def _dense_kernel(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, K, ego,
                   obs, tilde, phi, d_theta, max_abs):
     """A state's neighbourhood, observations and measures in one pass per copy, for batches
     with default weights (each copy on its own path, dense or cell list): thetã (B, n)
-    bitwise ``dynamics.neighbourhood``'s, obs rows (B n, obs_dim) columns [0, 5 + 5K)
-    bitwise ``observe``'s from the lists, phi, d_theta, max |theta| (B,) bitwise
+    bitwise ``dynamics.neighbourhood``'s, obs (B, n, obs_dim) columns [0, 5 + 5K) bitwise
+    ``observe``'s from the lists, phi, d_theta, max |theta| (B,) bitwise
     ``_measures_kernel``'s. No neighbour lists are built."""
     n = TH.shape[1]
+    obs = _rows(obs)
     w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
     for b in range(TH.shape[0]):
         _fill_copy(b, P, TH, w4)
@@ -623,6 +630,7 @@ def _dense_kernel_par(P, TH, R, L, periodic, system_one, use_cells, max_cells_pe
     """``_dense_kernel`` with the copies spread over the threads (bitwise the same), in
     ``_par_chunks`` runs of copies that share one scratch."""
     B, n = TH.shape
+    obs = _rows(obs)
     m = _par_chunks(B)
     for c in prange(m):
         w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
@@ -642,6 +650,7 @@ def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
     if not np.isfinite(INC).all():
         return False
     n = TILDE.shape[1]
+    obs = _rows(obs)
     w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
     for b in range(TILDE.shape[0]):
         _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad)
@@ -658,6 +667,7 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cel
     if not np.isfinite(INC).all():
         return False
     B, n = TILDE.shape
+    obs = _rows(obs)
     m = _par_chunks(B)
     for c in prange(m):
         w4, D, hj, hd, bd, be, buf, bad, hv = _copy_buffers(n, K)
@@ -679,25 +689,6 @@ class _ListsProbe(Snapshot):
     @property
     def nb(self) -> Neighbors:
         raise _ListsHit
-
-
-class _EngineSnapshot(Snapshot):
-    """The engine's snapshot: lists it was not given come, on first use, from ``build``
-    (the engine's own traversal of that state, ``_lists_of``), else as ``Snapshot``'s."""
-
-    def __init__(self, headings: np.ndarray, cfg, nb: Neighbors | None, *, phi: np.ndarray,
-                 d_theta: np.ndarray, max_abs: np.ndarray, positions: np.ndarray,
-                 radii: np.ndarray, box: float | None,
-                 build: Callable[[], Neighbors] | None = None) -> None:
-        super().__init__(headings, cfg, nb, phi=phi, d_theta=d_theta, max_abs=max_abs,
-                         positions=positions, radii=radii, box=box)
-        self._build = build
-
-    @property
-    def nb(self) -> Neighbors:
-        if self._nb is None and self._build is not None:
-            self._nb = self._build()
-        return Snapshot.nb.fget(self)
 
 
 def _lists_of(state: VicsekState, params: VicsekParams, plan: Plan, method: Method
@@ -900,6 +891,7 @@ class ControlledVicsek:
         self._fast_shape = (B, n, self.config.action_dim)
         self._uniform_noise = isinstance(params.noise, UniformNoise)
         self._copies = (B,)
+        self._default_reward = self.config.default_reward
         self._every_copy = np.ones(B, bool)
         # Read-only: the step hands these out. (_neg_delta and _two_delta stay private and
         # writable: numba types a writable array faster.)
@@ -941,11 +933,12 @@ class ControlledVicsek:
                 and not self._lists_needed)
 
     def _outputs(self) -> tuple[np.ndarray, ...]:
-        """Fresh arrays for one refresh: obs (B n, obs_dim) float32, thetã (B, n), phi,
-        d_theta, max |theta| (B,). Fresh each step: a caller may keep the last ones."""
+        """Fresh arrays for one refresh: obs (B, n, obs_dim) float32, thetã (B, n), phi,
+        d_theta, max |theta| (B,) (rows of one array). Fresh each step: a caller may keep
+        the last ones."""
         B, n = self.B, self.n
-        return (np.empty((B * n, self.obs_dim), np.float32), np.empty((B, n)), np.empty(B),
-                np.empty(B), np.empty(B))
+        return (np.empty((B, n, self.obs_dim), np.float32), np.empty((B, n)),
+                *np.empty((3, B)))
 
     def _fused_update(self, inc: np.ndarray, threads: bool) -> VicsekState | None:
         """The step's update and the new state's refresh in one kernel (``_fuse``): the new
@@ -992,8 +985,8 @@ class ControlledVicsek:
                    bool(cfg.egocentric), *out)
             obs, self.aligned, self._phi, self._d_theta, self._max_abs = out
             if cfg.obs_position or cfg.obs_time:
-                extra_columns(obs, s, cfg, p, self.t)
-            self.obs = obs.reshape(B, n, -1)
+                extra_columns(obs.reshape(B * n, -1), s, cfg, p, self.t)
+            self.obs = obs
         else:
             self._phi = np.empty(B)
             self._d_theta = np.empty(B)
@@ -1011,10 +1004,9 @@ class ControlledVicsek:
             fn(headings, cos_t, sin_t, self._phi, self._d_theta, self._max_abs)
         build = (partial(_lists_of, s, p, self._plan, self.method)
                  if self.observing and lists is None else None)
-        self.snapshot = _EngineSnapshot(s.headings, cfg, lists, phi=self._phi,
-                                        d_theta=self._d_theta, max_abs=self._max_abs,
-                                        positions=s.positions, radii=s.radii, box=self._box,
-                                        build=build)
+        self.snapshot = Snapshot(s.headings, cfg, lists, phi=self._phi, d_theta=self._d_theta,
+                                 max_abs=self._max_abs, positions=s.positions, radii=s.radii,
+                                 box=self._box, build=build)
 
     @property
     def neighbors(self) -> Neighbors | None:
@@ -1239,7 +1231,7 @@ class ControlledVicsek:
                  self.phi_sum, self.reached, self.first_hit, floats, flags, first)
         rew = (self.reward_task.reward(cfg.reward_scope, self.snapshot) if self.observing
                else None)
-        if rew is not None and not cfg.default_reward:
+        if rew is not None and not self._default_reward:
             rew = self._compose(rew, lp_agents)
         phi, d_theta = floats
         term, trunc, reached = flags

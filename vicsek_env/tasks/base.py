@@ -29,16 +29,19 @@ __all__ = ["Task", "EnvId", "Snapshot", "Plotted", "PHI", "LEVELS", "BOUND_OBJEC
 class Snapshot:
     """One state as the task functions see it: headings (B, n), the resolved ``ControlConfig``
     and, computed on first use unless given, phi (B,), d_theta (B,), max_i |theta_i| (B,) and
-    the neighbour lists (from positions, radii and the box)."""
+    the neighbour lists (from ``build()`` when given: the engine's own traversal; else from
+    positions, radii and the box)."""
 
     def __init__(self, headings: np.ndarray, cfg, nb: Neighbors | None = None, *,
                  phi: np.ndarray | None = None, d_theta: np.ndarray | None = None,
                  max_abs: np.ndarray | None = None, positions: np.ndarray | None = None,
-                 radii: np.ndarray | None = None, box: float | None = None) -> None:
+                 radii: np.ndarray | None = None, box: float | None = None,
+                 build: Callable[[], Neighbors] | None = None) -> None:
         self.headings = headings
         self.cfg = cfg
         self._nb = nb
         self._positions, self._radii, self._box = positions, radii, box
+        self._build = build
         # Given values pre-seed the cached properties.
         if phi is not None:
             self.__dict__["phi"] = phi
@@ -75,6 +78,8 @@ class Snapshot:
 
     @property
     def nb(self) -> Neighbors:
+        if self._nb is None and self._build is not None:
+            self._nb = self._build()
         if self._nb is None:
             if self._positions is None:
                 raise ValueError("this task needs the neighbour lists: build the Snapshot "
