@@ -168,7 +168,7 @@ def test_advance_is_the_episode_bookkeeping(hits, terminate, max_steps):
         t = t + 1
         floats, flags, first = np.empty((2, B)), np.empty((3, B), bool), np.empty(B, np.int64)
         _advance(hit, lp, lpa, phi, dth, max_steps, terminate, t, lp_sum, lpa_sum, phi_sum,
-                 reached, first_hit, floats, flags, first)
+                 reached, first_hit, *floats, *flags, first)
         wt, wlp, wlpa, wphi, wr, wf = want
         wt = wt + 1
         wlp, wlpa, wphi = wlp + lp, wlpa + lpa, wphi + phi

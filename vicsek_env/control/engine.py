@@ -190,8 +190,8 @@ def _measures_kernel_par(theta, cos_t, sin_t, phi, d_theta, max_abs):
 
 
 @njit(cache=True)
-def _fixed_increments(a, m, scaled, U, neg_delta, two_delta, out):
-    """u, b, u + b into out[0], out[1], out[2] (each (B, n)) from actions a (B, n, 1) inside
+def _fixed_increments(a, m, scaled, U, neg_delta, two_delta, u, b, inc):
+    """u, b and inc = u + b (each (B, n)) from actions a (B, n, 1) inside
     their box (``_inside``), the fixed delta and uniform draws U (B, n): u = a m
     (``scaled``: normalised actions) or a, b = -delta + 2 delta U. ``_controls``' and the
     uniform draw's numpy operations on each entry, in their order, so bitwise theirs (no
@@ -202,9 +202,9 @@ def _fixed_increments(a, m, scaled, U, neg_delta, two_delta, out):
             x = np.float64(a[k, i, 0])
             ui = x * m if scaled else x
             bi = neg_delta[k, i] + two_delta[k, i] * U[k, i]
-            out[0, k, i] = ui
-            out[1, k, i] = bi
-            out[2, k, i] = ui + bi
+            u[k, i] = ui
+            b[k, i] = bi
+            inc[k, i] = ui + bi
 
 
 @njit(cache=True, inline="always")
@@ -226,14 +226,14 @@ def _record_hits(hit, which, reached, first_hit, t):
 
 @njit(cache=True)
 def _advance(hit, lp, lp_agents, phi, d_theta, max_steps, terminate, t, log_prob,
-             log_prob_agents, phi_sum, reached, first_hit, floats, flags, first):
+             log_prob_agents, phi_sum, reached, first_hit, phi_out, d_theta_out, term_out,
+             trunc_out, reached_out, first_out):
     """A step's bookkeeping once its new state is known (hit (B,): its target test, phi and
     d_theta (B,) its measures, lp (B,) and lp_agents (B, n) this step's log-probability
     bounds, t (B,) the new time), in one compiled pass, in place: log_prob += lp,
     log_prob_agents += lp_agents, phi_sum += phi, the test recorded (``_record_hit``); and the
-    step's own outputs, new arrays for the caller: floats = (phi, d_theta), flags =
-    (terminated, truncated, reached), first = first_hit. numpy's additions, one per entry:
-    bitwise theirs."""
+    step's own outputs into new arrays for the caller (``*_out``: phi, d_theta, terminated,
+    truncated, reached, first_hit). numpy's additions, one per entry: bitwise theirs."""
     B, n = lp_agents.shape
     for b in range(B):
         log_prob[b] += lp[b]
@@ -242,12 +242,12 @@ def _advance(hit, lp, lp_agents, phi, d_theta, max_steps, terminate, t, log_prob
         phi_sum[b] += phi[b]
         _record_hit(b, hit, reached, first_hit, t)
         term = terminate and hit[b]
-        flags[0, b] = term
-        flags[1, b] = t[b] >= max_steps and not term
-        flags[2, b] = reached[b]
-        floats[0, b] = phi[b]
-        floats[1, b] = d_theta[b]
-        first[b] = first_hit[b]
+        term_out[b] = term
+        trunc_out[b] = t[b] >= max_steps and not term
+        reached_out[b] = reached[b]
+        phi_out[b] = phi[b]
+        d_theta_out[b] = d_theta[b]
+        first_out[b] = first_hit[b]
 
 
 @njit(cache=True, inline="always")
@@ -934,11 +934,11 @@ class ControlledVicsek:
 
     def _outputs(self) -> tuple[np.ndarray, ...]:
         """Fresh arrays for one refresh: obs (B, n, obs_dim) float32, thetã (B, n), phi,
-        d_theta, max |theta| (B,) (rows of one array). Fresh each step: a caller may keep
-        the last ones."""
+        d_theta, max |theta| (B,). Fresh each step: a caller may keep the last ones. (Five
+        allocations cost less than rows unpacked from one.)"""
         B, n = self.B, self.n
-        return (np.empty((B, n, self.obs_dim), np.float32), np.empty((B, n)),
-                *np.empty((3, B)))
+        return (np.empty((B, n, self.obs_dim), np.float32), np.empty((B, n)), np.empty(B),
+                np.empty(B), np.empty(B))
 
     def _fused_update(self, inc: np.ndarray, threads: bool) -> VicsekState | None:
         """The step's update and the new state's refresh in one kernel (``_fuse``): the new
@@ -1154,10 +1154,11 @@ class ControlledVicsek:
         bound = self._fast_bound
         if not _inside(actions, -bound, bound):
             return None
-        out = np.empty((3, self.B, self.n))  # one allocation: u, b, inc are its rows
-        _fixed_increments(actions, self._fast_m, self._fast_scaled,
-                          rng.random((self.B, self.n)), self._neg_delta, self._two_delta, out)
-        return out
+        shape = (self.B, self.n)
+        u, b, inc = np.empty(shape), np.empty(shape), np.empty(shape)
+        _fixed_increments(actions, self._fast_m, self._fast_scaled, rng.random(shape),
+                          self._neg_delta, self._two_delta, u, b, inc)
+        return u, b, inc
 
     def _compose(self, rew: np.ndarray, lp_agents: np.ndarray) -> np.ndarray:
         """The task's (B, n) reward with the config's composition: reward_weight * reward,
@@ -1222,19 +1223,19 @@ class ControlledVicsek:
         if timed:
             self.threads.record(threads, time.perf_counter() - t0)
         hit = self.hit = self.in_target()
-        # The bookkeeping in one compiled pass (a dozen numpy calls otherwise); the step's
-        # small outputs are rows of three new arrays.
+        # The bookkeeping in one compiled pass (a dozen numpy calls otherwise), into the
+        # step's small outputs.
         B = self.B
-        floats, flags, first = np.empty((2, B)), np.empty((3, B), bool), np.empty(B, np.int64)
+        phi, d_theta, first = np.empty(B), np.empty(B), np.empty(B, np.int64)
+        term, trunc, reached = np.empty(B, bool), np.empty(B, bool), np.empty(B, bool)
         _advance(hit, lp, lp_agents, self._phi, self._d_theta, cfg.max_steps,
                  cfg.terminate_on_target, self.t, self.log_prob, self.log_prob_agents,
-                 self.phi_sum, self.reached, self.first_hit, floats, flags, first)
+                 self.phi_sum, self.reached, self.first_hit, phi, d_theta, term, trunc,
+                 reached, first)
         rew = (self.reward_task.reward(cfg.reward_scope, self.snapshot) if self.observing
                else None)
         if rew is not None and not self._default_reward:
             rew = self._compose(rew, lp_agents)
-        phi, d_theta = floats
-        term, trunc, reached = flags
         return StepResult(self.obs, rew, hit, term, trunc, phi, d_theta, clipped, lp, u,
                           delta, b, reached, first)
 
