@@ -101,6 +101,15 @@ def test_non_uniform_noise_and_integer_actions():
         _step_both(pair, np.full((2, N, 1), 0.25 * (k % 3), np.float32))
 
 
+@pytest.mark.parametrize("dtype", [">f4", ">f8", np.float16, np.int32, np.uint8])
+def test_other_dtypes_take_the_general_path(dtype):
+    """Big-endian floats, float16 and integers are stepped as the general path steps them
+    (numba types no big-endian array: the fast step must leave them alone)."""
+    pair = _pair(1, "normalized")
+    for k in range(3):
+        _step_both(pair, np.full((1, N, 1), k % 2, dtype))
+
+
 def test_target_bookkeeping_and_termination():
     """An ordered start hits the order target at once: reached and first_hit as the general
     path records them, and terminate_on_target ends the episode on the fast step."""

@@ -111,6 +111,9 @@ from vicsek_env.tasks.base import Snapshot
 __all__ = ["StepResult", "ControlledVicsek", "controlled_step", "flock_positions"]
 
 TWO_PI = 2.0 * math.pi
+#: The action dtypes of the fast step: native float32 and float64 (numba types no other
+#: byte order; such arrays take the general path).
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def controlled_step(
@@ -1143,13 +1146,13 @@ class ControlledVicsek:
         return u, delta, clipped, log_prob_agents(p.noise, u, delta)
 
     def _fast_controls(self, actions: Any, rng: Rng):
-        """(u, b, u + b) of the common step, in two compiled passes, or None: float32 or
-        float64 (B, n, 1) actions inside their box (so finite, and none clipped), fixed delta,
+        """(u, b, u + b) of the common step, in two compiled passes, or None: native float32
+        or float64 (B, n, 1) actions inside their box (so finite, and none clipped), fixed delta,
         uniform b from one Generator. The same values as the general path (``check_actions``,
         ``_controls``, the uniform draw), bitwise, and the same draw; None (the general path
         then validates, clips or raises) before anything is drawn."""
         if not (type(actions) is np.ndarray and actions.shape == self._fast_shape
-                and actions.dtype.char in "fd" and type(rng) is np.random.Generator):
+                and actions.dtype in _FAST_DTYPES and type(rng) is np.random.Generator):
             return None
         bound = self._fast_bound
         if not _inside(actions, -bound, bound):

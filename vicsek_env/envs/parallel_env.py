@@ -384,7 +384,7 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
                     and list(map(_NDIM, values)).count(1) == k
                     and list(map(len, values)).count(ad) == k):
                 buf = bytearray().join(values)
-                return np.frombuffer(buf, dt).reshape(1, k, ad)
+                return np.ndarray((1, k, ad), dt, buf)  # one call: the bytes as (1, n, a)
         except (AttributeError, TypeError, IndexError):
             pass
         # Mixed dtypes, array-likes: numpy arrays of numeric dtypes stacking to (n, a).
