@@ -3,11 +3,14 @@ rewards, and that the registry, the ids and evaluate's table are read from them.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import textwrap
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import vicsek_env.tasks as tasks_pkg
 from vicsek_env import registry
@@ -139,3 +142,19 @@ def test_evaluate_table_comes_from_the_task_files():
         assert task.baseline in DEFAULT_POLICIES
         assert all(TASK_OF[p] == task.name for p in task.baselines)
     assert set(DEFAULT_ENVS) == {i for i, (_, e) in ENV_IDS.items() if e.evaluate}
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, width=64), min_size=1, max_size=6),
+       st.integers(1, 9))
+def test_shared_reward_is_each_copys_value_for_every_agent(values, n):
+    """Task.reward("shared") is numpy's v[:, None].repeat(n, 1), bit for bit (the compiled
+    ``core._kernels.fill_rows``), -0.0 and infinities included."""
+    v = np.array(values)
+    task = TASKS["order"]
+    task_shared = dataclasses.replace(task, shared_reward=lambda s: v)
+    snap = Snapshot(np.zeros((len(values), n)), None)
+    got = task_shared.reward("shared", snap)
+    want = v[:, None].repeat(n, axis=1)
+    assert got.dtype == want.dtype and got.shape == want.shape
+    assert got.tobytes() == want.tobytes()

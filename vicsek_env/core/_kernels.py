@@ -1237,5 +1237,16 @@ def run_all_par(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_ce
         _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
                   max_cells_per_axis, phi, arc, with_arc)
 
+
+@njit(cache=True)
+def fill_rows(v, out):
+    """out[b, i] = v[b] for every i: each copy's value v (B,) in every agent's column of out
+    (B, n), as numpy's ``v[:, None].repeat(n, 1)`` (one compiled pass: fewer calls per
+    step)."""
+    for b in range(out.shape[0]):
+        x = v[b]
+        for i in range(out.shape[1]):
+            out[b, i] = x
+
 # Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
 kernel_cache.seal(globals())

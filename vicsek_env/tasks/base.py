@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from vicsek_env.core._kernels import fill_rows
 from vicsek_env.core.dynamics import VicsekState
 from vicsek_env.core.metrics import covering_arc, order_parameter
 from vicsek_env.core.neighbors import Neighbors, neighbor_lists
@@ -218,7 +219,11 @@ class Task:
         """Every agent's reward (B, n), float64: the shared value repeated, or the local one."""
         if scope == "shared":
             v = np.asarray(self.shared_reward(snap), dtype=float)
-            return v[:, None].repeat(snap.n, axis=1)
+            if v.ndim != 1:
+                return v[:, None].repeat(snap.n, axis=1)
+            out = np.empty((v.shape[0], snap.n))
+            fill_rows(v, out)
+            return out
         if scope == "local":
             return np.asarray(self.local_reward(snap), dtype=float)
         raise ValueError(f"reward_scope = {scope!r} is invalid: must be 'shared' or 'local'")
