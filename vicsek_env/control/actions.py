@@ -70,19 +70,10 @@ def _all_finite(a: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def _within(x: np.ndarray, lo: float, hi: float) -> bool:
-    """lo <= x.min() and x.max() <= hi for a (B, n) array, in one compiled pass."""
-    for b in range(x.shape[0]):
-        for i in range(x.shape[1]):
-            if not (lo <= x[b, i] <= hi):
-                return False
-    return True
-
-
-@njit(cache=True)
 def _inside(a: np.ndarray, lo: float, hi: float) -> bool:
     """lo <= a <= hi at every entry of a (B, n, k) array, in one compiled pass: False at the
-    first entry outside, NaN included (the engine's test for its fast step)."""
+    first entry outside, NaN included (the engine's test for its fast step and for
+    fixed-delta actions that need no clip)."""
     for b in range(a.shape[0]):
         for i in range(a.shape[1]):
             for k in range(a.shape[2]):

@@ -47,7 +47,6 @@ from numba import njit, prange
 from vicsek_env.control.actions import (
     CLIP_TOL,
     _inside,
-    _within,
     action_bounds,
     check_actions,
     clip_actions,
@@ -1129,11 +1128,11 @@ class ControlledVicsek:
             raw = a[..., 0]
             m = p.eta - cfg.delta
             if cfg.action_scale == "absolute":
-                if _within(raw, -m, m):
+                if _inside(a, -m, m):
                     u, clipped = raw.astype(float, copy=False), self._no_clip
                 else:
                     u, _, clipped = clip_actions(a, cfg, p, self.clip_tol)
-            elif _within(raw, -1.0, 1.0):
+            elif _inside(a, -1.0, 1.0):
                 u, clipped = raw * m, self._no_clip  # = denormalize_actions, bitwise
             else:
                 u, _, clipped = clip_actions(a, cfg, p, self.clip_tol)
