@@ -30,7 +30,8 @@ all) and prints the issue's ratios for each side; ``--skip-core-ab`` leaves them
 ``--ratios N``: the issue's in-column ratios (rho 16 / rho 4, d_theta on / off, n = 1e6 /
 n = 1e4) from N rounds in which each case is timed once, in turn, in this process; the median
 of the rounds' ratios, with their range.
-``--threads``: 256 x 40, 8 x 1e4 and the engine (B = 64) with 1 and 2 threads, quiet and with
+``--threads``: 256 x 40, 8 x 1e4, one copy of 1e5 and of 1e6 (with d_theta) and the engine
+(B = 64) with 1 and 2 threads, quiet and with
 a busy loop on one core, the two timed in turn for ``--rounds`` rounds (the median of the
 rounds' 2 / 1 ratios, with their range). ``--memory``: bytes per agent of the state and of ``run_steps``' working
 set at n = 1e6, the peak RSS of ``simulate`` at n = 1e6, a recorded run's RSS over its records.
@@ -424,12 +425,15 @@ def interleaved_ratios(rounds: int, max_n: int = 10**6) -> dict:
     return out
 
 
-#: The rows of ``thread_scaling``: ("run", n, B, budget), ``run_steps`` on 1 and on 2
-#: threads; or ("engine", mode), the engine with ``threads=mode`` on 2 threads against the
-#: serial engine (``threads=False``) on 1.
+#: The rows of ``thread_scaling``: ("run", n, B, budget[, d_theta]), ``run_steps`` of about
+#: ``budget`` agent-updates on 1 and on 2 threads; or ("engine", mode), the engine with
+#: ``threads=mode`` on 2 threads against the serial engine (``threads=False``) on 1.
 THREAD_ROWS = {
     "run_steps 256x40": ("run", 40, 256, 3e6),
     "run_steps 8x1e4": ("run", 10**4, 8, 4e6),
+    # One copy: its stages spread over the cores (core.dynamics.use_intra_threads).
+    "run_steps 1x1e5": ("run", 10**5, 1, 4e6),
+    "run_steps 1x1e6, d_theta": ("run", 10**6, 1, 2e7, True),
     "engine B=64 n=40, threads=True": ("engine", True),
     "engine B=64 n=40, threads=auto": ("engine", "auto"),
 }
@@ -449,8 +453,8 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
     def timed(what, k: int) -> float:
         numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
         if what[0] == "run":
-            _, n, B, budget = what
-            return ns["rate"](n, B, 4, False, k, budget=budget)
+            _, n, B, budget, *arc = what
+            return ns["rate"](n, B, 4, bool(arc and arc[0]), k, budget=budget)
         return _engine_rate(what[1] if k > 1 else False, 300)
 
     busy = _start_busy() if load else None

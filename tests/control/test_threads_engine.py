@@ -90,7 +90,7 @@ def test_auto_takes_up_threads_once_the_load_is_gone(monkeypatch):
 def test_cores_crowded_reads_the_runnable_count(monkeypatch, tmp_path):
     import builtins
 
-    from vicsek_env.control import engine
+    from vicsek_env.core import threading_layer as engine
 
     real_open = builtins.open
     loadavg = tmp_path / "loadavg"
@@ -118,6 +118,6 @@ def test_cores_crowded_reads_the_runnable_count(monkeypatch, tmp_path):
 
 
 def test_own_running_counts_this_process():
-    from vicsek_env.control import engine
+    from vicsek_env.core import threading_layer as engine
 
     assert engine._own_running() >= 1  # the caller itself runs

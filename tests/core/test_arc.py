@@ -64,3 +64,34 @@ def test_ranges_too_small_to_bucket_stay_in_bounds_and_exact(th):
     fast = K._arc(th, guard[: 2 * n])
     assert (guard[2 * n:] == -7.0).all()  # nothing written past the scratch
     assert fast == K._arc_sorted(th, np.empty(n))
+
+
+def _split_cases():
+    rng = np.random.default_rng(2)
+    pi = np.pi
+    mid = K.ARC_SPLIT_MIN_N + 5  # one level in _arc, two in _arc_split: the same bits
+    yield rng.uniform(-pi, pi, (2, mid))
+    yield np.round(rng.uniform(-pi, pi, (2, mid)), 2)  # ties across pieces and bins
+    yield np.concatenate([np.full((1, mid), -0.0), np.zeros((1, 3)), [[1.0]]], axis=1)
+    yield rng.normal(0.0, 1e-4, (1, mid))
+    yield np.full((1, mid), 1.5)  # all equal
+    yield np.concatenate([np.zeros((1, mid)), [[1e-306]]], axis=1)  # too small to bucket
+    yield rng.uniform(-pi, pi, (1, 500))  # below ARC_SPLIT_MIN_N: _arc itself
+    yield from (c for c in _cases() if c.shape[-1] >= K.ARC_SPLIT_MIN_N)
+
+
+@pytest.mark.parametrize("th", list(_split_cases()))
+@pytest.mark.parametrize("pieces", [2, 3, 64, 1500])
+def test_arc_in_pieces_is_the_serial_arc_bitwise(th, pieces):
+    import numba
+
+    th = np.ascontiguousarray(th, float)
+    ref = K.arc_all(th, False)
+    assert np.array_equal(ref, K.arc_all(th, True))
+    old = numba.get_num_threads()
+    try:
+        for k in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(k)
+            assert np.array_equal(K.arc_split_all(th, pieces), ref)
+    finally:
+        numba.set_num_threads(old)

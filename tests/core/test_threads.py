@@ -44,6 +44,79 @@ def test_run_steps_is_the_same_for_one_and_two_threads(p, monkeypatch):
         assert np.array_equal(a, b)
 
 
+@pytest.mark.parametrize("p", CASES)
+@pytest.mark.parametrize("B", [1, 3])
+def test_one_copy_on_every_core_is_the_serial_run(p, B, monkeypatch):
+    # Fewer copies than threads: each copy's stages spread over the cores
+    # (run_all_intra), bitwise the one-thread run; B = 3 on two threads takes the copies
+    # over the cores instead.
+    from vicsek_env.core import dynamics
+
+    monkeypatch.setattr(dynamics, "RUN_MIN_WORK", 0)
+    monkeypatch.setattr(dynamics, "INTRA_MIN_N", 0)
+    monkeypatch.setattr(dynamics.threading_layer, "cores_crowded", lambda threads: False)
+    rng = np.random.default_rng(11)
+    s = initial_state(p, rng, B)
+    inc = p.noise.sample(rng, (25, B, p.n))
+    if numba.config.NUMBA_NUM_THREADS > 1:
+        assert _with_threads(2, lambda: dynamics.use_intra_threads(1, p.n, inc.size))
+    one = _with_threads(1, lambda: run_steps(s, p, inc))
+    two = _with_threads(2, lambda: run_steps(s, p, inc))
+    for a, b in zip((one[0].positions, one[0].headings, one[1], one[2]),
+                    (two[0].positions, two[0].headings, two[1], two[2])):
+        assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_one_copy_stays_serial_when_the_cores_are_crowded(monkeypatch):
+    from vicsek_env.core import dynamics
+
+    monkeypatch.setattr(dynamics, "RUN_MIN_WORK", 0)
+    monkeypatch.setattr(dynamics, "INTRA_MIN_N", 0)
+    seen = []
+    monkeypatch.setattr(dynamics.threading_layer, "cores_crowded",
+                        lambda threads: seen.append(threads) or True)
+    if numba.config.NUMBA_NUM_THREADS > 1:
+        assert not _with_threads(2, lambda: dynamics.use_intra_threads(1, 10**5, 10**7))
+        assert seen == [2]
+    # Not asked at all when the split does not apply (one thread, or many copies).
+    assert not _with_threads(1, lambda: dynamics.use_intra_threads(1, 10**5, 10**7))
+    assert not dynamics.use_intra_threads(64, 10**5, 10**7)
+    assert seen == [2] or numba.config.NUMBA_NUM_THREADS == 1
+
+
+@pytest.mark.parametrize("system_one", [True, False])
+@pytest.mark.parametrize("periodic", [True, False])
+@pytest.mark.parametrize("pieces", [1, 2, 7, 64, 5000])
+def test_cell_run_in_pieces_is_the_serial_run(system_one, periodic, pieces):
+    # The one-copy parallel run cuts each stage into pieces: any number of them (more than
+    # there are cells or agents included) gives the serial run's bits, on any thread count.
+    from vicsek_env.core import _kernels as K
+
+    rng = np.random.default_rng(3)
+    n, T, L = 600, 12, 12.0
+    P = rng.uniform(0, L, (1, n, 2))
+    X, Y = P[..., 0].copy(), P[..., 1].copy()
+    TH = rng.uniform(-np.pi, np.pi, (1, n))
+    R = rng.uniform(0.4, 1.0, (1, n))
+    inc = rng.uniform(-0.5, 0.5, (T, 1, n))
+    def run(split: bool) -> list[np.ndarray]:
+        x, y, th = X.copy(), Y.copy(), TH.copy()
+        phi = np.empty((T, 1))
+        arc = np.empty((T, 1))
+        args = (0, x, y, th, R, inc, 0.05, L, periodic, system_one, 64, phi, arc, True)
+        if split:
+            K._run_copy_cells_par(*args, pieces)
+        else:
+            K._run_copy_cells(*args)
+        return [x, y, th, phi, arc]
+
+    out = {(split, k): _with_threads(k, lambda: run(split))  # noqa: B023 (called at once)
+           for split in (False, True) for k in (1, 2)}
+    for key, got in out.items():
+        for a, b in zip(out[False, 1], got):
+            assert np.array_equal(a, b), key
+
+
 @pytest.mark.parametrize("system_one", [True, False])
 @pytest.mark.parametrize("box", [5.0, None])
 def test_threaded_dense_pass_is_the_serial_pass(system_one, box):

@@ -33,7 +33,6 @@ draw (same seed, same trajectory, bit for bit).
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -104,6 +103,7 @@ from vicsek_env.core.metrics import order_of
 from vicsek_env.core.neighbors import Method, Neighbors, check_method
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import DefaultWeights, VicsekParams
+from vicsek_env.core.threading_layer import cores_crowded
 from vicsek_env.core.validation import check_int, check_mask, check_nonneg_finite
 from vicsek_env.tasks.base import Snapshot
 
@@ -698,40 +698,6 @@ def _lists_of(state: VicsekState, params: VicsekParams, plan: Plan, method: Meth
     """The neighbour lists of ``state`` as a recording step builds them (module level, so a
     snapshot that holds it pickles)."""
     return neighbourhood(state, params, plan, lists=True, method=method).lists
-
-
-def _own_running() -> int:
-    """This process's runnable threads (Linux ``/proc/self/task``; the caller among them):
-    a pool's worker still spinning after a parallel call is one, and is not foreign load."""
-    count = 0
-    try:
-        tasks = os.listdir("/proc/self/task")
-    except OSError:
-        return 1
-    for tid in tasks:
-        try:
-            with open(f"/proc/self/task/{tid}/stat", "rb") as f:
-                # The state follows the ")" that closes the thread's name.
-                count += f.read().rsplit(b")", 1)[1].split()[0] == b"R"
-        except (OSError, IndexError):
-            continue
-    return max(count, 1)
-
-
-def cores_crowded(threads: int) -> bool:
-    """Whether other jobs hold the cores that ``threads`` threads of this process need now:
-    more runnable tasks outside this process than ``os.cpu_count() - threads`` (the
-    instant count of Linux's ``/proc/loadavg`` less this process's runnable threads; False
-    where it cannot be read). A parallel call waits for its slowest thread, so a worker
-    without a core costs the call a time slice."""
-    try:
-        with open("/proc/loadavg", "rb") as f:
-            running = int(f.read().split()[3].split(b"/")[0])
-    except (OSError, ValueError, IndexError):
-        return False
-    room = (os.cpu_count() or 1) - threads
-    # The caller is one of the runnable tasks; count the others only when there are many.
-    return running - 1 > room and running - _own_running() > room
 
 
 class ThreadChoice:

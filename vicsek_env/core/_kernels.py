@@ -454,11 +454,28 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
     that hear no one (a NaN distance fails the test): LLVM runs a lane loop of fewer than 8
     trips in its scalar copy, which at rho = 4 held about 40% of the agents. The
     displacement is the dense path's (difference, then one shift of L), so both paths have
-    the same neighbour sets.
+    the same neighbour sets. (``_sums_columns`` per range of cell columns: each cell's sums
+    are its own, so the ranges may run on different threads.)
     """
-    n = xs.shape[0]
+    _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
+                  _ones_for(mode, xs.shape[0]), 0, mx)
+
+
+@njit(cache=True, inline="always")
+def _ones_for(mode, n):
+    """The count column's summand (n,) of ones for the modes that sum System II's half."""
+    return np.ones(n if mode != MODE_SUM_I else 0)
+
+
+@njit(cache=True)
+def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones, cx0,
+                  cx1):
+    """``_sums_block`` for the cells of columns cx0 <= cx < cx1 (rows start[cx0 my] to
+    start[cx1 my] of out), with scratch of its own; ``ones`` (n,) from ``_ones_for``. A
+    function of its own, not inlined: called from a ``prange`` body it keeps the serial
+    code's optimisation (inlined there, the run lost about 12% on one thread)."""
     occ = 1
-    for c in range(mx * my):
+    for c in range(cx0 * my, cx1 * my):
         occ = max(occ, start[c + 1] - start[c])
     room = max(occ + 4, _MIN_LANES)
     bx = np.empty(room)
@@ -469,11 +486,10 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
     seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     sum_i = mode != MODE_SUM_II
     sum_ii = mode != MODE_SUM_I
-    ones = np.ones(n if sum_ii else 0)
-    for p in range(n):
+    for p in range(start[cx0 * my], start[cx1 * my]):
         for k in range(4):
             out[p, k] = 0.0
-    for cx in range(mx):
+    for cx in range(cx0, cx1):
         for cy in range(my):
             c0 = cx * my + cy
             p0 = start[c0]
@@ -1066,6 +1082,129 @@ def _arc(th, buf):
     return max(TWO_PI - gap, 0.0)
 
 
+#: Pieces the one-copy parallel run (``_run_copy_cells_par``) splits each stage into: a
+#: constant, so the pieces, and with them nothing but the schedule, are the same for every
+#: thread count; enough of them for tbb's work stealing to move pieces off a starved thread.
+INTRA_PIECES = 64
+
+
+@njit(cache=True, inline="always")
+def _piece(k, pieces, total):
+    """[lo, hi) of piece k of ``pieces`` near-equal pieces of range(total)."""
+    return k * total // pieces, (k + 1) * total // pieces
+
+
+#: Headings from which the split d_theta (``_arc_split``) runs its passes in pieces.
+ARC_SPLIT_MIN_N = 1 << 15
+
+
+@njit(cache=True, inline="always")
+def _arc_split(th, buf, pieces):
+    """``_arc`` with its passes in ``pieces`` pieces (``prange``: every core inside a
+    parallel kernel): bitwise ``_arc``. The two-level path for every n from
+    ``ARC_SPLIT_MIN_N`` (the same differences of sorted neighbours as the one-level one,
+    hence the same bits): lo and hi as the serial scan takes them (the first of equal
+    values), a counting sort whose pieces fill each bin in index order, as the serial fill
+    does, then each bin's min, max and inner gap (``_inner_gap`` from -inf) in pieces of
+    bins, combined in bin order with the same maxima."""
+    n = th.shape[0]
+    if n < ARC_SPLIT_MIN_N or pieces <= 1:
+        return _arc(th, buf)
+    P = pieces
+    los = np.empty(P)
+    his = np.empty(P)
+    for k in prange(P):
+        a, e = _piece(k, P, n)
+        lo = th[a]
+        hi = th[a]
+        for i in range(a + 1, e):
+            x = th[i]
+            if x < lo:
+                lo = x
+            if x > hi:
+                hi = x
+        los[k] = lo
+        his[k] = hi
+    lo = los[0]
+    hi = his[0]
+    for k in range(1, P):
+        if los[k] < lo:
+            lo = los[k]
+        if his[k] > hi:
+            hi = his[k]
+    gap = lo + TWO_PI - hi
+    if not hi > lo:
+        return max(TWO_PI - gap, 0.0)  # _inner_gap returns the gap at once
+    M = ARC_COARSE_BINS
+    scale = M / (hi - lo)
+    if not scale < np.inf:  # a range below 1e-300: its gaps cannot beat the wrap-around one
+        return max(TWO_PI - gap, 0.0)
+    cnt = np.zeros((P, M), np.int64)
+    for k in prange(P):
+        a, e = _piece(k, P, n)
+        for i in range(a, e):
+            cnt[k, min(int((th[i] - lo) * scale), M - 1)] += 1
+    pos = np.zeros(M + 1, np.int64)
+    big = 0
+    for c in range(M):
+        tot = 0
+        for k in range(P):
+            tot += cnt[k, c]
+        big = max(big, tot)
+        pos[c + 1] = pos[c] + tot
+    if 2 * big > n:  # one bin holds most headings: the one-level pass, as ``_arc`` takes it
+        return max(TWO_PI - _inner_gap(th, lo, hi, gap, buf), 0.0)
+    fill = np.empty((P, M), np.int64)  # piece k's first slot in bin c
+    for c in range(M):
+        run = pos[c]
+        for k in range(P):
+            fill[k, c] = run
+            run += cnt[k, c]
+    v = buf[:n]
+    for k in prange(P):
+        a, e = _piece(k, P, n)
+        for i in range(a, e):
+            x = th[i]
+            c = min(int((x - lo) * scale), M - 1)
+            v[fill[k, c]] = x
+            fill[k, c] += 1
+    bmin = np.empty(M)
+    bmax = np.empty(M)
+    inner = np.empty(M)
+    for k in prange(P):
+        c0, c1 = _piece(k, P, M)
+        most = 0
+        for c in range(c0, c1):
+            most = max(most, pos[c + 1] - pos[c])
+        scratch = np.empty(2 * most)
+        for c in range(c0, c1):
+            a = pos[c]
+            e = pos[c + 1]
+            if a == e:
+                continue
+            vmin = v[a]
+            vmax = v[a]
+            for q in range(a + 1, e):
+                x = v[q]
+                if x < vmin:
+                    vmin = x
+                if x > vmax:
+                    vmax = x
+            bmin[c] = vmin
+            bmax[c] = vmax
+            inner[c] = _inner_gap(v[a:e], vmin, vmax, -np.inf, scratch)
+    prev = lo
+    for c in range(M):
+        if pos[c] == pos[c + 1]:
+            continue
+        g = bmin[c] - prev  # from the previous non-empty bin's max (bin 0: lo - lo = 0)
+        if g > gap:
+            gap = g
+        gap = max(gap, inner[c])
+        prev = bmax[c]
+    return max(TWO_PI - gap, 0.0)
+
+
 @njit(cache=True, nogil=True)
 def _arc_sorted(th, buf):
     """d_theta of one copy by a sort (the reference of ``_arc``; ``buf`` (>= n,) scratch)."""
@@ -1093,14 +1232,65 @@ def arc_all(TH, sorted_ref):
 
 
 @njit(cache=True)
-def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
-                    phi, arc, with_arc):
+def _sort_cells(order, start, perm, c_lo, c_hi):
+    """Within each cell c_lo <= c < c_hi of the counting sort, its agents by index (perm
+    of each: an insertion sort, a few agents per cell), so the sums run in the same order
+    as in ``step_all`` and do not depend on the history of the permutation: a run split
+    into pieces is bit-identical to one run."""
+    for c in range(c_lo, c_hi):
+        for q in range(start[c] + 1, start[c + 1]):
+            o = order[q]
+            key = perm[o]
+            j = q - 1
+            while j >= start[c] and perm[order[j]] > key:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = o
+
+
+@njit(cache=True)
+def _permute_piece(order, perm, xs, ys, rs, cs, ss, ts, xs2, ys2, rs2, cs2, ss2, ts2, perm2,
+                   lo, hi):
+    """Slots lo <= p < hi of the new cell order: xs2[p] = xs[order[p]] (and so on for the
+    six per-agent arrays), perm2[p] = perm[order[p]]."""
+    _permute_into(order[lo:hi], xs, ys, rs, cs, ss, ts, xs2[lo:hi], ys2[lo:hi], rs2[lo:hi],
+                  cs2[lo:hi], ss2[lo:hi], ts2[lo:hi])
+    for p in range(lo, hi):
+        perm2[p] = perm[order[p]]
+
+
+@njit(cache=True)
+def _move_piece(row, perm, out, system_one, v, L, periodic, xs, ys, xs2, ys2, ts2, cs2, ss2,
+                inc, tilde, bad, buf, lo, hi):
+    """Slots lo <= p < hi of a step's update: their increments row[perm[p]], thetã from the
+    sums out (``_aligned_row``) and the move (``_move_row``) of xs, ys into xs2, ys2, ts2,
+    cs2, ss2 (the arrays the sums do not read, so another piece's sums may still run)."""
+    # The increments in slot order, gathered in a loop of loads only: at large n each is a
+    # cache miss, and this loop keeps many in flight (the update loop, long with its trig,
+    # would wait for them one or two at a time).
+    for p in range(lo, hi):
+        inc[p] = row[perm[p]]
+    _aligned_row(out[lo:hi], system_one, tilde[lo:hi], buf[2 * lo: 2 * hi])
+    _move_row(tilde[lo:hi], inc[lo:hi], xs[lo:hi], ys[lo:hi], v, L, periodic, ts2[lo:hi],
+              cs2[lo:hi], ss2[lo:hi], xs2[lo:hi], ys2[lo:hi], bad[lo:hi])
+
+
+@njit(cache=True, inline="always")
+def _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis, phi,
+               arc, with_arc, pieces):
     """T steps of copy b kept in cell order between steps.
 
     The agents are stored permuted by cell (``perm[p]`` is the agent in slot p) and re-sorted
     every step; as they move little per step the re-sort touches memory almost in order, so
     nothing but the increment gather is a random access, whatever n is. Agents are written
     back in their own order at the end.
+
+    Each stage but the counting sort and phi runs as ``pieces`` independent pieces
+    (``prange``: threads in ``_run_copy_cells_par``, one piece in turn in the serial
+    ``_run_copy_cells``; d_theta by ``_arc_split``). A piece computes each of its agents'
+    values exactly as the whole pass does (no value carries across agents; phi's two sums
+    over all agents stay serial), so the result is bitwise the same for any number of
+    pieces and threads.
     """
     n = X.shape[1]
     T = INCS.shape[0]
@@ -1125,29 +1315,24 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
     tilde = np.empty(n)
     bad = np.empty(n, np.bool_)
     buf = np.empty(2 * n)
-    e1 = np.zeros(1, np.int64)
-    e2 = np.zeros((1, 2))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
+    ones = _ones_for(mode, n)
     x0, y0, h, mx, my = _grid(xs, ys, rs, L, periodic, max_cells_per_axis)
     for t in range(T):
         if not periodic:
             x0, y0, h, mx, my = _grid(xs, ys, rs, L, periodic, max_cells_per_axis)
         order, start = _cell_order(xs, ys, x0, y0, h, mx, my)
-        # Within a cell, order by agent index (insertion sort: a few agents per cell), so the
-        # sums run in the same order as in ``step_all`` and do not depend on the history of
-        # the permutation: a run split into pieces is bit-identical to one run.
-        for c in range(mx * my):
-            for k in range(start[c] + 1, start[c + 1]):
-                o = order[k]
-                key = perm[o]
-                j = k - 1
-                while j >= start[c] and perm[order[j]] > key:
-                    order[j + 1] = order[j]
-                    j -= 1
-                order[j + 1] = o
-        _permute_into(order, xs, ys, rs, cs, ss, ts, xs2, ys2, rs2, cs2, ss2, ts2)
-        for p in range(n):
-            perm2[p] = perm[order[p]]
+        # Two parallel regions per step (each ends in a barrier, which waits for a thread
+        # that another job keeps off its core): by ranges of cells, the within-cell sort
+        # and the permutation of their slots into the free arrays; by ranges of cell
+        # columns, the block sums, then the update of the same slots into the arrays the
+        # sums do not read.
+        ncell = mx * my
+        for k in prange(pieces):
+            c_lo, c_hi = _piece(k, pieces, ncell)
+            _sort_cells(order, start, perm, c_lo, c_hi)
+            _permute_piece(order, perm, xs, ys, rs, cs, ss, ts, xs2, ys2, rs2, cs2, ss2, ts2,
+                           perm2, start[c_lo], start[c_hi])
         xs, xs2 = xs2, xs
         ys, ys2 = ys2, ys
         ts, ts2 = ts2, ts
@@ -1155,24 +1340,60 @@ def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_
         cs, cs2 = cs2, cs
         ss, ss2 = ss2, ss
         perm, perm2 = perm2, perm
-        _scan_sorted(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, 0, perm,
-                     e1, e1, e1, e2)
-        # The increments in slot order, gathered in a loop of loads only: at large n each is
-        # a cache miss, and this loop keeps many in flight (the update loop, long with its
-        # trig, would wait for them one or two at a time).
         row = INCS[t, b]
-        for p in range(n):
-            inc[p] = row[perm[p]]
-        _aligned_row(out, system_one, tilde, buf)
-        _move_row(tilde, inc, xs, ys, v, L, periodic, ts, cs, ss, xs, ys, bad)
+        cols = min(pieces, mx)
+        for k in prange(cols):
+            cx0, cx1 = _piece(k, cols, mx)
+            _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones,
+                          cx0, cx1)
+            _move_piece(row, perm, out, system_one, v, L, periodic, xs, ys, xs2, ys2, ts2,
+                        cs2, ss2, inc, tilde, bad, buf, start[cx0 * my], start[cx1 * my])
+        xs, xs2 = xs2, xs
+        ys, ys2 = ys2, ys
+        ts, ts2 = ts2, ts
+        cs, cs2 = cs2, cs
+        ss, ss2 = ss2, ss
         phi[t, b] = order_of(cs, ss)
         if with_arc:
-            arc[t, b] = _arc(ts, buf)
-    for p in range(n):
-        i = perm[p]
-        X[b, i] = xs[p]
-        Y[b, i] = ys[p]
-        TH[b, i] = ts[p]
+            arc[t, b] = _arc(ts, buf) if pieces == 1 else _arc_split(ts, buf, pieces)
+    for k in prange(pieces):
+        lo, hi = _piece(k, pieces, n)
+        for p in range(lo, hi):
+            i = perm[p]
+            X[b, i] = xs[p]
+            Y[b, i] = ys[p]
+            TH[b, i] = ts[p]
+
+
+@njit(cache=True, parallel=True)
+def arc_split_all(TH, pieces):
+    """d_theta (B,) of headings (B, n), each copy's passes in ``pieces`` pieces on every
+    core (``_arc_split``): bitwise ``arc_all``."""
+    B, n = TH.shape
+    out = np.empty(B)
+    buf = np.empty(2 * n)
+    for b in range(B):
+        out[b] = _arc_split(TH[b], buf, pieces)
+    return out
+
+
+@njit(cache=True)
+def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
+                    phi, arc, with_arc):
+    """``_cells_run`` of copy b on this thread (one piece per stage)."""
+    _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis, phi,
+               arc, with_arc, 1)
+
+
+@njit(cache=True, parallel=True)
+def _run_copy_cells_par(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
+                        phi, arc, with_arc, pieces):
+    """``_cells_run`` of copy b with each stage's ``pieces`` pieces on every core: bitwise
+    ``_run_copy_cells``. (``pieces`` is an argument: with the global ``INTRA_PIECES`` read
+    here, numba 0.68 compiled the inlined ``prange`` loops wrong: wrong values, then a
+    segfault.)"""
+    _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis, phi,
+               arc, with_arc, pieces)
 
 
 @njit(cache=True)
@@ -1236,6 +1457,21 @@ def run_all_par(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_ce
     for b in prange(X.shape[0]):
         _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
                   max_cells_per_axis, phi, arc, with_arc)
+
+
+@njit(cache=True)
+def run_all_intra(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
+                  max_cells_per_axis, phi, arc, with_arc):
+    """``run_all`` with the copies in turn and each cell-list copy's stages spread over the
+    threads (``_run_copy_cells_par``): the path for fewer copies than threads at large n.
+    Bitwise ``run_all``."""
+    for b in range(X.shape[0]):
+        if use_cells[b]:
+            _run_copy_cells_par(b, X, Y, TH, R, INCS, v, L, periodic, system_one,
+                                max_cells_per_axis, phi, arc, with_arc, INTRA_PIECES)
+        else:
+            _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc,
+                            with_arc)
 
 
 @njit(cache=True)

@@ -20,7 +20,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from vicsek_env.core import _kernels
+from vicsek_env.core import _kernels, threading_layer
 from vicsek_env.core._trig import arctan2, cos_sin
 from vicsek_env.core.metrics import covering_arc, order_parameter
 from vicsek_env.core.neighbors import (
@@ -281,10 +281,29 @@ PARALLEL_MIN_WORK = 1024
 RUN_MIN_WORK = 10**6
 
 
+#: Agents per copy from which ``run_steps`` spreads one copy's stages over the cores when
+#: there are fewer copies than threads (``_kernels.run_all_intra``): below it the five
+#: parallel launches per step cost more than they save.
+INTRA_MIN_N = 8192
+
+
 def use_threads(B: int, work: float, min_work: float = PARALLEL_MIN_WORK) -> bool:
     """Whether a call over B independent copies doing ``work`` agent-updates may run on every
     core (``numba.set_num_threads`` caps them; the result is the same either way)."""
     return B > 1 and work >= min_work and numba.get_num_threads() > 1
+
+
+def use_intra_threads(B: int, n: int, work: float) -> bool:
+    """Whether each of B copies of n agents should run with its own stages spread over the
+    cores (``_kernels.run_all_intra``, bitwise the serial run) instead of the copies over
+    the cores: a call of at least ``RUN_MIN_WORK`` agent-updates, fewer copies than
+    threads, each of at least ``INTRA_MIN_N`` agents, and cores that other jobs do not
+    hold (``threading_layer.cores_crowded``, read once per call): each step ends in
+    barriers, and under a busy loop on one core of two the split ran at 0.98x of serial,
+    so it stays serial then."""
+    threads = numba.get_num_threads()
+    return (threads > 1 and B < threads and n >= INTRA_MIN_N and work >= RUN_MIN_WORK
+            and not threading_layer.cores_crowded(threads))
 
 
 def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = None,
@@ -401,7 +420,10 @@ def run_steps(
     phi and d_theta are measured after each step (d_theta is NaN when ``with_d_theta`` is
     False, which saves a sort per step). Default weights run entirely inside one numba loop
     (the path for long runs); other weights loop over ``step``. ``state`` is checked
-    (``check_state``).
+    (``check_state``). From ``RUN_MIN_WORK`` agent-updates the call uses every core: the
+    copies spread over them, or, with fewer copies than threads and at least
+    ``INTRA_MIN_N`` agents, each copy's stages (``use_intra_threads``); bitwise the same
+    as one thread either way.
     """
     state = check_state(state, params)
     check_method(method)
@@ -412,8 +434,13 @@ def run_steps(
         X, Y, TH = X.copy(), Y.copy(), TH.copy()
         phi = np.empty((T, state.B))
         arc = np.full((T, state.B), np.nan)
-        run = _kernels.run_all_par if use_threads(state.B, T * state.B * state.n, RUN_MIN_WORK) \
-            else _kernels.run_all
+        work = T * state.B * state.n
+        if use_intra_threads(state.B, state.n, work):  # few large copies: each on every core
+            run = _kernels.run_all_intra
+        elif use_threads(state.B, work, RUN_MIN_WORK):  # the copies spread over the cores
+            run = _kernels.run_all_par
+        else:
+            run = _kernels.run_all
         run(X, Y, TH, R, inc, float(params.v), L, periodic, params.system == "I", use_cells, mc,
             phi, arc, with_d_theta)
         return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + T), phi, arc

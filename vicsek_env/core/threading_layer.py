@@ -1,4 +1,7 @@
-"""Make numba's tbb threading layer loadable when the ``tbb`` wheel came from pip.
+"""Threads: numba's tbb layer made loadable, and whether other jobs hold the cores.
+
+``preload_tbb``: make numba's tbb threading layer loadable when the ``tbb`` wheel came from
+pip.
 
 numba picks the first layer that loads: tbb, then omp, then workqueue. Its tbb layer links
 ``libtbb.so.12`` by name only (no rpath), and pip's ``tbb`` wheel puts that library in
@@ -12,15 +15,21 @@ Why tbb: its work stealing keeps a parallel call at about serial speed when anot
 holds a core. omp's static schedule makes every call wait for the starved thread: the
 engine's per-step call with ``threads=True`` ran at 0.55x of serial under a busy loop on
 this project's 2-core machines (``scripts/benchmark.py --threads``).
+
+``cores_crowded``: whether more runnable tasks than the free cores come from other
+processes (Linux ``/proc``). A parallel call waits for its slowest thread, so the callers
+whose calls have many barriers (the engine's ``ThreadChoice``, one copy's stages in
+``core.dynamics.run_steps``) stay serial then.
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 import sys
 from pathlib import Path
 
-__all__ = ["preload_tbb"]
+__all__ = ["cores_crowded", "preload_tbb"]
 
 _LIB = "libtbb.so.12"  # the soname numba's tbbpool extension links
 
@@ -39,3 +48,37 @@ def preload_tbb() -> str | None:
                 return None
             return str(path)
     return None
+
+
+def _own_running() -> int:
+    """This process's runnable threads (Linux ``/proc/self/task``; the caller among them):
+    a pool's worker still spinning after a parallel call is one, and is not foreign load."""
+    count = 0
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return 1
+    for tid in tasks:
+        try:
+            with open(f"/proc/self/task/{tid}/stat", "rb") as f:
+                # The state follows the ")" that closes the thread's name.
+                count += f.read().rsplit(b")", 1)[1].split()[0] == b"R"
+        except (OSError, IndexError):
+            continue
+    return max(count, 1)
+
+
+def cores_crowded(threads: int) -> bool:
+    """Whether other jobs hold the cores that ``threads`` threads of this process need now:
+    more runnable tasks outside this process than ``os.cpu_count() - threads`` (the
+    instant count of Linux's ``/proc/loadavg`` less this process's runnable threads; False
+    where it cannot be read). A parallel call waits for its slowest thread, so a worker
+    without a core costs the call a time slice."""
+    try:
+        with open("/proc/loadavg", "rb") as f:
+            running = int(f.read().split()[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError):
+        return False
+    room = (os.cpu_count() or 1) - threads
+    # The caller is one of the runnable tasks; count the others only when there are many.
+    return running - 1 > room and running - _own_running() > room
