@@ -976,6 +976,21 @@ ARC_COARSE_BINS = 1024
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _min_max(v, a, e):
+    """(min, max) of v[a:e] (a < e), each the first of equal values, as one scan takes
+    them (the same bits whatever pieces a caller cuts the scan into)."""
+    lo = v[a]
+    hi = v[a]
+    for i in range(a + 1, e):
+        x = v[i]
+        if x < lo:
+            lo = x
+        if x > hi:
+            hi = x
+    return lo, hi
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _inner_gap(v, lo, hi, gap, buf):
     """max(gap, the largest difference of consecutive sorted values of v), v (m,) in [lo, hi]
     with lo and hi attained, in O(m) without a sort. ``buf`` (>= 2 m,) is scratch.
@@ -1028,14 +1043,7 @@ def _arc(th, buf):
     neighbours, so the result is bitwise the one-level (and the sorted) one.
     """
     n = th.shape[0]
-    lo = th[0]
-    hi = th[0]
-    for i in range(1, n):
-        x = th[i]
-        if x < lo:
-            lo = x
-        if x > hi:
-            hi = x
+    lo, hi = _min_max(th, 0, n)
     gap = lo + TWO_PI - hi
     if n < ARC_TWO_LEVEL_N or not hi > lo:
         return max(TWO_PI - _inner_gap(th, lo, hi, gap, buf), 0.0)
@@ -1066,14 +1074,7 @@ def _arc(th, buf):
         e = pos[c + 1]
         if a == e:
             continue
-        vmin = v[a]
-        vmax = v[a]
-        for k in range(a + 1, e):
-            x = v[k]
-            if x < vmin:
-                vmin = x
-            if x > vmax:
-                vmax = x
+        vmin, vmax = _min_max(v, a, e)
         g = vmin - prev  # from the previous non-empty bin's max (bin 0: lo - lo = 0)
         if g > gap:
             gap = g
@@ -1110,21 +1111,12 @@ def _arc_split(th, buf, pieces):
     n = th.shape[0]
     if n < ARC_SPLIT_MIN_N or pieces <= 1:
         return _arc(th, buf)
-    P = pieces
+    P = min(pieces, n)  # no empty piece (each scans from its first value)
     los = np.empty(P)
     his = np.empty(P)
     for k in prange(P):
         a, e = _piece(k, P, n)
-        lo = th[a]
-        hi = th[a]
-        for i in range(a + 1, e):
-            x = th[i]
-            if x < lo:
-                lo = x
-            if x > hi:
-                hi = x
-        los[k] = lo
-        his[k] = hi
+        los[k], his[k] = _min_max(th, a, e)
     lo = los[0]
     hi = his[0]
     for k in range(1, P):
@@ -1182,17 +1174,8 @@ def _arc_split(th, buf, pieces):
             e = pos[c + 1]
             if a == e:
                 continue
-            vmin = v[a]
-            vmax = v[a]
-            for q in range(a + 1, e):
-                x = v[q]
-                if x < vmin:
-                    vmin = x
-                if x > vmax:
-                    vmax = x
-            bmin[c] = vmin
-            bmax[c] = vmax
-            inner[c] = _inner_gap(v[a:e], vmin, vmax, -np.inf, scratch)
+            bmin[c], bmax[c] = _min_max(v, a, e)
+            inner[c] = _inner_gap(v[a:e], bmin[c], bmax[c], -np.inf, scratch)
     prev = lo
     for c in range(M):
         if pos[c] == pos[c + 1]:
