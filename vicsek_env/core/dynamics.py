@@ -282,8 +282,8 @@ RUN_MIN_WORK = 10**6
 
 
 #: Agents per copy from which ``run_steps`` spreads one copy's stages over the cores when
-#: there are fewer copies than threads (``_kernels.run_all_intra``): below it the five
-#: parallel launches per step cost more than they save.
+#: there are fewer copies than threads (``_kernels.run_all_intra``): below it the parallel
+#: launches per step (two, four more with d_theta) cost about what they save.
 INTRA_MIN_N = 8192
 
 
