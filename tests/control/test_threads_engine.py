@@ -85,39 +85,3 @@ def test_auto_takes_up_threads_once_the_load_is_gone(monkeypatch):
     picks, _ = _choices(lambda k: k < 100, 2000, monkeypatch=monkeypatch)
     assert not any(picks[:99])
     assert picks[-1000:].count(False) <= 4  # threaded, but for the rare serial probes
-
-
-def test_cores_crowded_reads_the_runnable_count(monkeypatch, tmp_path):
-    import builtins
-
-    from vicsek_env.core import threading_layer as engine
-
-    real_open = builtins.open
-    loadavg = tmp_path / "loadavg"
-
-    def fake_open(path, *a, **k):
-        return real_open(loadavg if path == "/proc/loadavg" else path, *a, **k)
-
-    monkeypatch.setattr(builtins, "open", fake_open)
-    monkeypatch.setattr(engine.os, "cpu_count", lambda: 2)
-    loadavg.write_text("0.50 0.40 0.30 1/120 999\n")  # this process alone
-    assert engine.cores_crowded(2) is False
-    loadavg.write_text("1.50 1.40 1.30 2/120 999\n")  # one other job running
-    assert engine.cores_crowded(2) is True
-    assert engine.cores_crowded(1) is False  # one thread needs one core: it has it
-    # Runnable threads of this process (a pool's spinning worker) are not foreign load.
-    monkeypatch.setattr(engine, "_own_running", lambda: 2)
-    assert engine.cores_crowded(2) is False
-    loadavg.write_text("2.50 1.40 1.30 3/120 999\n")
-    assert engine.cores_crowded(2) is True
-    monkeypatch.setattr(engine, "_own_running", lambda: 1)
-    loadavg.write_text("garbled\n")
-    assert engine.cores_crowded(2) is False
-    loadavg.unlink()
-    assert engine.cores_crowded(2) is False
-
-
-def test_own_running_counts_this_process():
-    from vicsek_env.core import threading_layer as engine
-
-    assert engine._own_running() >= 1  # the caller itself runs

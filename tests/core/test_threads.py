@@ -170,3 +170,39 @@ def test_pip_tbb_is_the_threading_layer():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True, timeout=600)
     assert out.stdout.strip().splitlines()[-1] == "tbb"
+
+
+def test_cores_crowded_reads_the_runnable_count(monkeypatch, tmp_path):
+    import builtins
+
+    from vicsek_env.core import threading_layer
+
+    real_open = builtins.open
+    loadavg = tmp_path / "loadavg"
+
+    def fake_open(path, *a, **k):
+        return real_open(loadavg if path == "/proc/loadavg" else path, *a, **k)
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+    monkeypatch.setattr(threading_layer.os, "cpu_count", lambda: 2)
+    loadavg.write_text("0.50 0.40 0.30 1/120 999\n")  # this process alone
+    assert threading_layer.cores_crowded(2) is False
+    loadavg.write_text("1.50 1.40 1.30 2/120 999\n")  # one other job running
+    assert threading_layer.cores_crowded(2) is True
+    assert threading_layer.cores_crowded(1) is False  # one thread needs one core: it has it
+    # Runnable threads of this process (a pool's spinning worker) are not foreign load.
+    monkeypatch.setattr(threading_layer, "_own_running", lambda: 2)
+    assert threading_layer.cores_crowded(2) is False
+    loadavg.write_text("2.50 1.40 1.30 3/120 999\n")
+    assert threading_layer.cores_crowded(2) is True
+    monkeypatch.setattr(threading_layer, "_own_running", lambda: 1)
+    loadavg.write_text("garbled\n")
+    assert threading_layer.cores_crowded(2) is False
+    loadavg.unlink()
+    assert threading_layer.cores_crowded(2) is False
+
+
+def test_own_running_counts_this_process():
+    from vicsek_env.core import threading_layer
+
+    assert threading_layer._own_running() >= 1  # the caller itself runs
