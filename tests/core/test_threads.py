@@ -185,6 +185,8 @@ def test_cores_crowded_reads_the_runnable_count(monkeypatch, tmp_path):
 
     monkeypatch.setattr(builtins, "open", fake_open)
     monkeypatch.setattr(threading_layer.os, "cpu_count", lambda: 2)
+    # This process's runnable threads, fixed: a tbb worker of an earlier test may still spin.
+    monkeypatch.setattr(threading_layer, "_own_running", lambda: 1)
     loadavg.write_text("0.50 0.40 0.30 1/120 999\n")  # this process alone
     assert threading_layer.cores_crowded(2) is False
     loadavg.write_text("1.50 1.40 1.30 2/120 999\n")  # one other job running
