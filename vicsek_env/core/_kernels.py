@@ -1117,13 +1117,8 @@ def _arc_split(th, buf, pieces):
     for k in prange(P):
         a, e = _piece(k, P, n)
         los[k], his[k] = _min_max(th, a, e)
-    lo = los[0]
-    hi = his[0]
-    for k in range(1, P):
-        if los[k] < lo:
-            lo = los[k]
-        if his[k] > hi:
-            hi = his[k]
+    lo = _min_max(los, 0, P)[0]  # the pieces' first of equal values, in piece order
+    hi = _min_max(his, 0, P)[1]
     gap = lo + TWO_PI - hi
     if not hi > lo:
         return max(TWO_PI - gap, 0.0)  # _inner_gap returns the gap at once
@@ -1338,7 +1333,7 @@ def _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_a
         ss, ss2 = ss2, ss
         phi[t, b] = order_of(cs, ss)
         if with_arc:
-            arc[t, b] = _arc(ts, buf) if pieces == 1 else _arc_split(ts, buf, pieces)
+            arc[t, b] = _arc_split(ts, buf, pieces)  # _arc itself for one piece
     for k in prange(pieces):
         lo, hi = _piece(k, pieces, n)
         for p in range(lo, hi):
