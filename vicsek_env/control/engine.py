@@ -77,14 +77,17 @@ from vicsek_env.core._kernels import (
     MODE_SUM_II,
     _aligned_cols,
     _aligned_row,
-    _arc,
+    _arc_split,
     _block_segments,
     _cell_order,
-    _gather_sorted,
     _grid,
+    _ones_for,
+    _permute_into,
+    _piece,
     _segment_buffers,
-    _sums_block,
+    _sums_columns,
     _update_copy,
+    _update_range,
 )
 from vicsek_env.core._trig import cos_sin, sin_cos, sin_cos_small
 from vicsek_env.core.dynamics import (
@@ -171,7 +174,7 @@ class StepResult:
 @njit(cache=True, inline="always")
 def _measure_copy(b, theta, cos_t, sin_t, phi, d_theta, max_abs, buf):
     """Copy b of ``_measures_kernel``: phi, d_theta, max |theta| into phi[b], ..."""
-    _measures_of(b, theta[b], cos_t[b], sin_t[b], phi, d_theta, max_abs, buf)
+    _measures_of(b, theta[b], cos_t[b], sin_t[b], phi, d_theta, max_abs, buf, 1)
 
 
 @njit(cache=True)
@@ -371,15 +374,16 @@ def _k_nearest_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
 
 
 @njit(cache=True, inline="always")
-def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf):
+def _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf, pieces):
     """phi, d_theta, max |theta| of copy b (its (n,) headings, cosines, sines) into phi[b],
-    d_theta[b], max_abs[b]."""
+    d_theta[b], max_abs[b]; d_theta's passes in ``pieces`` pieces (``_kernels._arc_split``:
+    ``_arc`` itself for one piece or few headings)."""
     mx = 0.0
     for i in range(ts.shape[0]):
         mx = max(mx, abs(ts[i]))
     phi[b] = order_of(cs, ss)
     max_abs[b] = mx
-    d_theta[b] = _arc(ts, buf)
+    d_theta[b] = _arc_split(ts, buf, pieces)
 
 
 @njit(cache=True, inline="always")
@@ -401,15 +405,40 @@ def _head_cols(a, cs, ss, ego, ct, st):
 def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
                   max_abs, w4, D, hj, hd, bd, be, buf, hv):
     """Copy b of ``_dense_kernel`` from its filled scratch w4. Scratch: D (3, n), hj, hd
-    (n + 1,), bd, be (K,), buf (2 n), hv (5, n). Per agent its sums (into hv[0], hv[1]),
-    degree and K nearest (the slots); then thetã and the head columns of all agents at once
-    (``_aligned_cols``, ``_head_cols``)."""
+    (n + 1,), bd, be (K,), buf (2 n), hv (5, n). Every agent's rows (``_observe_rows``),
+    then the measures."""
+    _observe_rows(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w4, D, hj, hd, bd,
+                  be, hv, 0, TH.shape[1])
+    _measures_of(b, TH[b], w4[2], w4[3], phi, d_theta, max_abs, buf, 1)
+
+
+@njit(cache=True)
+def _observe_rows_piece(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w4, hv, lo,
+                        hi):
+    """``_observe_rows`` of agents lo <= i < hi with scratch of its own: one piece of
+    ``_dense_step_kernel_intra`` (a function of its own, not inlined into the ``prange``
+    body, as ``_kernels._sums_columns``)."""
+    n = TH.shape[1]
+    kk = max(K, 1)
+    _observe_rows(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w4, np.empty((3, n)),
+                  np.empty(n + 1, np.int64), np.empty(n + 1), np.empty(kk),
+                  np.empty(kk, np.int64), hv, lo, hi)
+
+
+@njit(cache=True, inline="always")
+def _observe_rows(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w4, D, hj, hd, bd,
+                  be, hv, lo, hi):
+    """The obs rows and thetã of agents lo <= i < hi of copy b (dense pass, from the filled
+    scratch w4). Per agent its sums (into hv[0], hv[1]), degree and K nearest (the slots);
+    then thetã and the head columns of those agents at once (``_aligned_cols``,
+    ``_head_cols``). Each agent's values are its own, so any split of range(n) gives the
+    same bits."""
     n = TH.shape[1]
     half = 0.5 * L
     xs, ys, cs, ss = w4[0], w4[1], w4[2], w4[3]
     ts = TH[b]
     inv_n = 1.0 / max(n - 1, 1)
-    for i in range(n):
+    for i in range(lo, hi):
         xi = xs[i]
         yi = ys[i]
         r2 = R[b, i] * R[b, i]
@@ -471,54 +500,99 @@ def _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_
             j = be[k]
             _write_slot(obs, r, k, D[0, j] * inv, D[1, j] * inv, cs[j], ss[j], ci, si, ego)
         _zero_slots(obs, r, m, K)
-    _aligned_cols(hv[0], hv[1], system_one, hv[2])
-    _head_cols(hv[2], cs, ss, ego, hv[3], hv[4])
-    for i in range(n):
+    _aligned_cols(hv[0, lo:hi], hv[1, lo:hi], system_one, hv[2, lo:hi])
+    _head_cols(hv[2, lo:hi], cs[lo:hi], ss[lo:hi], ego, hv[3, lo:hi], hv[4, lo:hi])
+    for i in range(lo, hi):
         tilde[b, i] = hv[2, i]
         _write_head_cs(obs, b * n + i, cs[i], ss[i], hv[3, i], hv[4, i])
-    _measures_of(b, ts, cs, ss, phi, d_theta, max_abs, buf)
 
 
 @njit(cache=True)
 def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
                    tilde, phi, d_theta, max_abs, w4, buf):
     """Copy b on the cell list, from its filled scratch w4: thetã, obs rows and measures as
-    ``_observe_copy``, with no neighbour lists. thetã from the core's block sums
-    (``_kernels._sums_block``: bitwise ``neighbourhood``'s); then per cell its 3 x 3 block
-    gathered once, and per agent its squared distances to all of it (a loop with no carried
-    value: SIMD lanes), its neighbours picked out in block order (the order the lists hold,
-    ``_kernels._scan_sorted``) and their K nearest by ``_k_nearest_in_block`` (ties
-    by agent index): the K the list path picks, with the offsets the lists hold, bitwise."""
+    ``_observe_copy``, with no neighbour lists (``_cells_observe_run`` in one piece)."""
+    _cells_observe_run(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
+                       tilde, phi, d_theta, max_abs, w4, buf, 1)
+
+
+@njit(cache=True, inline="always")
+def _cells_observe_run(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego, obs,
+                       tilde, phi, d_theta, max_abs, w4, buf, pieces):
+    """``_cells_observe`` with its stages in ``pieces`` pieces (``prange``: threads in
+    ``_dense_step_kernel_intra``, one piece in turn in the serial kernels). thetã from the
+    core's block sums (``_kernels._sums_columns``: bitwise ``neighbourhood``'s), then the
+    rows of the same columns (``_observe_columns``). The grid, the counting sort and phi
+    stay serial; no value carries across agents otherwise, so the result is bitwise the
+    same for any number of pieces and threads."""
     n = TH.shape[1]
     X, Y, C, S = w4[0], w4[1], w4[2], w4[3]
     Tb = TH[b]
     Rb = R[b]
     x0, y0, h, mx, my = _grid(X, Y, Rb, L, periodic, max_cells_per_axis)
     order, start = _cell_order(X, Y, x0, y0, h, mx, my)
-    xs, ys, rs, cs, ss, ts = _gather_sorted(order, X, Y, Rb, C, S, Tb)
+    xs = np.empty(n)
+    ys = np.empty(n)
+    rs = np.empty(n)
+    cs = np.empty(n)
+    ss = np.empty(n)
+    ts = np.empty(n)
+    for k in prange(pieces):
+        lo, hi = _piece(k, pieces, n)
+        _permute_into(order[lo:hi], X, Y, Rb, C, S, Tb, xs[lo:hi], ys[lo:hi], rs[lo:hi],
+                      cs[lo:hi], ss[lo:hi], ts[lo:hi])
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    ones = _ones_for(mode, n)
     out = np.empty((n, 4))
-    _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic,
-                MODE_SUM_I if system_one else MODE_SUM_II, out)
     hv = np.empty((3, n))  # thetã and the head columns in sorted order (``_head_cols``)
-    _aligned_row(out, system_one, hv[0], buf)  # buf is free until the measures
-    _head_cols(hv[0], cs, ss, ego, hv[1], hv[2])
-    for p in range(n):
+    # A 3 x 3 block holds at most nine cells' agents: each piece's block scratch.
+    occ = 1
+    for c in range(mx * my):
+        occ = max(occ, start[c + 1] - start[c])
+    room = min(n, 9 * occ) + 1
+    cols = min(pieces, mx)
+    for k in prange(cols):
+        cx0, cx1 = _piece(k, cols, mx)
+        _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones,
+                      cx0, cx1)
+        _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, obs,
+                         tilde, xs, ys, rs, cs, ss, out, hv, buf, C, S, Rb, room, cx0, cx1)
+    _measures_of(b, Tb, C, S, phi, d_theta, max_abs, buf, pieces)
+
+
+@njit(cache=True)
+def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, obs, tilde,
+                     xs, ys, rs, cs, ss, out, hv, buf, C, S, Rb, room, cx0, cx1):
+    """The obs rows and thetã of the agents in cell columns cx0 <= cx < cx1 (slots
+    start[cx0 my] to start[cx1 my] of the sorted xs, ...; their sums in out): thetã from
+    the sums, then per cell its 3 x 3 block gathered once, and per agent its squared
+    distances to all of it (a loop with no carried value: SIMD lanes), its neighbours picked
+    out in block order (the order the lists hold, ``_kernels._scan_sorted``) and their K
+    nearest by ``_k_nearest_in_block`` (ties by agent index): the K the list path picks,
+    with the offsets the lists hold, bitwise. Scratch of its own (``room`` >= a block's
+    agents + 1); a function of its own, not inlined, as ``_kernels._sums_columns``."""
+    p0 = start[cx0 * my]
+    p1 = start[cx1 * my]
+    n = xs.shape[0]
+    _aligned_row(out[p0:p1], system_one, hv[0, p0:p1], buf[2 * p0: 2 * p1])
+    _head_cols(hv[0, p0:p1], cs[p0:p1], ss[p0:p1], ego, hv[1, p0:p1], hv[2, p0:p1])
+    for p in range(p0, p1):
         tilde[b, order[p]] = hv[0, p]
-    qx = np.empty(n)
-    qy = np.empty(n)
-    qsx = np.empty(n)
-    qsy = np.empty(n)
-    qi = np.empty(n, np.int64)
-    dd = np.empty(n)
-    cd = np.empty(n + 1)
-    cj = np.empty(n + 1, np.int64)
+    qx = np.empty(room)
+    qy = np.empty(room)
+    qsx = np.empty(room)
+    qsy = np.empty(room)
+    qi = np.empty(room, np.int64)
+    dd = np.empty(room)
+    cd = np.empty(room)
+    cj = np.empty(room, np.int64)
     kk = max(K, 1)
     bd = np.empty(kk)
     be = np.empty(kk, np.int64)
     bk = np.empty(kk, np.int64)
     seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     inv_n = 1.0 / max(n - 1, 1)
-    for gx in range(mx):
+    for gx in range(cx0, cx1):
         for gy in range(my):
             c0 = gx * my + gy
             if start[c0] == start[c0 + 1]:
@@ -564,7 +638,6 @@ def _cells_observe(b, TH, R, L, periodic, system_one, max_cells_per_axis, K, ego
                     j = order[qi[c]]
                     _write_slot(obs, r, k, dx * inv, dy * inv, C[j], S[j], ci, si, ego)
                 _zero_slots(obs, r, m, K)
-    _measures_of(b, Tb, C, S, phi, d_theta, max_abs, buf)
 
 
 @njit(cache=True, inline="always")
@@ -681,6 +754,46 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cel
     return True
 
 
+@njit(cache=True)
+def _all_finite(a):
+    """Whether every entry of ``a`` is finite: a call of its own, as inside a parallel kernel
+    the expression would be two parallel regions (the test, then the reduction)."""
+    return np.isfinite(a).all()
+
+
+@njit(cache=True, parallel=True)
+def _dense_step_kernel_intra(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
+                             max_cells_per_axis, K, ego, P2, TH2, obs, tilde, phi, d_theta,
+                             max_abs, pieces):
+    """``_dense_step_kernel`` with each copy's stages in ``pieces`` pieces on every core,
+    the copies in turn (for fewer copies than threads): the move by ranges of agents, then
+    the cell list's stages (``_cells_observe_run``) or the dense rows by ranges of agents
+    (``_observe_rows_piece``). Bitwise ``_dense_step_kernel``. (``pieces`` is an argument,
+    as in ``_kernels._run_copy_cells_par``.)"""
+    if not _all_finite(INC):
+        return False
+    B, n = TILDE.shape
+    obs = _rows(obs)
+    w4 = np.empty((4, n))
+    buf = np.empty(2 * n)
+    bad = np.empty(n, np.bool_)
+    hv = np.empty((5, n))
+    for b in range(B):
+        for k in prange(pieces):
+            lo, hi = _piece(k, pieces, n)
+            _update_range(b, P, TILDE, INC, v, L, periodic, P2, TH2, w4, bad, lo, hi)
+        if use_cells[b]:
+            _cells_observe_run(b, TH2, R, L, periodic, system_one, max_cells_per_axis, K, ego,
+                               obs, tilde, phi, d_theta, max_abs, w4, buf, pieces)
+        else:
+            for k in prange(pieces):
+                lo, hi = _piece(k, pieces, n)
+                _observe_rows_piece(b, TH2, R, L, periodic, system_one, K, ego, obs, tilde,
+                                    w4, hv, lo, hi)
+            _measures_of(b, TH2[b], w4[2], w4[3], phi, d_theta, max_abs, buf, pieces)
+    return True
+
+
 class _ListsHit(Exception):
     """Raised by ``_ListsProbe.nb``: the probed task function reads the neighbour lists."""
 
@@ -701,35 +814,56 @@ def _lists_of(state: VicsekState, params: VicsekParams, plan: Plan, method: Meth
 
 
 class ThreadChoice:
-    """Serial or threaded kernels for one engine's steps, chosen by measured step time.
+    """Serial or threaded kernels for one engine's steps.
 
-    Both give bitwise the same results, so the choice changes only the speed. Short parallel
-    regions (the env's step is a few of ~0.1 ms) gain on a quiet machine but lose several
-    times over when another process holds a core (a worker waits for its time slice), so
-    neither is right always: the faster one so far runs, and now and then the other is
-    timed again (a probe). A probe that loses doubles the wait before the next one (up to
-    ``MAX_WAIT`` steps), one that wins resets it to ``PROBE``. Each keeps an exponential
-    average of its step time (its first time dropped: it includes the pool's start).
+    Every form gives bitwise the same results, so the choice changes only the speed. A
+    threaded step runs the copies over the threads when there are at least as many copies as
+    threads (``use_threads``), and otherwise each copy's stages in ``SPLIT_PIECES`` pieces
+    (``_dense_step_kernel_intra``, the fused step of copies of at least ``SPLIT_MIN_N``
+    agents). Short parallel regions (the env's step is a few of ~0.1 ms) gain on a quiet
+    machine but lose several times over when another process holds a core (a worker waits
+    for its time slice).
 
-    A threaded trial (the first threaded steps, or a threaded probe while serial leads) is
-    not paid while ``crowded(threads)`` says other jobs hold the cores it needs
-    (``cores_crowded``, read once per trial): it counts as a lost probe, and the steps run
-    serial until the next one.
+    ``mode``:
 
-    ``mode``: False (the default: serial, never slower than serial under foreign load),
-    True (threaded whenever ``use_threads`` allows) or "auto" (the timed choice above: on a
-    quiet 2-core machine ~1.6x at B = 64, n = 40; under load it stays serial, at most one
-    load reading per probe).
+    - None (the default): the copies serial; a copy split over the cores when there are
+      fewer copies than threads, each of at least ``SPLIT_MIN_N`` agents, and other jobs do
+      not hold the cores (``crowded(threads)``, ``cores_crowded``, read again after
+      ``CROWD_CHECK_S`` seconds): so a one-copy env of 1000 agents uses every core, and
+      never waits for a core another job holds for longer than that.
+    - False: serial.
+    - True: threaded whenever a threaded form applies.
+    - "auto": the faster of serial and threaded so far runs, and now and then the other is
+      timed again (a probe). A probe that loses doubles the wait before the next one (up to
+      ``MAX_WAIT`` steps), one that wins resets it to ``PROBE``. Each keeps an exponential
+      average of its step time (its first time dropped: it includes the pool's start). A
+      threaded trial (the first threaded steps, or a threaded probe while serial leads) is
+      not paid while ``crowded(threads)`` says other jobs hold the cores it needs (read once
+      per trial): it counts as a lost probe, and the steps run serial until the next one.
+      On a quiet 2-core machine ~1.6x at B = 64, n = 40; under load it stays serial.
     """
 
     PROBE = 16
     MAX_WAIT = 4096
 
-    def __init__(self, B: int, n: int, mode: bool | str = False,
+    #: Agents per copy from which a step of fewer copies than threads splits each copy.
+    #: Measured on 2 cores, the PettingZoo step against serial: about 1.0 at n = 1000 (the
+    #: kernel alone 1.65x, but between steps the dict work lets the workers fall asleep,
+    #: and the first of the three parallel regions per step wakes them), 1.2 at 2000 and
+    #: at 1e4.
+    SPLIT_MIN_N = 2000
+    #: Pieces of each split stage: a constant, so the schedule alone depends on the threads.
+    SPLIT_PIECES = 16
+    #: Seconds for which a reading of ``crowded`` holds in the default mode.
+    CROWD_CHECK_S = 0.05
+
+    def __init__(self, B: int, n: int, mode: bool | str | None = None,
                  crowded: Callable[[int], bool] = cores_crowded) -> None:
         self.B, self.n = B, n
         self.mode = mode
         self.crowded = crowded
+        self.checked_at = -math.inf  # when ``crowded`` was last read (default mode)
+        self.was_crowded = False
         self.avg = [None, None]
         self.seen = [0, 0]
         self.k = 0
@@ -738,10 +872,26 @@ class ThreadChoice:
         self.hold = 0  # no threaded step before step ``hold`` (a trial deferred by load)
         self.probing = False
 
+    def splits(self) -> bool:
+        """Whether a threaded step splits each copy (fewer copies than threads)."""
+        return self.B < numba.get_num_threads()
+
     def pick(self) -> bool:
-        if self.mode is False or not use_threads(self.B, self.B * self.n):
+        mode = self.mode
+        if mode is False:
             return False
-        if self.mode is True:
+        split = self.splits() and self.n >= self.SPLIT_MIN_N
+        if mode is None:
+            if not split:
+                return False
+            now = time.monotonic()
+            if now - self.checked_at >= self.CROWD_CHECK_S:
+                self.was_crowded = self.crowded(numba.get_num_threads())
+                self.checked_at = now
+            return not self.was_crowded
+        if not (split or use_threads(self.B, self.B * self.n)):
+            return False
+        if mode is True:
             return True
         self.k += 1
         if self.k < self.hold:
@@ -783,7 +933,8 @@ class ControlledVicsek:
     uncertainty mode), ``observe`` (False: no observations and rewards, for rollouts of
     baselines that read the state), ``clip_tol`` (how far outside its bound an action
     component may lie before it counts as clipped; default CLIP_TOL * eta) and ``threads``
-    (the step's kernels over copies on every core: False, True or "auto", see
+    (the step's kernels on every core: None, the default, splits a large copy when there
+    are fewer copies than threads and the cores are free; False, True or "auto", see
     ``ThreadChoice``; the results are bitwise the same).
 
     Attributes after ``reset``: state (VicsekState), aligned (thetã of state, (B, n)),
@@ -808,7 +959,7 @@ class ControlledVicsek:
     def __init__(self, params: VicsekParams, config: ControlConfig | None = None,
                  batch: int = 1, method: Method = "auto", *, adversary: Adversary | None = None,
                  observe: bool = True, clip_tol: float | None = None,
-                 threads: bool | str = False) -> None:
+                 threads: bool | str | None = None) -> None:
         from vicsek_env.tasks import get_task
 
         if not isinstance(params, VicsekParams):
@@ -874,9 +1025,10 @@ class ControlledVicsek:
         self._lists_needed = self._needs_lists()
         self._fused = False
         self._pending: tuple[np.ndarray, ...] | None = None
-        if not (threads is False or threads is True
+        if not (threads is None or threads is False or threads is True
                 or (isinstance(threads, str) and threads == "auto")):
-            raise ValueError(f"threads = {threads!r} is invalid: must be False, True or 'auto'")
+            raise ValueError(f"threads = {threads!r} is invalid: must be None, False, True or "
+                             "'auto'")
         self.threads = ThreadChoice(B, n, threads)
 
     # -- state
@@ -920,11 +1072,16 @@ class ControlledVicsek:
         P2 = np.empty((self.B, self.n, 2))
         TH2 = np.empty((self.B, self.n))
         out = self._outputs()
-        fn = _dense_step_kernel_par if threads else _dense_step_kernel
         plan = self._plan
-        ok = fn(s.positions, self.aligned, inc, float(self.params.v), s.radii, *self._geometry,
+        args = (s.positions, self.aligned, inc, float(self.params.v), s.radii, *self._geometry,
                 plan.use_cells, plan.max_cells_per_axis, cfg.K, bool(cfg.egocentric), P2, TH2,
                 *out)
+        if not threads:
+            ok = _dense_step_kernel(*args)
+        elif self.threads.splits():
+            ok = _dense_step_kernel_intra(*args, ThreadChoice.SPLIT_PIECES)
+        else:
+            ok = _dense_step_kernel_par(*args)
         if not ok:
             return None
         self._pending = out
@@ -937,8 +1094,8 @@ class ControlledVicsek:
         s = self.state
         p, cfg = self.params, self.config
         B, n = self.B, self.n
-        if threads is None:
-            threads = self.threads.mode is not False
+        if threads is None:  # a reset's refresh: copies over the threads only when asked
+            threads = self.threads.mode not in (None, False)
         threads = bool(threads) and use_threads(B, B * n)
         lists = None
         if self._fused:

@@ -461,9 +461,10 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
                   _ones_for(mode, xs.shape[0]), 0, mx)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _ones_for(mode, n):
-    """The count column's summand (n,) of ones for the modes that sum System II's half."""
+    """The count column's summand (n,) of ones for the modes that sum System II's half. (Not
+    inlined: inside a parallel kernel ``np.ones`` would be a parallel region of its own.)"""
     return np.ones(n if mode != MODE_SUM_I else 0)
 
 
@@ -914,16 +915,23 @@ def update_all(X, Y, TILDE, INC, v, L, periodic):
 def _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad):
     """Copy b of ``update_state``: headings and positions moved, into TH2[b], P2[b]
     (scratch w (4, n): x, y, cos, sin as contiguous rows; bad (n,) bool)."""
-    n = TILDE.shape[1]
-    x = w[0]
-    y = w[1]
-    for i in range(n):
-        x[i] = P[b, i, 0]
-        y[i] = P[b, i, 1]
-    _move_row(TILDE[b], INC[b], x, y, v, L, periodic, TH2[b], w[2], w[3], x, y, bad)
-    for i in range(n):
-        P2[b, i, 0] = x[i]
-        P2[b, i, 1] = y[i]
+    _update_range(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad, 0, TILDE.shape[1])
+
+
+@njit(cache=True, inline="always")
+def _update_range(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad, lo, hi):
+    """``_update_copy`` of agents lo <= i < hi (each agent's move is its own, so any split
+    of range(n) gives the same bits)."""
+    x = w[0, lo:hi]
+    y = w[1, lo:hi]
+    for i in range(lo, hi):
+        x[i - lo] = P[b, i, 0]
+        y[i - lo] = P[b, i, 1]
+    _move_row(TILDE[b, lo:hi], INC[b, lo:hi], x, y, v, L, periodic, TH2[b, lo:hi],
+              w[2, lo:hi], w[3, lo:hi], x, y, bad[lo:hi])
+    for i in range(lo, hi):
+        P2[b, i, 0] = x[i - lo]
+        P2[b, i, 1] = y[i - lo]
 
 
 @njit(cache=True)
