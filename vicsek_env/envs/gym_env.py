@@ -65,7 +65,7 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
 
     Arguments: ``env_id`` (a registered ``vicsek/<task>-v<k>`` id or None), ``params``,
     ``config``, ``observation`` ("local" or "state"), ``render_mode`` (None, "rgb_array",
-    "human"), ``method``, and keyword overrides as ``VicsekParallelEnv``.
+    "human"), ``method``, ``threads`` and keyword overrides as ``VicsekParallelEnv``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -79,6 +79,7 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
         observation: str = "local",
         render_mode: str | None = None,
         method: Method = "auto",
+        threads: bool | str | None = None,
         **overrides: Any,
     ) -> None:
         if observation not in OBSERVATIONS:
@@ -89,7 +90,7 @@ class VicsekCentralEnv(OneCopyFrontEnd, gymnasium.Env):
                 f"render_mode = {render_mode!r} is invalid: must be None, 'human' or 'rgb_array'"
             )
         params, config = resolve(env_id, params, config, **overrides)
-        self.core = ControlledVicsek(params, config, batch=1, method=method)
+        self.core = ControlledVicsek(params, config, batch=1, method=method, threads=threads)
         self.params = params
         self.config = self.core.config
         self.env_id = env_id

@@ -218,7 +218,10 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     ``render_options`` (dict for ``vicsek_env.envs.render.EngineRenderer``: the ``Renderer``
     drawing options size, circles, trail, arrow_length, wheel, circle_agent, label, gauge,
     and fps, copy; all checked at construction), ``method`` (neighbour
-    search), and keyword overrides of any VicsekParams / ControlConfig field or the
+    search), ``threads`` (the step on every core; None, the default, splits the copy's
+    stages over the cores from ``ControlledVicsek``'s ``ThreadChoice.SPLIT_MIN_N`` agents
+    while no other job holds them; False keeps one thread; the same bits either way), and
+    keyword overrides of any VicsekParams / ControlConfig field or the
     shorthands ``eta``, ``leader``, ``leader_gain``, ``max_cycles``.
 
     Randomness: only the env's generator, seeded by ``reset(seed=...)`` (reset without a
@@ -241,7 +244,8 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
     checks each action at its agent's own step (a NaN had stayed in PettingZoo's buffer and
     failed every later step); ``K`` is refused above max(n - 1, 1024); ``metadata["name"]``
     is PettingZoo's form of the id (``vicsek_order_v1``), or ``vicsek_v1`` for an env built
-    directly (it had said ``vicsek_v0`` for every id).
+    directly (it had said ``vicsek_v0`` for every id). Added within v1: ``threads`` (a copy
+    of 2000 agents or more steps on every core by default; the same bits).
     """
 
     metadata = {
@@ -259,6 +263,7 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         render_mode: str | None = None,
         render_options: dict | None = None,
         method: Method = "auto",
+        threads: bool | str | None = None,
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -268,7 +273,7 @@ class VicsekParallelEnv(OneCopyFrontEnd, ParallelEnv):
         params, config = split_overrides(params, config, overrides)
         # Every render option is checked now, not at the first render().
         self.render_options = check_render_options(render_options, params, copies=1)
-        self.core = ControlledVicsek(params, config, batch=1, method=method)
+        self.core = ControlledVicsek(params, config, batch=1, method=method, threads=threads)
         self.params = params
         self.config = self.core.config
         self.render_mode = render_mode

@@ -86,8 +86,10 @@ class VicsekVecEnv(VecEnv):
     before the overrides), ``seed`` (seeds the first reset), ``method`` (neighbour search),
     and keyword overrides of any VicsekParams / ControlConfig field or the env shorthands
     (``eta``, ``leader``, ``leader_gain``, ``max_cycles``). ``render_mode`` "rgb_array"
-    renders copy 0. ``threads``: the step's kernels over copies on every core (False, True or
-    "auto": ``control.engine.ThreadChoice``; bitwise the same results).
+    renders copy 0. ``threads``: the step's kernels on every core (None, the default: the
+    copies serial, one large copy split over free cores when there are fewer copies than
+    threads; False, True or "auto": ``control.engine.ThreadChoice``; bitwise the same
+    results).
     """
 
     def __init__(
@@ -100,7 +102,7 @@ class VicsekVecEnv(VecEnv):
         seed: int | None = None,
         method: Method = "auto",
         render_mode: str | None = None,
-        threads: bool | str = False,
+        threads: bool | str | None = None,
         **overrides: Any,
     ) -> None:
         if isinstance(num_copies, bool) or not isinstance(num_copies, (int, np.integer)) \
