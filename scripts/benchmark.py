@@ -426,8 +426,10 @@ def interleaved_ratios(rounds: int, max_n: int = 10**6) -> dict:
 
 
 #: The rows of ``thread_scaling``: ("run", n, B, budget[, d_theta]), ``run_steps`` of about
-#: ``budget`` agent-updates on 1 and on 2 threads; or ("engine", mode), the engine with
-#: ``threads=mode`` on 2 threads against the serial engine (``threads=False``) on 1.
+#: ``budget`` agent-updates on 1 and on 2 threads; ("engine", mode), the engine with
+#: ``threads=mode`` on 2 threads against the serial engine (``threads=False``) on 1; or
+#: ("env", n, steps), the PettingZoo env as built (its one copy split over the cores by
+#: default) on 1 and on 2 threads.
 THREAD_ROWS = {
     "run_steps 256x40": ("run", 40, 256, 3e6),
     "run_steps 8x1e4": ("run", 10**4, 8, 4e6),
@@ -436,6 +438,9 @@ THREAD_ROWS = {
     "run_steps 1x1e6, d_theta": ("run", 10**6, 1, 2e7, True),
     "engine B=64 n=40, threads=True": ("engine", True),
     "engine B=64 n=40, threads=auto": ("engine", "auto"),
+    # One copy, step by step: the engine's split step (control.engine.ThreadChoice).
+    "PettingZoo n=1000": ("env", 1000, 300),
+    "PettingZoo n=1e4": ("env", 10**4, 40),
 }
 
 
@@ -449,12 +454,16 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
 
     ns: dict = {}
     exec(compile(CORE_SNIPPET.split("if __name__")[0], "<core-snippet>", "exec"), ns)
+    env_ns: dict = {}
+    exec(compile(ENV_SNIPPET.split("if __name__")[0], "<env-snippet>", "exec"), env_ns)
 
     def timed(what, k: int) -> float:
         numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
         if what[0] == "run":
             _, n, B, budget, *arc = what
             return ns["rate"](n, B, 4, bool(arc and arc[0]), k, budget=budget)
+        if what[0] == "env":
+            return env_ns["env_steps_per_s"](what[2], what[1])
         return _engine_rate(what[1] if k > 1 else False, 300)
 
     busy = _start_busy() if load else None
