@@ -914,8 +914,19 @@ def update_all(X, Y, TILDE, INC, v, L, periodic):
 @njit(cache=True, inline="always")
 def _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad):
     """Copy b of ``update_state``: headings and positions moved, into TH2[b], P2[b]
-    (scratch w (4, n): x, y, cos, sin as contiguous rows; bad (n,) bool)."""
-    _update_range(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad, 0, TILDE.shape[1])
+    (scratch w (4, n): x, y, cos, sin as contiguous rows; bad (n,) bool). (Not
+    ``_update_range`` over all agents: inside the engine's fused serial step that form ran
+    about 15% slower at B = 64, n = 40.)"""
+    n = TILDE.shape[1]
+    x = w[0]
+    y = w[1]
+    for i in range(n):
+        x[i] = P[b, i, 0]
+        y[i] = P[b, i, 1]
+    _move_row(TILDE[b], INC[b], x, y, v, L, periodic, TH2[b], w[2], w[3], x, y, bad)
+    for i in range(n):
+        P2[b, i, 0] = x[i]
+        P2[b, i, 1] = y[i]
 
 
 @njit(cache=True, inline="always")
