@@ -139,7 +139,7 @@ def test_default_mode_splits_only_large_copies_fewer_than_the_threads(monkeypatc
         assert not any(tc.pick() for _ in range(50))
         assert reads == []  # no reading where no split applies
     tc, _, reads = _choice(3, big, None, lambda: False, monkeypatch, threads=4)
-    assert all(tc.pick() for _ in range(50)) and reads == [4]
+    assert all(tc.pick() for _ in range(50)) and reads == [4] and tc.split
 
 
 def test_default_mode_reads_the_load_at_most_once_per_check_interval(monkeypatch):
@@ -162,6 +162,12 @@ def test_explicit_modes_and_the_split(monkeypatch):
     assert not any(tc.pick() for _ in range(20))
     tc, _, reads = _choice(1, 10**4, True, lambda: True, monkeypatch)
     assert all(tc.pick() for _ in range(20)) and reads == []  # forced, whatever the load
+    assert tc.split
+    # Small copies, fewer than the threads: the copies over the threads, not split.
+    tc, _, _ = _choice(3, 500, True, lambda: False, monkeypatch, threads=4)
+    assert tc.pick() and not tc.split
+    tc, _, _ = _choice(3, 500, None, lambda: False, monkeypatch, threads=4)
+    assert not tc.pick() and not tc.split
     # "auto" times the split against serial, with the load read per threaded trial.
     tc, _, reads = _choice(1, 10**4, "auto", lambda: True, monkeypatch)
     assert not any(tc.pick() for _ in range(20)) and len(reads) == 1

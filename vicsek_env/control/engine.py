@@ -864,6 +864,7 @@ class ThreadChoice:
         self.crowded = crowded
         self.checked_at = -math.inf  # when ``crowded`` was last read (default mode)
         self.was_crowded = False
+        self.split = False  # the last pick's threaded form: each copy split
         self.avg = [None, None]
         self.seen = [0, 0]
         self.k = 0
@@ -872,15 +873,15 @@ class ThreadChoice:
         self.hold = 0  # no threaded step before step ``hold`` (a trial deferred by load)
         self.probing = False
 
-    def splits(self) -> bool:
-        """Whether a threaded step splits each copy (fewer copies than threads)."""
-        return self.B < numba.get_num_threads()
-
     def pick(self) -> bool:
+        """Whether this step runs threaded; ``split`` then says in which form (each copy
+        split, or the copies over the threads)."""
         mode = self.mode
+        self.split = False
         if mode is False:
             return False
-        split = self.splits() and self.n >= self.SPLIT_MIN_N
+        # The size first: the thread count is a call into numba.
+        split = self.n >= self.SPLIT_MIN_N and self.B < numba.get_num_threads()
         if mode is None:
             if not split:
                 return False
@@ -888,9 +889,11 @@ class ThreadChoice:
             if now - self.checked_at >= self.CROWD_CHECK_S:
                 self.was_crowded = self.crowded(numba.get_num_threads())
                 self.checked_at = now
-            return not self.was_crowded
+            self.split = not self.was_crowded
+            return self.split
         if not (split or use_threads(self.B, self.B * self.n)):
             return False
+        self.split = split
         if mode is True:
             return True
         self.k += 1
@@ -1078,7 +1081,7 @@ class ControlledVicsek:
                 *out)
         if not threads:
             ok = _dense_step_kernel(*args)
-        elif self.threads.splits():
+        elif self.threads.split:
             ok = _dense_step_kernel_intra(*args, ThreadChoice.SPLIT_PIECES)
         else:
             ok = _dense_step_kernel_par(*args)
