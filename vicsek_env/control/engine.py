@@ -85,6 +85,7 @@ from vicsek_env.core._kernels import (
     _permute_into,
     _piece,
     _segment_buffers,
+    _sorted_rows,
     _sums_columns,
     _update_copy,
     _update_range,
@@ -531,12 +532,7 @@ def _cells_observe_run(b, TH, R, L, periodic, system_one, max_cells_per_axis, K,
     Rb = R[b]
     x0, y0, h, mx, my = _grid(X, Y, Rb, L, periodic, max_cells_per_axis)
     order, start = _cell_order(X, Y, x0, y0, h, mx, my)
-    xs = np.empty(n)
-    ys = np.empty(n)
-    rs = np.empty(n)
-    cs = np.empty(n)
-    ss = np.empty(n)
-    ts = np.empty(n)
+    xs, ys, rs, cs, ss, ts = _sorted_rows(n)
     for k in prange(pieces):
         lo, hi = _piece(k, pieces, n)
         _permute_into(order[lo:hi], X, Y, Rb, C, S, Tb, xs[lo:hi], ys[lo:hi], rs[lo:hi],

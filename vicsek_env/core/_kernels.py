@@ -382,16 +382,16 @@ def _permute_into(order, X, Y, R, C, S, T, xs, ys, rs, cs, ss, ts):
         ts[p] = T[o]
 
 
+@njit(cache=True, inline="always")
+def _sorted_rows(n):
+    """Six new (n,) arrays for the per-agent x, y, r, cos, sin, theta in cell order."""
+    return np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+
+
 @njit(cache=True)
 def _gather_sorted(order, X, Y, R, C, S, T):
     """The per-agent arrays X, Y, R, C, S, T (each (n,)) in cell order: six new (n,) arrays."""
-    n = order.shape[0]
-    xs = np.empty(n)
-    ys = np.empty(n)
-    rs = np.empty(n)
-    cs = np.empty(n)
-    ss = np.empty(n)
-    ts = np.empty(n)
+    xs, ys, rs, cs, ss, ts = _sorted_rows(order.shape[0])
     _permute_into(order, X, Y, R, C, S, T, xs, ys, rs, cs, ss, ts)
     return xs, ys, rs, cs, ss, ts
 
