@@ -5,6 +5,8 @@ other job holds the cores (``ThreadChoice``'s default mode)."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numba
 import numpy as np
 import pytest
@@ -83,17 +85,19 @@ def test_split_step_kernel_refuses_a_non_finite_increment():
     assert not ok
 
 
-@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two threads")
 @pytest.mark.parametrize(("pkw", "ckw"), [CASES[0], CASES[2], CASES[4]])
 def test_default_engine_splits_a_large_copy_with_the_same_bits(pkw, ckw, monkeypatch):
     monkeypatch.setattr(engine.ThreadChoice, "SPLIT_MIN_N", 500)  # these sizes split too
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        # One thread only: the engine is told of two, so the split still runs (on one).
+        monkeypatch.setattr(engine, "numba", SimpleNamespace(get_num_threads=lambda: 2))
     calls = []
     split = engine._dense_step_kernel_intra
     monkeypatch.setattr(engine, "_dense_step_kernel_intra",
                         lambda *a: calls.append(a[-1]) or split(*a))
     params, cfg = VicsekParams(**pkw), ControlConfig(**ckw)
     old = numba.get_num_threads()
-    numba.set_num_threads(2)
+    numba.set_num_threads(_threads(2))
     try:
         runs = []
         for mode in (False, None):
