@@ -81,6 +81,7 @@ from vicsek_env.core._kernels import (
     _block_segments,
     _cell_order,
     _grid,
+    _max_occupancy,
     _ones_for,
     _permute_into,
     _piece,
@@ -542,10 +543,7 @@ def _cells_observe_run(b, TH, R, L, periodic, system_one, max_cells_per_axis, K,
     out = np.empty((n, 4))
     hv = np.empty((3, n))  # thetã and the head columns in sorted order (``_head_cols``)
     # A 3 x 3 block holds at most nine cells' agents: each piece's block scratch.
-    occ = 1
-    for c in range(mx * my):
-        occ = max(occ, start[c + 1] - start[c])
-    room = min(n, 9 * occ) + 1
+    room = min(n, 9 * _max_occupancy(start, 0, mx * my)) + 1
     cols = min(pieces, mx)
     for k in prange(cols):
         cx0, cx1 = _piece(k, cols, mx)

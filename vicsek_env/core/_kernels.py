@@ -468,6 +468,15 @@ def _ones_for(mode, n):
     return np.ones(n if mode != MODE_SUM_I else 0)
 
 
+@njit(cache=True, inline="always")
+def _max_occupancy(start, c0, c1):
+    """The most agents in one of cells c0 <= c < c1 (at least 1), from the cell starts."""
+    occ = 1
+    for c in range(c0, c1):
+        occ = max(occ, start[c + 1] - start[c])
+    return occ
+
+
 @njit(cache=True)
 def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones, cx0,
                   cx1):
@@ -475,10 +484,7 @@ def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
     start[cx1 my] of out), with scratch of its own; ``ones`` (n,) from ``_ones_for``. A
     function of its own, not inlined: called from a ``prange`` body it keeps the serial
     code's optimisation (inlined there, the run lost about 12% on one thread)."""
-    occ = 1
-    for c in range(cx0 * my, cx1 * my):
-        occ = max(occ, start[c + 1] - start[c])
-    room = max(occ + 4, _MIN_LANES)
+    room = max(_max_occupancy(start, cx0 * my, cx1 * my) + 4, _MIN_LANES)
     bx = np.empty(room)
     by = np.empty(room)
     br2 = np.empty(room)
