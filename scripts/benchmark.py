@@ -429,7 +429,8 @@ def interleaved_ratios(rounds: int, max_n: int = 10**6) -> dict:
 #: ``budget`` agent-updates on 1 and on 2 threads; ("engine", mode), the engine with
 #: ``threads=mode`` on 2 threads against the serial engine (``threads=False``) on 1; or
 #: ("env", n, steps), the PettingZoo env as built (its one copy split over the cores by
-#: default) on 1 and on 2 threads.
+#: default) on 1 and on 2 threads; or ("model", n, steps), ``VicsekModel.step`` as built
+#: (the same default split, ``core.dynamics.threaded_form``) on 1 and on 2 threads.
 THREAD_ROWS = {
     "run_steps 256x40": ("run", 40, 256, 3e6),
     "run_steps 8x1e4": ("run", 10**4, 8, 4e6),
@@ -441,6 +442,9 @@ THREAD_ROWS = {
     # One copy, step by step: the engine's split step (control.engine.ThreadChoice).
     "PettingZoo n=1000": ("env", 1000, 300),
     "PettingZoo n=1e4": ("env", 10**4, 40),
+    # One copy, step by step, the core alone (core.dynamics.threaded_form's split).
+    "VicsekModel.step n=1e4": ("model", 10**4, 200),
+    "VicsekModel.step n=1e5": ("model", 10**5, 20),
 }
 
 
@@ -464,6 +468,8 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
             return ns["rate"](n, B, 4, bool(arc and arc[0]), k, budget=budget)
         if what[0] == "env":
             return env_ns["env_steps_per_s"](what[2], what[1])
+        if what[0] == "model":
+            return _model_rate(what[1], what[2])
         return _engine_rate(what[1] if k > 1 else False, 300)
 
     busy = _start_busy() if load else None
@@ -487,6 +493,21 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
                         "max": max(per_round)}
     return {"threading_layer": _layer(), "load": load, "rounds": rounds, "rows": rates,
             "ratios_2_over_1": ratios}
+
+
+def _model_rate(n: int, steps: int, rho: float = 4.0) -> float:
+    """Agent-updates/s of ``VicsekModel.step`` (its noise included) at density ``rho``,
+    threads as built (the default)."""
+    from vicsek_env import VicsekParams
+    from vicsek_env.core.dynamics import VicsekModel
+
+    m = VicsekModel(VicsekParams(n=n, L=(n / rho) ** 0.5), seed=0)
+    for _ in range(3):
+        m.step()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        m.step()
+    return steps * n / (time.perf_counter() - t0)
 
 
 def _engine_rate(mode, steps: int, B: int = 64, n: int = 40) -> float:

@@ -73,3 +73,23 @@ def test_thread_scaling_times_one_and_two_threads_in_turn():
     r = out["ratios_2_over_1"]["engine small"]
     assert r["min"] <= r["median"] <= r["max"] and math.isfinite(r["median"])
     assert out["rounds"] == 3 and out["load"] is False
+
+
+def test_thread_scaling_times_the_step_by_step_model():
+    import numba
+
+    b = _benchmark()
+    seen: list[tuple] = []
+    real = b._model_rate
+
+    def model_rate(n, steps):
+        seen.append((numba.get_num_threads(), n))
+        return real(n, 2)
+
+    b._model_rate = model_rate
+    out = b.thread_scaling(False, rounds=2, rows={"model": ("model", 5000, 50)})
+    two = min(2, numba.config.NUMBA_NUM_THREADS)
+    assert seen == [(1, 5000), (two, 5000)] * 2
+    assert set(out["rows"]) == {"model, 1 thr", "model, 2 thr"}
+    assert all(math.isfinite(v) and v > 0 for v in out["rows"].values())
+    assert all(w[0] == "model" for k, w in b.THREAD_ROWS.items() if "VicsekModel" in k)

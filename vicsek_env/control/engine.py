@@ -90,6 +90,7 @@ from vicsek_env.core._kernels import (
     _sums_columns,
     _update_copy,
     _update_range,
+    all_finite,
 )
 from vicsek_env.core._trig import cos_sin, sin_cos, sin_cos_small
 from vicsek_env.core.dynamics import (
@@ -748,13 +749,6 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cel
     return True
 
 
-@njit(cache=True)
-def _all_finite(a):
-    """Whether every entry of ``a`` is finite: a call of its own, as inside a parallel kernel
-    the expression would be two parallel regions (the test, then the reduction)."""
-    return np.isfinite(a).all()
-
-
 @njit(cache=True, parallel=True)
 def _dense_step_kernel_intra(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
                              max_cells_per_axis, K, ego, P2, TH2, obs, tilde, phi, d_theta,
@@ -764,7 +758,7 @@ def _dense_step_kernel_intra(P, TILDE, INC, v, R, L, periodic, system_one, use_c
     the cell list's stages (``_cells_observe_run``) or the dense rows by ranges of agents
     (``_observe_rows_piece``). Bitwise ``_dense_step_kernel``. (``pieces`` is an argument,
     as in ``_kernels._run_copy_cells_par``.)"""
-    if not _all_finite(INC):
+    if not all_finite(INC):
         return False
     B, n = TILDE.shape
     obs = _rows(obs)

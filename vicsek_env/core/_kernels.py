@@ -118,12 +118,15 @@ def _min_image_sel(d, L, half):
 
 
 @njit(cache=True, inline="always")
-def _dense_lanes(xs, ys, ua, ub, r2, L, half, periodic, a0, a1):
-    """a0[i] = sum over j of w_ij ua[j], a1[i] = sum of w_ij ub[j] (w_ij = 1 iff
-    |X_j - X_i| <= r_i, else 0), j in index order from +0.0. The agents j are the outer
-    loop and the agents i the SIMD lanes of the inner one, which carries no value."""
+def _dense_lanes(xs, ys, ua, ub, xi, yi, r2, L, half, periodic, a0, a1):
+    """a0[i] = sum over j of w_ij ua[j], a1[i] = sum of w_ij ub[j] for the agents i at
+    (xi, yi) with squared radii r2 (w_ij = 1 iff |X_j - X_i| <= r_i, else 0), j over the
+    whole copy (xs, ys) in index order from +0.0. The agents j are the outer loop and the
+    agents i the SIMD lanes of the inner one, which carries no value, so a row's sums do not
+    depend on which other rows are computed with it."""
     n = xs.shape[0]
-    for i in range(n):
+    m = xi.shape[0]
+    for i in range(m):
         a0[i] = 0.0
         a1[i] = 0.0
     for j in range(n):
@@ -132,46 +135,50 @@ def _dense_lanes(xs, ys, ua, ub, r2, L, half, periodic, a0, a1):
         uj = ua[j]
         vj = ub[j]
         if periodic:
-            for i in range(n):
-                dx = _min_image_sel(xj - xs[i], L, half)
-                dy = _min_image_sel(yj - ys[i], L, half)
+            for i in range(m):
+                dx = _min_image_sel(xj - xi[i], L, half)
+                dy = _min_image_sel(yj - yi[i], L, half)
                 hit = dx * dx + dy * dy <= r2[i]
                 a0[i] += uj if hit else 0.0
                 a1[i] += vj if hit else 0.0
         else:
-            for i in range(n):
-                dx = xj - xs[i]
-                dy = yj - ys[i]
+            for i in range(m):
+                dx = xj - xi[i]
+                dy = yj - yi[i]
                 hit = dx * dx + dy * dy <= r2[i]
                 a0[i] += uj if hit else 0.0
                 a1[i] += vj if hit else 0.0
 
 
 @njit(cache=True)
-def _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc):
-    """The summing modes of ``_visit_dense`` without records: the same 0/1-weighted sums
-    over every j in index order, with the agents i as SIMD lanes (``_dense_lanes``), so
-    bitwise ``_visit_dense``'s and the engine's (which sums over the neighbours only: a zero
-    product leaves a round-to-nearest sum started at +0.0 unchanged, as it is never -0.0,
-    and cos, sin and the headings are finite)."""
+def _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc, lo, hi):
+    """The summing modes of ``_visit_dense`` without records, for the rows lo <= i < hi of
+    copy b: the same 0/1-weighted sums over every j in index order, with the agents i as
+    SIMD lanes (``_dense_lanes``), so bitwise ``_visit_dense``'s and the engine's (which
+    sums over the neighbours only: a zero product leaves a round-to-nearest sum started at
+    +0.0 unchanged, as it is never -0.0, and cos, sin and the headings are finite), and the
+    same for any split of the rows."""
     n = xs.shape[0]
+    m = hi - lo
     half = 0.5 * L
-    r2 = np.empty(n)
-    for i in range(n):
-        r2[i] = R[b, i] * R[b, i]
-    a0 = np.empty(n)
-    a1 = np.empty(n)
+    r2 = np.empty(m)
+    for i in range(m):
+        r2[i] = R[b, lo + i] * R[b, lo + i]
+    a0 = np.empty(m)
+    a1 = np.empty(m)
+    xi = xs[lo:hi]
+    yi = ys[lo:hi]
     for col in (0, 2):  # (sum cos, sum sin), then (sum theta, count)
         if col == 0 and mode != MODE_SUM_II:
-            _dense_lanes(xs, ys, cs, ss, r2, L, half, periodic, a0, a1)
+            _dense_lanes(xs, ys, cs, ss, xi, yi, r2, L, half, periodic, a0, a1)
         elif col == 2 and mode != MODE_SUM_I:
-            _dense_lanes(xs, ys, ts, np.ones(n), r2, L, half, periodic, a0, a1)
+            _dense_lanes(xs, ys, ts, np.ones(n), xi, yi, r2, L, half, periodic, a0, a1)
         else:  # a half the mode does not ask for
             a0[:] = 0.0
             a1[:] = 0.0
-        for i in range(n):
-            acc[b, i, col] = a0[i]
-            acc[b, i, col + 1] = a1[i]
+        for i in range(m):
+            acc[b, lo + i, col] = a0[i]
+            acc[b, lo + i, col + 1] = a1[i]
 
 
 @njit(cache=True)
@@ -193,7 +200,7 @@ def _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, indptr, i
         ss = S[b].copy()
         ts = TH[b].copy()
         if not rec:
-            _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc)
+            _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc, 0, n)
             return kr
     else:
         cs = ss = ts = xs
@@ -1486,6 +1493,141 @@ def fill_rows(v, out):
         x = v[b]
         for i in range(out.shape[1]):
             out[b, i] = x
+
+@njit(cache=True)
+def all_finite(a):
+    """Whether every entry of ``a`` is finite: a call of its own, as inside a parallel kernel
+    the expression would be two parallel regions (the test, then the reduction)."""
+    return np.isfinite(a).all()
+
+
+# ---- one step of few large copies, each split over the cores ---------------------------------
+
+
+@njit(cache=True)
+def _unpack_rows(b, P, TH, X, Y, C, S, lo, hi):
+    """Agents lo <= i < hi of copy b as ``neighbourhood_all`` unpacks them: x, y from P
+    (B, n, 2), cos and sin of TH (B, n) (``_cos_sin_rows``' operation)."""
+    for i in range(lo, hi):
+        X[i] = P[b, i, 0]
+        Y[i] = P[b, i, 1]
+        S[i], C[i] = sin_cos(TH[b, i])
+
+
+@njit(cache=True)
+def _aligned_slots(out, system_one, order, tl, buf, tilde, p0, p1):
+    """thetã of the cell-order slots p0 <= p < p1 from their sums out (n, 4)
+    (``_aligned_row``), written to their agents' places tilde[order[p]]."""
+    _aligned_row(out[p0:p1], system_one, tl[p0:p1], buf[2 * p0: 2 * p1])
+    for p in range(p0, p1):
+        tilde[order[p]] = tl[p]
+
+
+@njit(cache=True)
+def _dense_rows(b, X, Y, C, S, TH, R, L, periodic, system_one, mode, acc, buf, tilde, lo, hi):
+    """thetã of the rows lo <= i < hi of dense copy b (``_dense_sums`` into acc (1, n, 4),
+    then ``_aligned_row``) into tilde (n,)."""
+    _dense_sums(0, X, Y, C, S, TH[b], R[b: b + 1], L, periodic, mode, acc, lo, hi)
+    _aligned_row(acc[0, lo:hi], system_one, tilde[lo:hi], buf[2 * lo: 2 * hi])
+
+
+@njit(cache=True, parallel=True)
+def align_split(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis, pieces):
+    """thetã (B, n) of positions P (B, n, 2) and headings TH (B, n), bitwise
+    ``neighbourhood_all``'s, the copies in turn and each copy's stages in ``pieces`` pieces
+    on every core (for fewer copies than threads, at large n): the unpacking by ranges of
+    agents; on the cell list (the grid and the counting sort serial) the permutation into
+    cell order by ranges of slots, then the block sums (``_sums_columns``) and thetã by
+    ranges of cell columns; on the dense path the rows by ranges of agents. No value
+    carries across agents, so any number of pieces and threads gives the same bits.
+    (``pieces`` is an argument, as in ``_run_copy_cells_par``.)"""
+    B, n = TH.shape
+    tilde = np.empty((B, n))
+    X = np.empty(n)
+    Y = np.empty(n)
+    C = np.empty(n)
+    S = np.empty(n)
+    xs, ys, rs, cs, ss, ts = _sorted_rows(n)
+    out = np.empty((n, 4))
+    tl = np.empty(n)
+    buf = np.empty(2 * n)
+    acc = np.empty((1, n, 4))
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    ones = _ones_for(mode, n)
+    for b in range(B):
+        for k in prange(pieces):
+            lo, hi = _piece(k, pieces, n)
+            _unpack_rows(b, P, TH, X, Y, C, S, lo, hi)
+        if use_cells[b]:
+            x0, y0, h, mx, my = _grid(X, Y, R[b], L, periodic, max_cells_per_axis)
+            order, start = _cell_order(X, Y, x0, y0, h, mx, my)
+            Rb = R[b]
+            Tb = TH[b]
+            for k in prange(pieces):
+                lo, hi = _piece(k, pieces, n)
+                _permute_into(order[lo:hi], X, Y, Rb, C, S, Tb, xs[lo:hi], ys[lo:hi],
+                              rs[lo:hi], cs[lo:hi], ss[lo:hi], ts[lo:hi])
+            cols = min(pieces, mx)
+            for k in prange(cols):
+                cx0, cx1 = _piece(k, cols, mx)
+                _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
+                              ones, cx0, cx1)
+                _aligned_slots(out, system_one, order, tl, buf, tilde[b], start[cx0 * my],
+                               start[cx1 * my])
+        else:
+            for k in prange(pieces):
+                lo, hi = _piece(k, pieces, n)
+                _dense_rows(b, X, Y, C, S, TH, R, L, periodic, system_one, mode, acc, buf,
+                            tilde[b], lo, hi)
+    return tilde
+
+
+@njit(cache=True, parallel=True)
+def align_copies_par(P, TH, R, L, periodic, system_one, use_cells, max_cells_per_axis):
+    """thetã (B, n), bitwise ``neighbourhood_all``'s, with the copies spread over the
+    threads, each on its own path (dense or cell list) with the serial arithmetic on its
+    own rows."""
+    B, n = TH.shape
+    tilde = np.empty((B, n))
+    mode = MODE_SUM_I if system_one else MODE_SUM_II
+    for b in prange(B):
+        X = np.empty((1, n))
+        Y = np.empty((1, n))
+        C = np.empty((1, n))
+        S = np.empty((1, n))
+        _unpack_rows(b, P, TH, X[0], Y[0], C[0], S[0], 0, n)
+        acc = np.empty((1, n, 4))
+        e1 = np.zeros(1, np.int64)
+        e2 = np.zeros((1, 2))
+        Tb = TH[b: b + 1]
+        Rb = R[b: b + 1]
+        if use_cells[b]:
+            _visit_cells(0, X, Y, Tb, C, S, Rb, L, periodic, max_cells_per_axis, mode, acc, e1,
+                         e1, e1, e2, False, e1, e1, e2)
+        else:
+            _visit_dense(0, X, Y, Tb, C, S, Rb, L, periodic, mode, acc, e1, e1, e1, e2, False,
+                         0)
+        _aligned_row(acc[0], system_one, tilde[b], np.empty(2 * n))
+    return tilde
+
+
+@njit(cache=True, parallel=True)
+def update_split(P, TILDE, INC, v, L, periodic, pieces):
+    """``update_state`` (bitwise) with each copy's agents in ``pieces`` ranges on every
+    core, the copies in turn (each agent's move is its own)."""
+    B, n = TILDE.shape
+    P2 = np.empty((B, n, 2))
+    TH2 = np.empty((B, n))
+    if not all_finite(INC):
+        return P2, TH2, False
+    w = np.empty((4, n))
+    bad = np.empty(n, np.bool_)
+    for b in range(B):
+        for k in prange(pieces):
+            lo, hi = _piece(k, pieces, n)
+            _update_range(b, P, TILDE, INC, v, L, periodic, P2, TH2, w, bad, lo, hi)
+    return P2, TH2, True
+
 
 # Last: every kernel above keyed on all kernel sources (``core.kernel_cache``).
 kernel_cache.seal(globals())

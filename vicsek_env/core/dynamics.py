@@ -14,6 +14,7 @@ PettingZoo; ``VicsekModel`` is a small stateful convenience over these functions
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -276,8 +277,9 @@ _EOFF = np.zeros((1, 2))
 PARALLEL_MIN_WORK = 1024
 #: ``run_steps`` goes on every core by itself from this many agent-updates per call (~0.2 s):
 #: a launch can wait a whole time slice for a worker when another process holds a core
-#: (measured: tens of ms), which only a long call amortises. Shorter calls and the
-#: step-by-step functions stay serial unless asked (``threads=True``).
+#: (measured: tens of ms), which only a long call amortises. The step-by-step functions
+#: spread their copies over the cores only when asked (``threads=True``); by default they
+#: split a large copy (``threaded_form``).
 RUN_MIN_WORK = 10**6
 
 
@@ -286,11 +288,60 @@ RUN_MIN_WORK = 10**6
 #: launches per step (two, four more with d_theta) cost about what they save.
 INTRA_MIN_N = 8192
 
+#: Agents per copy from which the step-by-step functions (``neighbourhood``, ``update``,
+#: ``step``, ``VicsekModel.step``) split each of fewer copies than threads over the cores
+#: (``_kernels.align_split``, ``_kernels.update_split``), by default and with
+#: ``threads=True``. Below it the three parallel regions of a step cost about what they
+#: save (``scripts/benchmark.py --threads``' "VicsekModel.step" rows).
+STEP_SPLIT_MIN_N = 4000
+#: Pieces of each split stage: a constant, so the schedule alone depends on the threads.
+STEP_SPLIT_PIECES = 16
+#: Seconds for which a reading of ``threading_layer.cores_crowded`` holds for the default
+#: choice (a reading costs about 40 us).
+CROWD_CHECK_S = 0.05
+_crowd_reading = [-math.inf, False]  # (when, crowded): shared by every caller, like a clock
+
 
 def use_threads(B: int, work: float, min_work: float = PARALLEL_MIN_WORK) -> bool:
     """Whether a call over B independent copies doing ``work`` agent-updates may run on every
     core (``numba.set_num_threads`` caps them; the result is the same either way)."""
     return B > 1 and work >= min_work and numba.get_num_threads() > 1
+
+
+def check_threads(threads: Any) -> bool | None:
+    """``threads`` of the step-by-step functions: None, False or True."""
+    if threads is None or threads is False or threads is True:
+        return threads
+    raise ValueError(f"threads = {threads!r} is invalid: must be None, False or True")
+
+
+def threaded_form(B: int, n: int, threads: bool | None) -> str | None:
+    """How a step-by-step call over B copies of n agents runs: "split" (each copy's stages
+    in ``STEP_SPLIT_PIECES`` pieces over the cores, the copies in turn), "copies" (the
+    copies over the cores) or None (serial). Every form gives bitwise the same result.
+
+    - None (the default): "split" for fewer copies than threads, each of at least
+      ``STEP_SPLIT_MIN_N`` agents, while other jobs do not hold the cores
+      (``threading_layer.cores_crowded``, read again after ``CROWD_CHECK_S`` seconds: a
+      parallel region waits for its slowest thread); else serial.
+    - True: "split" where the default would split, whatever the load; else "copies" where
+      ``use_threads`` allows.
+    - False: serial.
+    """
+    if threads is False:
+        return None
+    nt = numba.get_num_threads()
+    split = nt > 1 and B < nt and n >= STEP_SPLIT_MIN_N
+    if threads is None:
+        if not split:
+            return None
+        now = time.monotonic()
+        if now - _crowd_reading[0] >= CROWD_CHECK_S:
+            _crowd_reading[:] = [now, threading_layer.cores_crowded(nt)]
+        return None if _crowd_reading[1] else "split"
+    if split:
+        return "split"
+    return "copies" if use_threads(B, B * n) else None
 
 
 def use_intra_threads(B: int, n: int, work: float) -> bool:
@@ -310,14 +361,18 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
                   lists: bool = False, method: Method = "auto",
                   threads: bool | None = None) -> Neighbourhood:
     """thetã(t) of ``state`` (and its neighbour lists when ``lists``). ``plan``: the state's
-    ``Plan`` (built here from the radii when None). ``threads``: run the copies on every core
-    where ``use_threads`` allows (None: serial); the result is bitwise the same either way.
+    ``Plan`` (built here from the radii when None). ``threads`` (``threaded_form``): None,
+    the default, splits each of fewer copies than threads over the cores when they are
+    large and the cores free; True also runs the copies over the cores; False is serial. The
+    result is bitwise the same either way. (With ``lists``, only a batch of dense copies is
+    threaded, under True.)
 
     Default weights: the sums of ``_kernels.align_all`` (bitwise) with the lists recorded
     from the same distance tests (dense copies in the summing pass, cell-list copies in a
     second pass in the sums' order). Other weights: the numpy path. ``state`` is checked
     (``check_state``).
     """
+    threads = check_threads(threads)
     state = check_state(state, params)
     plan = Plan.of(state.radii, params, method) if plan is None else plan
     box = params.box
@@ -326,18 +381,22 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
         TH = np.ascontiguousarray(state.headings, dtype=float)
         R = np.ascontiguousarray(state.radii, dtype=float)
         one = params.system == "I"
-        threads = bool(threads) and use_threads(state.B, state.B * state.n)
+        L, periodic = float(box or 0.0), box is not None
         if lists:
+            copies = bool(threads) and use_threads(state.B, state.B * state.n)
             tilde, nb = sums_and_lists(P, TH, R, box, one, plan.use_cells,
-                                       plan.max_cells_per_axis, plan.workspace, threads)
+                                       plan.max_cells_per_axis, plan.workspace, copies)
             return Neighbourhood(tilde, nb)
-        if threads and not plan.use_cells.any():
-            tilde = _kernels.neighbourhood_dense_par(P, TH, R, float(box or 0.0),
-                                                     box is not None, one, 0, 1, _E1, _EOFF)[0]
-            return Neighbourhood(tilde, None)
-        tilde = _kernels.neighbourhood_all(P, TH, R, float(box or 0.0), box is not None, one,
-                                           plan.use_cells, plan.max_cells_per_axis, 0, _E1,
-                                           _E1, _EOFF)[0]
+        form = threaded_form(state.B, state.n, threads)
+        if form == "split":
+            tilde = _kernels.align_split(P, TH, R, L, periodic, one, plan.use_cells,
+                                         plan.max_cells_per_axis, STEP_SPLIT_PIECES)
+        elif form == "copies":
+            tilde = _kernels.align_copies_par(P, TH, R, L, periodic, one, plan.use_cells,
+                                              plan.max_cells_per_axis)
+        else:
+            tilde = _kernels.neighbourhood_all(P, TH, R, L, periodic, one, plan.use_cells,
+                                               plan.max_cells_per_axis, 0, _E1, _E1, _EOFF)[0]
         return Neighbourhood(tilde, None)
     nb = neighbor_lists(state.positions, state.radii, box, method) if lists else None
     tilde = aligned_headings(state.headings, state.positions, state.radii,
@@ -351,6 +410,7 @@ def update(state: VicsekState, aligned: np.ndarray, increments: np.ndarray,
     """theta(t+1) = wrap(thetã(t) + increment) and the move: the state after ``state``, given
     its thetã (B, n) and the increments (B, n) (all three checked). ``threads`` as
     ``neighbourhood``."""
+    threads = check_threads(threads)
     state = check_state(state, params)
     if not (type(aligned) is np.ndarray and aligned.dtype == np.float64
             and aligned.shape == state.headings.shape and np.isfinite(aligned).all()):
@@ -363,25 +423,31 @@ def update(state: VicsekState, aligned: np.ndarray, increments: np.ndarray,
         if new is not None:
             return new
     return _update(state, aligned, check_array("increments", increments, state.headings.shape),
-                   params)
+                   params, threads)
 
 
 def _update_kernel(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
-                   params: VicsekParams, threads: bool | None = None) -> VicsekState | None:
-    """The default-weights update in one kernel; None when an increment is not finite."""
+                   params: VicsekParams, threads: bool | None = False) -> VicsekState | None:
+    """The default-weights update in one kernel (its form by ``threaded_form``); None when an
+    increment is not finite."""
     box = params.box
-    threads = bool(threads) and use_threads(state.B, state.B * state.n)
-    fn = _kernels.update_state_par if threads else _kernels.update_state
-    P, TH, ok = fn(np.ascontiguousarray(state.positions, dtype=float),
-                   np.ascontiguousarray(aligned, dtype=float), inc, float(params.v),
-                   float(box or 0.0), box is not None)
-    return VicsekState(P, TH, state.radii, state.t + 1) if ok else None
+    P = np.ascontiguousarray(state.positions, dtype=float)
+    tilde = np.ascontiguousarray(aligned, dtype=float)
+    L, periodic, v = float(box or 0.0), box is not None, float(params.v)
+    form = threaded_form(state.B, state.n, threads)
+    if form == "split":
+        P2, TH, ok = _kernels.update_split(P, tilde, inc, v, L, periodic, STEP_SPLIT_PIECES)
+    elif form == "copies":
+        P2, TH, ok = _kernels.update_state_par(P, tilde, inc, v, L, periodic)
+    else:
+        P2, TH, ok = _kernels.update_state(P, tilde, inc, v, L, periodic)
+    return VicsekState(P2, TH, state.radii, state.t + 1) if ok else None
 
 
 def _update(state: VicsekState, aligned: np.ndarray, inc: np.ndarray,
-            params: VicsekParams) -> VicsekState:
+            params: VicsekParams, threads: bool | None = False) -> VicsekState:
     if isinstance(params.weights, DefaultWeights):
-        return _update_kernel(state, aligned, inc, params)
+        return _update_kernel(state, aligned, inc, params, threads)
     theta, pos = advance(aligned, inc, state.positions, params.v, params.box)
     return VicsekState(pos, theta, state.radii, state.t + 1)
 
@@ -397,18 +463,21 @@ def _kernel_args(state: VicsekState, params: VicsekParams, method: Method):
 
 
 def step(
-    state: VicsekState, increments: np.ndarray, params: VicsekParams, method: Method = "auto"
+    state: VicsekState, increments: np.ndarray, params: VicsekParams, method: Method = "auto",
+    threads: bool | None = None,
 ) -> tuple[VicsekState, np.ndarray]:
     """One step with given heading increments (B, n): ``neighbourhood`` then ``update``.
-    Returns (new state, thetã (B, n)).
+    Returns (new state, thetã (B, n)). ``threads`` as ``neighbourhood`` (by default a large
+    copy is split over free cores; bitwise the same result).
 
     Default weights run the numba kernels; other weights the numpy path, which computes the
     same formulas (they agree to rounding, ~1e-15). ``state`` is checked (``check_state``).
     """
+    threads = check_threads(threads)
     state = check_state(state, params)
     inc = check_array("increments", increments, state.headings.shape)
-    tilde = neighbourhood(state, params, method=method).aligned
-    return _update(state, tilde, inc, params), tilde
+    tilde = neighbourhood(state, params, method=method, threads=threads).aligned
+    return _update(state, tilde, inc, params, threads), tilde
 
 
 def run_steps(
@@ -454,11 +523,14 @@ def run_steps(
 
 
 def noisy_step(
-    state: VicsekState, params: VicsekParams, rng: np.random.Generator, method: Method = "auto"
+    state: VicsekState, params: VicsekParams, rng: np.random.Generator, method: Method = "auto",
+    threads: bool | None = None,
 ) -> VicsekState:
-    """One step of the noisy System I or II, noise from ``params.noise`` through ``rng``."""
+    """One step of the noisy System I or II, noise from ``params.noise`` through ``rng``;
+    ``threads`` as ``step``."""
+    threads = check_threads(threads)
     xi = params.noise.sample(rng, state.headings.shape)
-    return step(state, xi, params, method)[0]
+    return step(state, xi, params, method, threads)[0]
 
 
 def initial_state(params: VicsekParams, rng: np.random.Generator, batch: int = 1) -> VicsekState:
@@ -480,7 +552,8 @@ def initial_state(params: VicsekParams, rng: np.random.Generator, batch: int = 1
 
 
 class VicsekModel:
-    """Stateful convenience: the noisy model with its own seeded generator.
+    """Stateful convenience: the noisy model with its own seeded generator. ``threads``
+    as ``step`` (None: a large copy split over free cores; bitwise the same trajectory).
 
     >>> m = VicsekModel(VicsekParams(n=10), batch=4, seed=0)
     >>> m.step(); m.state.headings.shape
@@ -488,13 +561,14 @@ class VicsekModel:
     """
 
     def __init__(self, params: VicsekParams, batch: int = 1, seed: int | None = None,
-                 method: Method = "auto") -> None:
+                 method: Method = "auto", threads: bool | None = None) -> None:
         if not isinstance(params, VicsekParams):
             raise ValueError(f"params = {params!r} is invalid: must be a VicsekParams")
         self.params = params
         check_int("batch", batch, 1)
         self.batch = int(batch)
         self.method = check_method(method)
+        self.threads = check_threads(threads)
         self.reset(seed)
 
     def reset(self, seed: int | None = None) -> VicsekState:
@@ -526,5 +600,5 @@ class VicsekModel:
         """Advance one step: with the model's noise, or with the given increments (B, n)."""
         if increments is None:
             increments = self.params.noise.sample(self.rng, self.state.headings.shape)
-        self.state = step(self.state, increments, self.params, self.method)[0]
+        self.state = step(self.state, increments, self.params, self.method, self.threads)[0]
         return self.state

@@ -512,7 +512,7 @@ def _join(segments: list[dict[str, np.ndarray]], B: int) -> dict[str, np.ndarray
 def _assemble(params, seed, steps, stride, comp_every, snap_every, arrays, state, rng, B
               ) -> SimulationResult:
     m = VicsekModel.__new__(VicsekModel)  # wrap the final state without a reset
-    m.params, m.batch, m.method, m.rng, m.state = params, B, "auto", rng, state
+    m.params, m.batch, m.method, m.threads, m.rng, m.state = params, B, "auto", None, rng, state
     res = SimulationResult(params, seed, arrays["phi"], arrays["d_theta"], m,
                            steps=steps, record_stride=stride)
     if comp_every:
