@@ -118,15 +118,13 @@ def _min_image_sel(d, L, half):
 
 
 @njit(cache=True, inline="always")
-def _dense_lanes(xs, ys, ua, ub, xi, yi, r2, L, half, periodic, a0, a1):
-    """a0[i] = sum over j of w_ij ua[j], a1[i] = sum of w_ij ub[j] for the agents i at
-    (xi, yi) with squared radii r2 (w_ij = 1 iff |X_j - X_i| <= r_i, else 0), j over the
-    whole copy (xs, ys) in index order from +0.0. The agents j are the outer loop and the
-    agents i the SIMD lanes of the inner one, which carries no value, so a row's sums do not
-    depend on which other rows are computed with it."""
+def _dense_lanes(xs, ys, ua, ub, r2, L, half, periodic, a0, a1, lo, hi):
+    """a0[i] = sum over j of w_ij ua[j], a1[i] = sum of w_ij ub[j] for lo <= i < hi
+    (w_ij = 1 iff |X_j - X_i| <= r_i, else 0), j in index order from +0.0. The agents j are
+    the outer loop and the agents i the SIMD lanes of the inner one, which carries no value,
+    so a row's sums do not depend on which other rows are computed with it."""
     n = xs.shape[0]
-    m = xi.shape[0]
-    for i in range(m):
+    for i in range(lo, hi):
         a0[i] = 0.0
         a1[i] = 0.0
     for j in range(n):
@@ -135,16 +133,16 @@ def _dense_lanes(xs, ys, ua, ub, xi, yi, r2, L, half, periodic, a0, a1):
         uj = ua[j]
         vj = ub[j]
         if periodic:
-            for i in range(m):
-                dx = _min_image_sel(xj - xi[i], L, half)
-                dy = _min_image_sel(yj - yi[i], L, half)
+            for i in range(lo, hi):
+                dx = _min_image_sel(xj - xs[i], L, half)
+                dy = _min_image_sel(yj - ys[i], L, half)
                 hit = dx * dx + dy * dy <= r2[i]
                 a0[i] += uj if hit else 0.0
                 a1[i] += vj if hit else 0.0
         else:
-            for i in range(m):
-                dx = xj - xi[i]
-                dy = yj - yi[i]
+            for i in range(lo, hi):
+                dx = xj - xs[i]
+                dy = yj - ys[i]
                 hit = dx * dx + dy * dy <= r2[i]
                 a0[i] += uj if hit else 0.0
                 a1[i] += vj if hit else 0.0
@@ -159,26 +157,23 @@ def _dense_sums(b, xs, ys, cs, ss, ts, R, L, periodic, mode, acc, lo, hi):
     +0.0 unchanged, as it is never -0.0, and cos, sin and the headings are finite), and the
     same for any split of the rows."""
     n = xs.shape[0]
-    m = hi - lo
     half = 0.5 * L
-    r2 = np.empty(m)
-    for i in range(m):
-        r2[i] = R[b, lo + i] * R[b, lo + i]
-    a0 = np.empty(m)
-    a1 = np.empty(m)
-    xi = xs[lo:hi]
-    yi = ys[lo:hi]
+    r2 = np.empty(n)
+    for i in range(lo, hi):
+        r2[i] = R[b, i] * R[b, i]
+    a0 = np.empty(n)
+    a1 = np.empty(n)
     for col in (0, 2):  # (sum cos, sum sin), then (sum theta, count)
         if col == 0 and mode != MODE_SUM_II:
-            _dense_lanes(xs, ys, cs, ss, xi, yi, r2, L, half, periodic, a0, a1)
+            _dense_lanes(xs, ys, cs, ss, r2, L, half, periodic, a0, a1, lo, hi)
         elif col == 2 and mode != MODE_SUM_I:
-            _dense_lanes(xs, ys, ts, np.ones(n), xi, yi, r2, L, half, periodic, a0, a1)
+            _dense_lanes(xs, ys, ts, np.ones(n), r2, L, half, periodic, a0, a1, lo, hi)
         else:  # a half the mode does not ask for
             a0[:] = 0.0
             a1[:] = 0.0
-        for i in range(m):
-            acc[b, lo + i, col] = a0[i]
-            acc[b, lo + i, col + 1] = a1[i]
+        for i in range(lo, hi):
+            acc[b, i, col] = a0[i]
+            acc[b, i, col + 1] = a1[i]
 
 
 @njit(cache=True)
