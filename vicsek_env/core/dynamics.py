@@ -372,8 +372,13 @@ def neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None = 
     second pass in the sums' order). Other weights: the numpy path. ``state`` is checked
     (``check_state``).
     """
-    threads = check_threads(threads)
-    state = check_state(state, params)
+    return _neighbourhood(check_state(state, params), params, plan, lists, method,
+                          check_threads(threads))
+
+
+def _neighbourhood(state: VicsekState, params: VicsekParams, plan: Plan | None, lists: bool,
+                   method: Method, threads: bool | None) -> Neighbourhood:
+    """``neighbourhood`` of a checked state (``check_state``) and ``threads``."""
     plan = Plan.of(state.radii, params, method) if plan is None else plan
     box = params.box
     if isinstance(params.weights, DefaultWeights):
@@ -476,7 +481,7 @@ def step(
     threads = check_threads(threads)
     state = check_state(state, params)
     inc = check_array("increments", increments, state.headings.shape)
-    tilde = neighbourhood(state, params, method=method, threads=threads).aligned
+    tilde = _neighbourhood(state, params, None, False, method, threads).aligned
     return _update(state, tilde, inc, params, threads), tilde
 
 
