@@ -30,10 +30,11 @@ all) and prints the issue's ratios for each side; ``--skip-core-ab`` leaves them
 ``--ratios N``: the issue's in-column ratios (rho 16 / rho 4, d_theta on / off, n = 1e6 /
 n = 1e4) from N rounds in which each case is timed once, in turn, in this process; the median
 of the rounds' ratios, with their range.
-``--threads``: 256 x 40, 8 x 1e4, one copy of 1e5 and of 1e6 (with d_theta) and the engine
-(B = 64) with 1 and 2 threads, quiet and with
-a busy loop on one core, the two timed in turn for ``--rounds`` rounds (the median of the
-rounds' 2 / 1 ratios, with their range). ``--memory``: bytes per agent of the state and of ``run_steps``' working
+``--threads``: ``run_steps`` at 256 x 40, 8 x 1e4, one copy of 1e5 and of 1e6 (with
+d_theta), the engine (B = 64), the PettingZoo env at n = 1000 and 1e4 and
+``VicsekModel.step`` at n = 1e4 and 1e5 (``THREAD_ROWS``) with 1 and 2 threads, quiet and
+with a busy loop on one core, the two timed in turn for ``--rounds`` rounds (the median of
+the rounds' 2 / 1 ratios, with their range). ``--memory``: bytes per agent of the state and of ``run_steps``' working
 set at n = 1e6, the peak RSS of ``simulate`` at n = 1e6, a recorded run's RSS over its records.
 
 The TorchRL env (extra ``torchrl``; skipped when absent or with ``--skip-torchrl``):

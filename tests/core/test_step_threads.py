@@ -9,6 +9,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
+from thread_count import with_threads
 
 from vicsek_env import UniformNoise, VicsekParams
 from vicsek_env.core import _kernels as K
@@ -25,15 +26,6 @@ from vicsek_env.core.params import UniformRadius
 
 _E1 = np.zeros(1, np.int64)
 _EOFF = np.zeros((1, 2))
-
-
-def _with_threads(k, fn):
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
-    try:
-        return fn()
-    finally:
-        numba.set_num_threads(old)
 
 
 def _bits(*arrays) -> bytes:
@@ -66,13 +58,13 @@ def test_split_and_copies_kernels_are_the_serial_kernels_bit_for_bit(case):
     moved = K.update_state(P, ref, inc, 0.07, L, periodic)
     for k in (1, 2):
         for pieces in PIECES:
-            tilde = _with_threads(k, lambda pieces=pieces: K.align_split(
+            tilde = with_threads(k, lambda pieces=pieces: K.align_split(
                 P, TH, R, L, periodic, one, cells, 64, pieces))
             assert _bits(tilde) == _bits(ref), (k, pieces)
-            new = _with_threads(k, lambda pieces=pieces: K.update_split(
+            new = with_threads(k, lambda pieces=pieces: K.update_split(
                 P, ref, inc, 0.07, L, periodic, pieces))
             assert new[2] and _bits(*new[:2]) == _bits(*moved[:2]), (k, pieces)
-        tilde = _with_threads(k, lambda: K.align_copies_par(P, TH, R, L, periodic, one, cells,
+        tilde = with_threads(k, lambda: K.align_copies_par(P, TH, R, L, periodic, one, cells,
                                                             64))
         assert _bits(tilde) == _bits(ref), k
 
@@ -117,13 +109,13 @@ def test_model_trajectory_is_the_same_serial_split_and_forced(p, monkeypatch):
             m.step()
         return _bits(m.state.positions, m.state.headings)
 
-    serial = _with_threads(1, lambda: run(False))
+    serial = with_threads(1, lambda: run(False))
     assert set(forms) == {None}
     forms.clear()
     for k in (1, 2):
         for threads in (None, True):
             forms.clear()
-            assert _with_threads(k, lambda: run(threads)) == serial, (k, threads)  # noqa: B023
+            assert with_threads(k, lambda: run(threads)) == serial, (k, threads)  # noqa: B023
             two = min(k, numba.config.NUMBA_NUM_THREADS) > 1
             assert set(forms) == ({"split"} if two else {None}), (k, threads, set(forms))
     # On a one-thread machine the split is never chosen: run the split kernels directly
@@ -140,7 +132,7 @@ def test_batched_copies_over_the_cores_are_the_serial_step():
     inc = np.random.default_rng(1).uniform(-0.5, 0.5, (6, 300))
     ref = step(s, inc, p, threads=False)
     for k in (1, 2):
-        got = _with_threads(k, lambda: step(s, inc, p, threads=True))
+        got = with_threads(k, lambda: step(s, inc, p, threads=True))
         assert _bits(got[0].positions, got[0].headings, got[1]) == _bits(
             ref[0].positions, ref[0].headings, ref[1])
     assert dynamics.threaded_form(6, 300, True) == (

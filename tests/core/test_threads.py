@@ -5,20 +5,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
+from thread_count import with_threads
 
 from vicsek_env import UniformNoise, VicsekParams
 from vicsek_env.core.dynamics import initial_state, run_steps, use_threads
 from vicsek_env.core.params import UniformRadius
-
-
-def _with_threads(k, fn):
-    old = numba.get_num_threads()
-    numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
-    try:
-        return fn()
-    finally:
-        numba.set_num_threads(old)
-
 
 CASES = [
     VicsekParams(n=40, L=5.0, noise=UniformNoise(0.5)),  # dense copies
@@ -37,8 +28,8 @@ def test_run_steps_is_the_same_for_one_and_two_threads(p, monkeypatch):
     s = initial_state(p, rng, 7)
     inc = p.noise.sample(rng, (30, 7, p.n))
     assert use_threads(7, inc.size, 0) or numba.config.NUMBA_NUM_THREADS == 1
-    one = _with_threads(1, lambda: run_steps(s, p, inc))
-    two = _with_threads(2, lambda: run_steps(s, p, inc))
+    one = with_threads(1, lambda: run_steps(s, p, inc))
+    two = with_threads(2, lambda: run_steps(s, p, inc))
     for a, b in zip((one[0].positions, one[0].headings, one[1], one[2]),
                     (two[0].positions, two[0].headings, two[1], two[2])):
         assert np.array_equal(a, b)
@@ -59,9 +50,9 @@ def test_one_copy_on_every_core_is_the_serial_run(p, B, monkeypatch):
     s = initial_state(p, rng, B)
     inc = p.noise.sample(rng, (25, B, p.n))
     if numba.config.NUMBA_NUM_THREADS > 1:
-        assert _with_threads(2, lambda: dynamics.use_intra_threads(1, p.n, inc.size))
-    one = _with_threads(1, lambda: run_steps(s, p, inc))
-    two = _with_threads(2, lambda: run_steps(s, p, inc))
+        assert with_threads(2, lambda: dynamics.use_intra_threads(1, p.n, inc.size))
+    one = with_threads(1, lambda: run_steps(s, p, inc))
+    two = with_threads(2, lambda: run_steps(s, p, inc))
     for a, b in zip((one[0].positions, one[0].headings, one[1], one[2]),
                     (two[0].positions, two[0].headings, two[1], two[2])):
         assert np.array_equal(a, b, equal_nan=True)
@@ -76,10 +67,10 @@ def test_one_copy_stays_serial_when_the_cores_are_crowded(monkeypatch):
     monkeypatch.setattr(dynamics.threading_layer, "cores_crowded",
                         lambda threads: seen.append(threads) or True)
     if numba.config.NUMBA_NUM_THREADS > 1:
-        assert not _with_threads(2, lambda: dynamics.use_intra_threads(1, 10**5, 10**7))
+        assert not with_threads(2, lambda: dynamics.use_intra_threads(1, 10**5, 10**7))
         assert seen == [2]
     # Not asked at all when the split does not apply (one thread, or many copies).
-    assert not _with_threads(1, lambda: dynamics.use_intra_threads(1, 10**5, 10**7))
+    assert not with_threads(1, lambda: dynamics.use_intra_threads(1, 10**5, 10**7))
     assert not dynamics.use_intra_threads(64, 10**5, 10**7)
     assert seen == [2] or numba.config.NUMBA_NUM_THREADS == 1
 
@@ -110,7 +101,7 @@ def test_cell_run_in_pieces_is_the_serial_run(system_one, periodic, pieces):
             K._run_copy_cells(*args)
         return [x, y, th, phi, arc]
 
-    out = {(split, k): _with_threads(k, lambda: run(split))  # noqa: B023 (called at once)
+    out = {(split, k): with_threads(k, lambda: run(split))  # noqa: B023 (called at once)
            for split in (False, True) for k in (1, 2)}
     for key, got in out.items():
         for a, b in zip(out[False, 1], got):
@@ -133,7 +124,7 @@ def test_threaded_dense_pass_is_the_serial_pass(system_one, box):
     ws = Workspace()
     ws.dense_most = 3  # too small: the pass must grow its regions and redo
     for k in (1, 2):
-        got, nb2 = _with_threads(k, lambda: sums_and_lists(P, TH, R, box, system_one, cells, 8,
+        got, nb2 = with_threads(k, lambda: sums_and_lists(P, TH, R, box, system_one, cells, 8,
                                                            ws, threads=True))
         assert np.array_equal(ref, got)
         for a, b in ((nb.indptr, nb2.indptr), (nb.indices, nb2.indices),
