@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import numba
 import numpy as np
 import pytest
+from extras import require
 
 from vicsek_env import VicsekParams
 from vicsek_env.control import ControlConfig, ControlledVicsek, engine
@@ -187,7 +188,7 @@ def test_every_front_end_takes_threads():
     for bad in ("many", 2, 1.0):
         with pytest.raises(ValueError, match="threads"):
             vicsek_env.make("vicsek/order-v1", n=30, threads=bad)
-    pytest.importorskip("stable_baselines3")
+    require("stable_baselines3", "train")  # the VecEnv's extra: skips locally, fails in CI
     from vicsek_env.envs.vec_env import VicsekVecEnv
 
     assert VicsekVecEnv("vicsek/order-v1", 2, n=30).core.threads.mode is None
