@@ -14,6 +14,7 @@ from extras import require
 
 from vicsek_env import VicsekParams
 from vicsek_env.control import ControlConfig, ControlledVicsek, engine
+from vicsek_env.core import threading_layer
 from vicsek_env.core.params import UniformRadius
 
 CASES = [
@@ -154,11 +155,11 @@ def test_default_mode_reads_the_load_at_most_once_per_check_interval(monkeypatch
     assert len(reads) == 1  # one reading for 100 steps inside the interval
     held[0] = True
     assert tc.pick()  # the reading still holds
-    clock.t += 1.01 * engine.ThreadChoice.CROWD_CHECK_S
+    clock.t += 1.01 * threading_layer.CROWD_CHECK_S
     assert not any(tc.pick() for _ in range(100))  # read again: serial while held
     assert len(reads) == 2
     held[0] = False
-    clock.t += 1.01 * engine.ThreadChoice.CROWD_CHECK_S
+    clock.t += 1.01 * threading_layer.CROWD_CHECK_S
     assert tc.pick() and len(reads) == 3
 
 

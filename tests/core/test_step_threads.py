@@ -92,7 +92,7 @@ def test_model_trajectory_is_the_same_serial_split_and_forced(p, monkeypatch):
     # forces the split, False is serial: the same trajectory, bit for bit, over many steps
     # and on one thread or two (on a one-thread machine the split runs its pieces in turn).
     monkeypatch.setattr(dynamics.threading_layer, "cores_crowded", lambda threads: False)
-    monkeypatch.setattr(dynamics, "_crowd_reading", [-np.inf, False])
+    monkeypatch.setattr(dynamics, "_crowd", dynamics.threading_layer.CrowdReading())
     assert p.n >= dynamics.STEP_SPLIT_MIN_N
     forms = []
     real = dynamics.threaded_form
@@ -143,7 +143,7 @@ def test_default_stays_serial_for_small_copies_and_crowded_cores(monkeypatch):
     seen = []
     monkeypatch.setattr(dynamics.threading_layer, "cores_crowded",
                         lambda threads: seen.append(threads) or True)
-    monkeypatch.setattr(dynamics, "_crowd_reading", [-np.inf, False])
+    monkeypatch.setattr(dynamics, "_crowd", dynamics.threading_layer.CrowdReading())
     monkeypatch.setattr(dynamics.numba, "get_num_threads", lambda: 2)
     # Small copies, or as many copies as threads: no load reading at all.
     assert dynamics.threaded_form(1, dynamics.STEP_SPLIT_MIN_N - 1, None) is None
@@ -159,7 +159,7 @@ def test_default_stays_serial_for_small_copies_and_crowded_cores(monkeypatch):
     assert dynamics.threaded_form(8, 10**3, False) is None
     assert seen == [2]
     # After the interval a new reading is taken.
-    dynamics._crowd_reading[0] -= 2 * dynamics.CROWD_CHECK_S
+    dynamics._crowd.at -= 2 * dynamics.threading_layer.CROWD_CHECK_S
     monkeypatch.setattr(dynamics.threading_layer, "cores_crowded", lambda threads: False)
     assert dynamics.threaded_form(1, 10**5, None) == "split"
 

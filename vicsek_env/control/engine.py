@@ -109,7 +109,7 @@ from vicsek_env.core.metrics import order_of
 from vicsek_env.core.neighbors import Method, Neighbors, check_method
 from vicsek_env.core.noise import UniformNoise
 from vicsek_env.core.params import DefaultWeights, VicsekParams
-from vicsek_env.core.threading_layer import cores_crowded
+from vicsek_env.core.threading_layer import CrowdReading, cores_crowded
 from vicsek_env.core.validation import check_int, check_mask, check_nonneg_finite
 from vicsek_env.tasks.base import Snapshot
 
@@ -817,7 +817,7 @@ class ThreadChoice:
     - None (the default): the copies serial; a copy split over the cores when there are
       fewer copies than threads, each of at least ``SPLIT_MIN_N`` agents, and other jobs do
       not hold the cores (``crowded(threads)``, ``cores_crowded``, read again after
-      ``CROWD_CHECK_S`` seconds): so a one-copy env of 1000 agents uses every core, and
+      ``threading_layer.CROWD_CHECK_S`` seconds, ``CrowdReading``): so a one-copy env of 1000 agents uses every core, and
       never waits for a core another job holds for longer than that.
     - False: serial.
     - True: threaded whenever a threaded form applies.
@@ -842,16 +842,13 @@ class ThreadChoice:
     SPLIT_MIN_N = 2000
     #: Pieces of each split stage: a constant, so the schedule alone depends on the threads.
     SPLIT_PIECES = 16
-    #: Seconds for which a reading of ``crowded`` holds in the default mode.
-    CROWD_CHECK_S = 0.05
 
     def __init__(self, B: int, n: int, mode: bool | str | None = None,
                  crowded: Callable[[int], bool] = cores_crowded) -> None:
         self.B, self.n = B, n
         self.mode = mode
         self.crowded = crowded
-        self.checked_at = -math.inf  # when ``crowded`` was last read (default mode)
-        self.was_crowded = False
+        self.reading = CrowdReading()  # the default mode's reading of ``crowded``
         self.split = False  # the last pick's threaded form: each copy split
         self.avg = [None, None]
         self.seen = [0, 0]
@@ -873,11 +870,7 @@ class ThreadChoice:
         if mode is None:
             if not split:
                 return False
-            now = time.monotonic()
-            if now - self.checked_at >= self.CROWD_CHECK_S:
-                self.was_crowded = self.crowded(numba.get_num_threads())
-                self.checked_at = now
-            self.split = not self.was_crowded
+            self.split = not self.reading(numba.get_num_threads(), self.crowded)
             return self.split
         if not (split or use_threads(self.B, self.B * self.n)):
             return False

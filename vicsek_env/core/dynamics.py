@@ -14,7 +14,6 @@ PettingZoo; ``VicsekModel`` is a small stateful convenience over these functions
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -296,10 +295,7 @@ INTRA_MIN_N = 8192
 STEP_SPLIT_MIN_N = 4000
 #: Pieces of each split stage: a constant, so the schedule alone depends on the threads.
 STEP_SPLIT_PIECES = 16
-#: Seconds for which a reading of ``threading_layer.cores_crowded`` holds for the default
-#: choice (a reading costs about 40 us).
-CROWD_CHECK_S = 0.05
-_crowd_reading = [-math.inf, False]  # (when, crowded): shared by every caller, like a clock
+_crowd = threading_layer.CrowdReading()  # the default's reading, shared by every caller
 
 
 def use_threads(B: int, work: float, min_work: float = PARALLEL_MIN_WORK) -> bool:
@@ -322,8 +318,9 @@ def threaded_form(B: int, n: int, threads: bool | None) -> str | None:
 
     - None (the default): "split" for fewer copies than threads, each of at least
       ``STEP_SPLIT_MIN_N`` agents, while other jobs do not hold the cores
-      (``threading_layer.cores_crowded``, read again after ``CROWD_CHECK_S`` seconds: a
-      parallel region waits for its slowest thread); else serial.
+      (``threading_layer.cores_crowded``, read again after ``CROWD_CHECK_S`` seconds by a
+      ``threading_layer.CrowdReading``: a parallel region waits for its slowest thread);
+      else serial.
     - True: "split" where the default would split, whatever the load; else "copies" where
       ``use_threads`` allows.
     - False: serial.
@@ -335,10 +332,7 @@ def threaded_form(B: int, n: int, threads: bool | None) -> str | None:
     if threads is None:
         if not split:
             return None
-        now = time.monotonic()
-        if now - _crowd_reading[0] >= CROWD_CHECK_S:
-            _crowd_reading[:] = [now, threading_layer.cores_crowded(nt)]
-        return None if _crowd_reading[1] else "split"
+        return None if _crowd(nt, threading_layer.cores_crowded) else "split"
     if split:
         return "split"
     return "copies" if use_threads(B, B * n) else None

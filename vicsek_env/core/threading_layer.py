@@ -25,11 +25,14 @@ whose calls have many barriers (the engine's ``ThreadChoice``, one copy's stages
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["cores_crowded", "preload_tbb"]
+__all__ = ["CROWD_CHECK_S", "CrowdReading", "cores_crowded", "preload_tbb"]
 
 _LIB = "libtbb.so.12"  # the soname numba's tbbpool extension links
 
@@ -82,3 +85,26 @@ def cores_crowded(threads: int) -> bool:
     room = (os.cpu_count() or 1) - threads
     # The caller is one of the runnable tasks; count the others only when there are many.
     return running - 1 > room and running - _own_running() > room
+
+
+#: Seconds for which a ``CrowdReading`` holds (a reading of ``cores_crowded`` costs about
+#: 40 us; a step that splits its copy is some hundred).
+CROWD_CHECK_S = 0.05
+
+
+class CrowdReading:
+    """A reading of ``crowded(threads)`` (``cores_crowded``) taken again only after
+    ``CROWD_CHECK_S`` seconds: for the callers that ask before every step whether to split
+    it (the engine's ``ThreadChoice`` in its default mode, ``core.dynamics.threaded_form``),
+    so a split never waits for a core another job holds for longer than that."""
+
+    def __init__(self) -> None:
+        self.at = -math.inf  # when the reading was taken
+        self.crowded = False
+
+    def __call__(self, threads: int, crowded: Callable[[int], bool]) -> bool:
+        now = time.monotonic()
+        if now - self.at >= CROWD_CHECK_S:
+            self.crowded = crowded(threads)
+            self.at = now
+        return self.crowded
