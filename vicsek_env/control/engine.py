@@ -76,7 +76,7 @@ from vicsek_env.core._kernels import (
     MODE_SUM_I,
     MODE_SUM_II,
     _aligned_cols,
-    _aligned_row,
+    _aligned_slots,
     _arc_split,
     _block_segments,
     _cell_order,
@@ -569,10 +569,8 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
     p0 = start[cx0 * my]
     p1 = start[cx1 * my]
     n = xs.shape[0]
-    _aligned_row(out[p0:p1], system_one, hv[0, p0:p1], buf[2 * p0: 2 * p1])
+    _aligned_slots(out, system_one, order, hv[0], buf, tilde[b], p0, p1)
     _head_cols(hv[0, p0:p1], cs[p0:p1], ss[p0:p1], ego, hv[1, p0:p1], hv[2, p0:p1])
-    for p in range(p0, p1):
-        tilde[b, order[p]] = hv[0, p]
     qx = np.empty(room)
     qy = np.empty(room)
     qsx = np.empty(room)

@@ -811,17 +811,16 @@ def neighbourhood_all(P, TH, R, L, periodic, system_one, use_cells, max_cells_pe
     B, n = TH.shape
     X = np.empty((B, n))
     Y = np.empty((B, n))
+    C = np.empty((B, n))
+    S = np.empty((B, n))
     for b in range(B):
-        for i in range(n):
-            X[b, i] = P[b, i, 0]
-            Y[b, i] = P[b, i, 1]
+        _unpack_rows(b, P, TH, X[b], Y[b], C[b], S[b], 0, n)
     rec = cap > 0
     room = max(cap, 1)
     idx = np.empty(room, np.int64)
     off = np.empty((room, 2))
     counts = np.zeros(B * n, np.int64)
     acc = np.empty((B, n, 4))
-    C, S = _cos_sin_rows(TH)
     mode = MODE_SUM_I if system_one else MODE_SUM_II
     k = 0
     most = 0
@@ -871,10 +870,7 @@ def neighbourhood_dense_par(P, TH, R, L, periodic, system_one, cap, dcap, d_idx,
     tilde = np.empty((B, n))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
     for b in prange(B):
-        for i in range(n):
-            X[b, i] = P[b, i, 0]
-            Y[b, i] = P[b, i, 1]
-            S[b, i], C[b, i] = sin_cos(TH[b, i])
+        _unpack_rows(b, P, TH, X[b], Y[b], C[b], S[b], 0, n)
         lo = b * dcap if rec else 0
         hi = lo + dcap if rec else 1
         nrec[b] = _visit_dense(b, X, Y, TH, C, S, R, L, periodic, mode, acc, counts, counts,
@@ -1501,8 +1497,8 @@ def all_finite(a):
 
 @njit(cache=True)
 def _unpack_rows(b, P, TH, X, Y, C, S, lo, hi):
-    """Agents lo <= i < hi of copy b as ``neighbourhood_all`` unpacks them: x, y from P
-    (B, n, 2), cos and sin of TH (B, n) (``_cos_sin_rows``' operation)."""
+    """Agents lo <= i < hi of copy b unpacked for the sums: x, y from P (B, n, 2), cos and
+    sin of TH (B, n) (``_cos_sin_rows``' operation)."""
     for i in range(lo, hi):
         X[i] = P[b, i, 0]
         Y[i] = P[b, i, 1]
