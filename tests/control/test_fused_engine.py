@@ -214,3 +214,96 @@ def test_fused_mixed_batch_each_copy_on_its_own_path():
     fused = _lockstep(VicsekParams(n=n, L=L, radius=UniformRadius(0.5, 1.5)),
                       ControlConfig(), state, 20)
     assert fused._plan.use_cells.tolist() == [True, False]
+
+
+def _crowded_states(L: float) -> dict[str, tuple[np.ndarray, float]]:
+    """Positions (n, 2) and a radius where many agents have more than
+    max(PREFILTER_MIN, 2 K) candidates: a flock's dense core (Gaussian blobs), a square
+    lattice with a radius of three spacings (rings of equal distances), and a ring at 0.9 r
+    around agent 0 with two agents near it, so fewer than K lie inside the prefilter's
+    radius (its fall-back)."""
+    rng = np.random.default_rng(7)
+    blobs = (rng.uniform(0.0, L, (6, 1, 2)) + rng.normal(0.0, 0.5, (6, 50, 2))).reshape(-1, 2)
+    side = 12
+    g = (np.arange(side) + 0.25) * (L / side)
+    X, Y = np.meshgrid(g, g)
+    lattice = np.stack((X.ravel(), Y.ravel()), -1)
+    ang = np.linspace(0.0, 2 * np.pi, 28, endpoint=False)
+    c = np.array([L / 2, L / 2])
+    ring = np.concatenate((c[None], c + 0.9 * np.stack((np.cos(ang), np.sin(ang)), -1),
+                           c + [[0.2, 0.1], [-0.1, -0.25]], rng.uniform(0.0, L, (60, 2))))
+    return {"blobs": (blobs % L, 1.0), "lattice": (lattice, 3.05 * L / side), "ring": (ring, 1.0)}
+
+
+@pytest.mark.parametrize("method", ["dense", "cells"])
+@pytest.mark.parametrize("case", ["blobs", "lattice", "ring"])
+@pytest.mark.parametrize("K", [1, 5, 8, 12])
+def test_k_nearest_of_many_candidates_are_the_brute_force_pick(method, case, K):
+    """Agents with many candidates take the prefilter (``engine._nearest_prefilter``): their
+    K slots still hold the first K of all the others within r_i sorted by (distance, agent
+    index), on the dense path and the cell list, fused and list path alike."""
+    from vicsek_env.control.engine import PREFILTER_MIN, PREFILTER_SHARE
+
+    L = 12.0
+    P, r = _crowded_states(L)[case]
+    n = P.shape[0]
+    hd = np.random.default_rng(n).uniform(-3.0, 3.0, n)
+    state = VicsekState(P[None], hd[None], np.full((1, n), r))
+    want = _reference_slots(state, L, K)
+    eng = ControlledVicsek(VicsekParams(n=n, L=L), ControlConfig(K=K, uncertainty="zero"),
+                           batch=1, method=method)
+    obs = eng.set_state(state)[0]
+    ref = copy.deepcopy(eng)
+    ref._fused = False
+    ref._refresh()
+    assert eng._fused and eng._plan.use_cells.tolist() == [method == "cells"]
+    np.testing.assert_array_equal(obs, ref.obs[0])
+    # The prefilter's branches are taken: many agents past its threshold, and (the ring)
+    # agent 0 with fewer than K inside its radius.
+    d = P[None] - P[:, None]
+    d -= L * np.round(d / L)
+    d2 = (d ** 2).sum(-1)
+    ko = (d2 <= r * r).sum(1) - 1
+    crowded = ko > max(PREFILTER_MIN, 2 * K)
+    assert crowded[0] if case == "ring" else crowded.sum() >= 20
+    if case == "ring" and K >= 5:
+        inner = (d2[0] <= r * r * PREFILTER_SHARE * K / ko[0]).sum() - 1
+        assert crowded[0] and inner < K
+    cos_j = np.cos(hd).astype(np.float32)
+    for k in range(K):
+        slot = obs[:, 5 + 5 * k: 10 + 5 * k]
+        j = want[:, k]
+        present = j >= 0
+        np.testing.assert_array_equal(slot[:, 4], present.astype(np.float32))
+        np.testing.assert_allclose(slot[present, 2], cos_j[j[present]], atol=1e-6)
+        off = d[np.arange(n)[present], j[present]] / r
+        np.testing.assert_allclose(slot[present, :2], off.astype(np.float32), atol=1e-5)
+
+
+def test_nearest_prefilter_keeps_every_candidate_that_can_be_one_of_the_k():
+    from vicsek_env.control.engine import PREFILTER_MIN, PREFILTER_SHARE, _nearest_prefilter
+
+    rng = np.random.default_rng(3)
+    for ko in (PREFILTER_MIN, PREFILTER_MIN + 1, 40, 200):
+        for K in (1, 8, 30):
+            hd = rng.uniform(0.0, 1.0, ko + 3)
+            hd[ko // 2] = hd[1]  # a tie
+            hj = np.arange(ko + 3) * 7
+            a, b = hd.copy(), hj.copy()
+            m = _nearest_prefilter(a, b, ko, K, 1.0)
+            if ko <= max(PREFILTER_MIN, 2 * K):
+                assert m == ko
+            tau = PREFILTER_SHARE * K / ko
+            if m < ko:  # kept: those within tau, in their order, at least K of them
+                keep = hd[:ko] <= tau
+                assert m == keep.sum() >= K
+                np.testing.assert_array_equal(a[:m], hd[:ko][keep])
+                np.testing.assert_array_equal(b[:m], hj[:ko][keep])
+            else:
+                np.testing.assert_array_equal(a, hd)
+                np.testing.assert_array_equal(b, hj)
+    # Fewer than K inside tau: all kept, untouched.
+    hd = np.concatenate(([0.01], np.full(39, 0.9)))
+    a = hd.copy()
+    assert _nearest_prefilter(a, np.arange(40), 40, 8, 1.0) == 40
+    np.testing.assert_array_equal(a, hd)

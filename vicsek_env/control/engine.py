@@ -309,6 +309,39 @@ def _rank_of(hd, ko, e):
     return lo, eq
 
 
+#: The K nearest of more candidates than this (and than 2 K) are sought among those inside
+#: a smaller radius first (``_nearest_prefilter``), which holds about PREFILTER_SHARE x K.
+PREFILTER_MIN = 16
+PREFILTER_SHARE = 1.5
+
+
+@njit(cache=True, inline="always")
+def _nearest_prefilter(hd, hj, ko, K, r2):
+    """The candidates (hd squared distances, all <= r2; hj their indices) that can hold the
+    K nearest, kept in order, in place: those with hd <= tau = r2 PREFILTER_SHARE K / ko,
+    when at least K lie there (each one left out is then farther than K kept ones, so the
+    K nearest and their order are the same). Returns how many are kept: ko when it keeps
+    all (few candidates, or fewer than K inside tau). The selection costs ko^2 compares
+    (``_rank_of``), this pass 2 ko: in a flock's core ko is 20 to 60, while the squared
+    distances of agents spread evenly over a disc are uniform on [0, r2], so about
+    PREFILTER_SHARE K remain."""
+    if ko <= max(PREFILTER_MIN, 2 * K):
+        return ko
+    tau = r2 * (PREFILTER_SHARE * K / ko)
+    inside = 0
+    for e in range(ko):  # a count first (SIMD lanes): a failed filter changes nothing
+        inside += hd[e] <= tau
+    if inside < K:
+        return ko
+    m = 0
+    for e in range(ko):  # branch-free; m <= e, so in place
+        d = hd[e]
+        hd[m] = d
+        hj[m] = hj[e]
+        m += d <= tau
+    return m
+
+
 @njit(cache=True, inline="always")
 def _k_nearest_of(hd, hj, ko, K, bd, be):
     """The K nearest of the ko candidates (hd distances, hj agent indices, increasing) into
@@ -493,7 +526,7 @@ def _observe_rows(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w4, D, 
             hv[1, i] = cnt
         # The K nearest others, as ``observations._obs_rows`` picks them from the lists;
         # the candidates are agent indices, their own tie keys.
-        m = _k_nearest_of(hd, hj, ko, K, bd, be)
+        m = _k_nearest_of(hd, hj, _nearest_prefilter(hd, hj, ko, K, r2), K, bd, be)
         r = b * n + i
         ci = cs[i]
         si = ss[i]
@@ -617,7 +650,9 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
                 for e in range(ko):
                     cd[e] = dd[cj[e]]
                 i = order[p]
-                m = _k_nearest_in_block(cd, cj, qi, order, ko, K, bd, be, bk) if K > 0 else 0
+                m = (_k_nearest_in_block(cd, cj, qi, order,
+                                         _nearest_prefilter(cd, cj, ko, K, r2), K, bd, be, bk)
+                     if K > 0 else 0)
                 r = b * n + i
                 ci = C[i]
                 si = S[i]
