@@ -184,24 +184,40 @@ def test_ties_pick_the_same_agents_on_every_path(method, n, L, side, jitter):
     hd = np.random.default_rng(0).uniform(-3.0, 3.0, n)
     state = VicsekState(P[None], hd[None], np.full((1, n), 1.5 * L / side))
     K = 6
-    want = _reference_slots(state, L, K)
-    cfg = ControlConfig(K=K, uncertainty="zero")
-    eng = ControlledVicsek(VicsekParams(n=n, L=L), cfg, batch=1, method=method)
+    fused, listed = _fused_and_list_obs(state, L, K, method)
+    for got in (fused, listed):
+        _assert_slots(got, _reference_slots(state, L, K), hd)
+
+
+def _fused_and_list_obs(state: VicsekState, L: float, K: int, method: str):
+    """The (n, obs_dim) observations of one state, from the fused pass on the neighbour
+    search ``method`` and from the list path."""
+    eng = ControlledVicsek(VicsekParams(n=state.n, L=L),
+                           ControlConfig(K=K, uncertainty="zero"), batch=1, method=method)
     obs = eng.set_state(state)[0]
     ref = copy.deepcopy(eng)
     ref._fused = False
     ref._refresh()
     assert eng._fused and eng._plan.use_cells.tolist() == [method == "cells"]
+    return obs, ref.obs[0]
+
+
+def _assert_slots(obs: np.ndarray, want: np.ndarray, hd: np.ndarray,
+                  offsets: np.ndarray | None = None) -> None:
+    """The K slots of obs (n, obs_dim) hold the agents want (n, K) (-1: empty): mask,
+    heading, and (given the (n, K, 2) offsets / r) the offset."""
     cos_j = np.cos(hd).astype(np.float32)
     sin_j = np.sin(hd).astype(np.float32)
-    for got in (obs, ref.obs[0]):
-        for k in range(K):
-            slot = got[:, 5 + 5 * k: 10 + 5 * k]
-            j = want[:, k]
-            present = j >= 0
-            np.testing.assert_array_equal(slot[:, 4], present.astype(np.float32))
-            np.testing.assert_allclose(slot[present, 2], cos_j[j[present]], atol=1e-6)
-            np.testing.assert_allclose(slot[present, 3], sin_j[j[present]], atol=1e-6)
+    for k in range(want.shape[1]):
+        slot = obs[:, 5 + 5 * k: 10 + 5 * k]
+        j = want[:, k]
+        present = j >= 0
+        np.testing.assert_array_equal(slot[:, 4], present.astype(np.float32))
+        np.testing.assert_allclose(slot[present, 2], cos_j[j[present]], atol=1e-6)
+        np.testing.assert_allclose(slot[present, 3], sin_j[j[present]], atol=1e-6)
+        if offsets is not None:
+            np.testing.assert_allclose(slot[present, :2],
+                                       offsets[present, k].astype(np.float32), atol=1e-5)
 
 
 def test_fused_mixed_batch_each_copy_on_its_own_path():
@@ -249,15 +265,8 @@ def test_k_nearest_of_many_candidates_are_the_brute_force_pick(method, case, K):
     n = P.shape[0]
     hd = np.random.default_rng(n).uniform(-3.0, 3.0, n)
     state = VicsekState(P[None], hd[None], np.full((1, n), r))
-    want = _reference_slots(state, L, K)
-    eng = ControlledVicsek(VicsekParams(n=n, L=L), ControlConfig(K=K, uncertainty="zero"),
-                           batch=1, method=method)
-    obs = eng.set_state(state)[0]
-    ref = copy.deepcopy(eng)
-    ref._fused = False
-    ref._refresh()
-    assert eng._fused and eng._plan.use_cells.tolist() == [method == "cells"]
-    np.testing.assert_array_equal(obs, ref.obs[0])
+    obs, listed = _fused_and_list_obs(state, L, K, method)
+    np.testing.assert_array_equal(obs, listed)
     # The prefilter's branches are taken: many agents past its threshold, and (the ring)
     # agent 0 with fewer than K inside its radius.
     d = P[None] - P[:, None]
@@ -269,15 +278,8 @@ def test_k_nearest_of_many_candidates_are_the_brute_force_pick(method, case, K):
     if case == "ring" and K >= 5:
         inner = (d2[0] <= r * r * PREFILTER_SHARE * K / ko[0]).sum() - 1
         assert crowded[0] and inner < K
-    cos_j = np.cos(hd).astype(np.float32)
-    for k in range(K):
-        slot = obs[:, 5 + 5 * k: 10 + 5 * k]
-        j = want[:, k]
-        present = j >= 0
-        np.testing.assert_array_equal(slot[:, 4], present.astype(np.float32))
-        np.testing.assert_allclose(slot[present, 2], cos_j[j[present]], atol=1e-6)
-        off = d[np.arange(n)[present], j[present]] / r
-        np.testing.assert_allclose(slot[present, :2], off.astype(np.float32), atol=1e-5)
+    want = _reference_slots(state, L, K)
+    _assert_slots(obs, want, hd, d[np.arange(n)[:, None], want] / r)
 
 
 def test_nearest_prefilter_keeps_every_candidate_that_can_be_one_of_the_k():
