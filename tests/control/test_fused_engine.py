@@ -258,7 +258,7 @@ def test_k_nearest_of_many_candidates_are_the_brute_force_pick(method, case, K):
     """Agents with many candidates take the prefilter (``engine._nearest_prefilter``): their
     K slots still hold the first K of all the others within r_i sorted by (distance, agent
     index), on the dense path and the cell list, fused and list path alike."""
-    from vicsek_env.control.engine import PREFILTER_MIN, PREFILTER_SHARE
+    from vicsek_env.control.observations import PREFILTER_MIN, PREFILTER_SHARE
 
     L = 12.0
     P, r = _crowded_states(L)[case]
@@ -283,7 +283,7 @@ def test_k_nearest_of_many_candidates_are_the_brute_force_pick(method, case, K):
 
 
 def test_nearest_prefilter_keeps_every_candidate_that_can_be_one_of_the_k():
-    from vicsek_env.control.engine import PREFILTER_MIN, PREFILTER_SHARE, _nearest_prefilter
+    from vicsek_env.control.observations import PREFILTER_MIN, PREFILTER_SHARE, _nearest_prefilter
 
     rng = np.random.default_rng(3)
     for ko in (PREFILTER_MIN, PREFILTER_MIN + 1, 40, 200):

@@ -52,6 +52,7 @@ from vicsek_env.control.actions import (
 )
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.control.observations import (
+    _nearest_prefilter,
     _push_nearest,
     _to_frame,
     _write_degree,
@@ -307,39 +308,6 @@ def _rank_of(hd, ko, e):
         lo += hd[f] < de
         eq += hd[f] == de
     return lo, eq
-
-
-#: The K nearest of more candidates than this (and than 2 K) are sought among those inside
-#: a smaller radius first (``_nearest_prefilter``), which holds about PREFILTER_SHARE x K.
-PREFILTER_MIN = 16
-PREFILTER_SHARE = 1.5
-
-
-@njit(cache=True, inline="always")
-def _nearest_prefilter(hd, hj, ko, K, r2):
-    """The candidates (hd squared distances, all <= r2; hj their indices) that can hold the
-    K nearest, kept in order, in place: those with hd <= tau = r2 PREFILTER_SHARE K / ko,
-    when at least K lie there (each one left out is then farther than K kept ones, so the
-    K nearest and their order are the same). Returns how many are kept: ko when it keeps
-    all (few candidates, or fewer than K inside tau). The selection costs ko^2 compares
-    (``_rank_of``), this pass 2 ko: in a flock's core ko is 20 to 60, while the squared
-    distances of agents spread evenly over a disc are uniform on [0, r2], so about
-    PREFILTER_SHARE K remain."""
-    if ko <= max(PREFILTER_MIN, 2 * K):
-        return ko
-    tau = r2 * (PREFILTER_SHARE * K / ko)
-    inside = 0
-    for e in range(ko):  # a count first (SIMD lanes): a failed filter changes nothing
-        inside += hd[e] <= tau
-    if inside < K:
-        return ko
-    m = 0
-    for e in range(ko):  # branch-free; m <= e, so in place
-        d = hd[e]
-        hd[m] = d
-        hj[m] = hj[e]
-        m += d <= tau
-    return m
 
 
 @njit(cache=True, inline="always")

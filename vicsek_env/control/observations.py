@@ -142,6 +142,40 @@ def _obs_kernel_par(indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, ti
                   tilde, out)
 
 
+#: The K nearest of more candidates than this (and than 2 K) are sought among those inside
+#: a smaller radius first (``_nearest_prefilter``), which holds about PREFILTER_SHARE x K.
+PREFILTER_MIN = 16
+PREFILTER_SHARE = 1.5
+
+
+@njit(cache=True, inline="always")
+def _nearest_prefilter(hd, hj, ko, K, r2):
+    """The candidates (hd squared distances, within r2 as a rule; hj their indices) that can
+    hold the K nearest, kept in order, in place: those with hd <= tau = r2 PREFILTER_SHARE
+    K / ko, when at least K lie there (each one left out is then farther than K kept ones,
+    so the K nearest and their order are the same, for any tau). Returns how many are kept:
+    ko when it keeps all (few candidates, or fewer than K inside tau). The selection costs
+    about ko^2 compares (the engine's rank count) or ko K (the lists' insertion), this pass
+    2 ko: in a flock's core ko is 20 to 60, while the squared distances of agents spread
+    evenly over a disc are uniform on [0, r2], so about PREFILTER_SHARE K remain. Used by
+    every K-nearest pick: the engine's fused passes and ``_obs_rows``."""
+    if ko <= max(PREFILTER_MIN, 2 * K):
+        return ko
+    tau = r2 * (PREFILTER_SHARE * K / ko)
+    inside = 0
+    for e in range(ko):  # a count first (SIMD lanes): a failed filter changes nothing
+        inside += hd[e] <= tau
+    if inside < K:
+        return ko
+    m = 0
+    for e in range(ko):  # branch-free; m <= e, so in place
+        d = hd[e]
+        hd[m] = d
+        hj[m] = hj[e]
+        m += d <= tau
+    return m
+
+
 @njit(cache=True, inline="always")
 def _push_nearest(bd, be, bk, m, K, d, e, key):
     """Offer candidate e at squared distance d with tie key ``key`` (its agent index) to the
@@ -222,17 +256,29 @@ def _zero_slots(out, r, m, K):
 def _obs_rows(r0, r1, indptr, indices, offsets, n, cos_t, sin_t, radii, K, ego, tilde, out):
     bd = np.empty(max(K, 1))
     be = np.empty(max(K, 1), np.int64)
+    width = 1
+    for r in range(r0, r1):
+        width = max(width, indptr[r + 1] - indptr[r] + 1)
+    hd = np.empty(width)  # a row's candidates: squared distance, list entry
+    he = np.empty(width, np.int64)
     inv_n = 1.0 / max(n - 1, 1)
     for r in range(r0, r1):
         base = (r // n) * n
         i = r - base
         m = 0
         if K > 0:
+            # The row's others, branch-free (i's own entry is overwritten by the next), then
+            # only those that can be among the K nearest (``_nearest_prefilter``).
+            ko = 0
             for e in range(indptr[r], indptr[r + 1]):
+                hd[ko] = offsets[e, 0] * offsets[e, 0] + offsets[e, 1] * offsets[e, 1]
+                he[ko] = e
+                ko += indices[e] != i
+            ko = _nearest_prefilter(hd, he, ko, K, radii[r] * radii[r])
+            for c in range(ko):
+                d = hd[c]
+                e = he[c]
                 j = indices[e]
-                if j == i:
-                    continue
-                d = offsets[e, 0] * offsets[e, 0] + offsets[e, 1] * offsets[e, 1]
                 # Written out, not through _push_nearest: inlined helper ran this hot loop
                 # 4x slower at n = 1000, L = 5 (many candidates per row). Equal distances
                 # go by agent index, whatever order the lists hold (dense: index order;
