@@ -11,7 +11,8 @@ the measurements, to show what a shared 2-core machine does to the numbers.
 
 The controlled env at n = 40 (``vicsek/order-v1`` at eta = 0.5, the same env on every revision): the PettingZoo dict API (reset, then
 steps with random actions drawn from the action spaces, env-steps/s; also at n = 1000, L = 25,
-the same density as ``scripts/bench_env.py``'s case) and the batched engine
+the same density as ``scripts/bench_env.py``'s case, timed from step 50 and, once the flock
+has crowded, from step 600) and the batched engine
 ``ControlledVicsek(params, cfg, batch=64)`` (agent-steps/s). ``--baseline-rev REV`` times
 the same two rows for git revision REV in the same run: REV is checked out into a temporary
 ``git worktree`` and both trees are timed in subprocesses (PYTHONPATH at each tree),
@@ -189,8 +190,10 @@ def order_id():
         return "vicsek/order-v0"
 
 
-def env_steps_per_s(steps, n=40):
+def env_steps_per_s(steps, n=40, warm=50):
     # The id's density at every n (L = 5 at n = 40; n = 1000 at L = 25, issue 12's case).
+    # ``warm`` steps run first: the flock crowds as it orders (at n = 1000 the mean degree
+    # is 5 at reset, 12 after 300 steps, 18 after 600), and the observation pass with it.
     env = vicsek_env.make(order_id(), n=n, L=5.0 * (n / 40) ** 0.5, max_steps=10**9, **ORDER)
     env.reset(seed=0)
     for k, a in enumerate(env.possible_agents):
@@ -204,7 +207,7 @@ def env_steps_per_s(steps, n=40):
             if not env.agents:
                 env.reset()
 
-    run(50)
+    run(warm)
     t0 = time.perf_counter()
     run(steps)
     return steps / (time.perf_counter() - t0)
@@ -246,10 +249,13 @@ if __name__ == "__main__":
     env_steps, engine_steps = int(sys.argv[1]), int(sys.argv[2])
     print(json.dumps({"env_steps_per_s": env_steps_per_s(env_steps),
                       "env_steps_per_s_n1000": env_steps_per_s(max(50, env_steps // 10), 1000),
+                      "env_steps_per_s_n1000_crowded": env_steps_per_s(
+                          max(50, env_steps // 10), 1000, warm=600),
                       "engine_agent_steps_per_s": engine_agent_steps_per_s(engine_steps),
                       "vecenv_agent_steps_per_s": vecenv_agent_steps_per_s(engine_steps)}))
 """
-ENV_KEYS = ("env_steps_per_s", "env_steps_per_s_n1000", "engine_agent_steps_per_s",
+ENV_KEYS = ("env_steps_per_s", "env_steps_per_s_n1000", "env_steps_per_s_n1000_crowded",
+            "engine_agent_steps_per_s",
             "vecenv_agent_steps_per_s")
 
 # Core rows for --baseline-rev (names present in every layout: run_steps(..., with_d_theta=)).
@@ -307,9 +313,12 @@ def controlled_case(repeats: int, env_steps: int, engine_steps: int) -> dict:
     exec(compile(ENV_SNIPPET, "<env-snippet>", "exec"), ns)
     env = [ns["env_steps_per_s"](env_steps) for _ in range(repeats)]
     env_k = [ns["env_steps_per_s"](max(50, env_steps // 10), 1000) for _ in range(repeats)]
+    env_c = [ns["env_steps_per_s"](max(50, env_steps // 10), 1000, warm=600)
+             for _ in range(repeats)]
     eng = [ns["engine_agent_steps_per_s"](engine_steps) for _ in range(repeats)]
     out = {"n": 40, "engine_B": 64, "env_steps_per_s": statistics.median(env),
            "env_steps_per_s_n1000": statistics.median(env_k),
+           "env_steps_per_s_n1000_crowded": statistics.median(env_c),
            "engine_agent_steps_per_s": statistics.median(eng)}
     try:
         out["vecenv_agent_steps_per_s"] = statistics.median(
@@ -840,6 +849,8 @@ def main(argv: list[str] | None = None) -> int:
         print("\nControlled env, vicsek/order-v1, n = 40 (random actions)")
         print(f"  PettingZoo dict API:        {c['env_steps_per_s']:>10.4g} env-steps/s")
         print(f"  PettingZoo dict API n=1000: {c['env_steps_per_s_n1000']:>10.4g} env-steps/s")
+        print(f"  the same from step 600:     {c['env_steps_per_s_n1000_crowded']:>10.4g} "
+              "env-steps/s (the flock crowded)")
         print(f"  ControlledVicsek, B = 64:   {c['engine_agent_steps_per_s']:>10.4g} "
               "agent-steps/s")
         if "vecenv_agent_steps_per_s" in c:
@@ -849,10 +860,10 @@ def main(argv: list[str] | None = None) -> int:
         bl = result["baseline"]
         print(f"\nA/B, this tree (A) vs {bl['rev']} ({bl['sha'][:10]}) (B), {bl['rounds']} "
               "interleaved rounds, medians:")
-        for key, unit in zip(ENV_KEYS, ("env-steps/s", "env-steps/s", "agent-steps/s",
-                                        "agent-steps/s")):
+        for key, unit in zip(ENV_KEYS, ("env-steps/s", "env-steps/s", "env-steps/s",
+                                        "agent-steps/s", "agent-steps/s")):
             a, b = bl["current"][key], bl["baseline"][key]
-            print(f"  {key:<26} A {a:>10.4g}   B {b:>10.4g}   A/B "
+            print(f"  {key:<29} A {a:>10.4g}   B {b:>10.4g}   A/B "
                   f"{bl['ratio_current_over_baseline'][key]:.2f}x  ({unit})")
     if "core_baseline" in result:
         cb = result["core_baseline"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from extras import require
 from script_loader import load_script
 
 
@@ -93,3 +94,15 @@ def test_thread_scaling_times_the_step_by_step_model():
     assert set(out["rows"]) == {"model, 1 thr", "model, 2 thr"}
     assert all(math.isfinite(v) and v > 0 for v in out["rows"].values())
     assert all(w[0] == "model" for k, w in b.THREAD_ROWS.items() if "VicsekModel" in k)
+
+
+def test_env_rows_report_every_env_key_for_a_tree():
+    """The env rows' snippet, run in a subprocess at a tree as ``--baseline-rev`` runs it,
+    reports every row of ENV_KEYS (the crowded n = 1000 row included), each a rate > 0."""
+    from pathlib import Path
+
+    require("stable_baselines3", "train")  # the VecEnv row's extra: skips locally, fails in CI
+    b = _benchmark()
+    rows = b._env_rows_in(Path(b.__file__).resolve().parent.parent, 60, 5)
+    assert set(rows) == set(b.ENV_KEYS)
+    assert all(math.isfinite(v) and v > 0 for v in rows.values())
