@@ -245,18 +245,26 @@ def vecenv_agent_steps_per_s(steps, B=64, n=40):
     return steps * B * n / (time.perf_counter() - t0)
 
 
+def env_rows(env_steps, engine_steps):
+    # One timing of each row that needs no extra (the VecEnv's needs ``train``).
+    k = max(50, env_steps // 10)  # the n = 1000 rows' steps
+    return {"env_steps_per_s": env_steps_per_s(env_steps),
+            "env_steps_per_s_n1000": env_steps_per_s(k, 1000),
+            "env_steps_per_s_n1000_crowded": env_steps_per_s(k, 1000, warm=600),
+            "engine_agent_steps_per_s": engine_agent_steps_per_s(engine_steps)}
+
+
 if __name__ == "__main__":
     env_steps, engine_steps = int(sys.argv[1]), int(sys.argv[2])
-    print(json.dumps({"env_steps_per_s": env_steps_per_s(env_steps),
-                      "env_steps_per_s_n1000": env_steps_per_s(max(50, env_steps // 10), 1000),
-                      "env_steps_per_s_n1000_crowded": env_steps_per_s(
-                          max(50, env_steps // 10), 1000, warm=600),
-                      "engine_agent_steps_per_s": engine_agent_steps_per_s(engine_steps),
+    print(json.dumps({**env_rows(env_steps, engine_steps),
                       "vecenv_agent_steps_per_s": vecenv_agent_steps_per_s(engine_steps)}))
 """
-ENV_KEYS = ("env_steps_per_s", "env_steps_per_s_n1000", "env_steps_per_s_n1000_crowded",
-            "engine_agent_steps_per_s",
-            "vecenv_agent_steps_per_s")
+#: The env rows (``ENV_SNIPPET``) and their units.
+ENV_UNITS = {"env_steps_per_s": "env-steps/s", "env_steps_per_s_n1000": "env-steps/s",
+             "env_steps_per_s_n1000_crowded": "env-steps/s",
+             "engine_agent_steps_per_s": "agent-steps/s",
+             "vecenv_agent_steps_per_s": "agent-steps/s"}
+ENV_KEYS = tuple(ENV_UNITS)
 
 # Core rows for --baseline-rev (names present in every layout: run_steps(..., with_d_theta=)).
 CORE_SNIPPET = r"""
@@ -311,15 +319,9 @@ def controlled_case(repeats: int, env_steps: int, engine_steps: int) -> dict:
     """The controlled-env rows in this process: medians of ``repeats`` timings."""
     ns: dict = {}
     exec(compile(ENV_SNIPPET, "<env-snippet>", "exec"), ns)
-    env = [ns["env_steps_per_s"](env_steps) for _ in range(repeats)]
-    env_k = [ns["env_steps_per_s"](max(50, env_steps // 10), 1000) for _ in range(repeats)]
-    env_c = [ns["env_steps_per_s"](max(50, env_steps // 10), 1000, warm=600)
-             for _ in range(repeats)]
-    eng = [ns["engine_agent_steps_per_s"](engine_steps) for _ in range(repeats)]
-    out = {"n": 40, "engine_B": 64, "env_steps_per_s": statistics.median(env),
-           "env_steps_per_s_n1000": statistics.median(env_k),
-           "env_steps_per_s_n1000_crowded": statistics.median(env_c),
-           "engine_agent_steps_per_s": statistics.median(eng)}
+    runs = [ns["env_rows"](env_steps, engine_steps) for _ in range(repeats)]
+    out = {"n": 40, "engine_B": 64,
+           **{k: statistics.median(r[k] for r in runs) for k in runs[0]}}
     try:
         out["vecenv_agent_steps_per_s"] = statistics.median(
             ns["vecenv_agent_steps_per_s"](engine_steps) for _ in range(repeats))
@@ -860,8 +862,7 @@ def main(argv: list[str] | None = None) -> int:
         bl = result["baseline"]
         print(f"\nA/B, this tree (A) vs {bl['rev']} ({bl['sha'][:10]}) (B), {bl['rounds']} "
               "interleaved rounds, medians:")
-        for key, unit in zip(ENV_KEYS, ("env-steps/s", "env-steps/s", "env-steps/s",
-                                        "agent-steps/s", "agent-steps/s")):
+        for key, unit in ENV_UNITS.items():
             a, b = bl["current"][key], bl["baseline"][key]
             print(f"  {key:<29} A {a:>10.4g}   B {b:>10.4g}   A/B "
                   f"{bl['ratio_current_over_baseline'][key]:.2f}x  ({unit})")
