@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vicsek_env import VicsekModel, VicsekParams, VicsekState
 from vicsek_env.control import ControlConfig, ControlledVicsek
@@ -149,3 +151,84 @@ def test_model_params_are_checked():
 def test_engine_arguments_are_checked_at_construction(kw, match):
     with pytest.raises(ValueError, match=match):
         ControlledVicsek(PARAMS, ControlConfig(), batch=2, **kw)
+
+
+# ---- the compiled checks against numpy ----------------------------------------------------
+# ``state_in_range`` and ``all_finite`` count their misses in branch-free loops (SIMD lanes)
+# instead of leaving at the first one: each must still agree with numpy's reading on every
+# entry, at any index, on strided views, for every kind of bad value and at the edges.
+
+_EDGES = [np.nan, np.inf, -np.inf, -0.0, 0.0, -1e-300, np.pi, -np.pi,
+          np.nextafter(np.pi, 0.0), np.nextafter(-np.pi, -4.0), 8.0, np.nextafter(8.0, 0.0),
+          -1.0, 1e300]
+
+
+def _in_range_reference(P, TH, R, L, periodic, with_headings) -> bool:
+    ok = bool(np.all(np.isfinite(R) & (R >= 0)) and np.all(np.isfinite(P)))
+    if periodic:
+        ok = ok and bool(np.all((P >= 0) & (P < L)))
+    if with_headings:
+        ok = ok and bool(np.all((TH >= -np.pi) & (TH < np.pi)))
+    return ok
+
+
+@settings(max_examples=300, deadline=None)
+@given(B=st.integers(1, 3), n=st.integers(1, 70), periodic=st.booleans(),
+       with_headings=st.booleans(), strided=st.booleans(),
+       which=st.sampled_from(["P", "TH", "R", None]), value=st.sampled_from(_EDGES),
+       where=st.integers(0, 10**6), seed=st.integers(0, 2**16))
+def test_state_in_range_agrees_with_numpy(B, n, periodic, with_headings, strided, which, value,
+                                          where, seed):
+    from vicsek_env.core._kernels import state_in_range
+
+    rng = np.random.default_rng(seed)
+    L = 8.0
+    P = rng.uniform(0.0, L, (B, 2 * n if strided else n, 2))
+    TH = rng.uniform(-np.pi, np.pi, (B, 2 * n if strided else n))
+    R = rng.uniform(0.0, 2.0, (B, 2 * n if strided else n))
+    if strided:  # every other agent: views with a stride, as a caller's slices are
+        P, TH, R = P[:, ::2], TH[:, ::2], R[:, ::2]
+    target = {"P": P, "TH": TH, "R": R}.get(which)
+    if target is not None:
+        target[np.unravel_index(where % target.size, target.shape)] = value
+    want = _in_range_reference(P, TH, R, L, periodic, with_headings)
+    assert state_in_range(P, TH, R, L, periodic, with_headings) is want
+
+
+@settings(max_examples=200, deadline=None)
+@given(B=st.integers(1, 3), n=st.integers(1, 70), strided=st.booleans(),
+       value=st.sampled_from([np.nan, np.inf, -np.inf, 1e308, -0.0, None]),
+       where=st.integers(0, 10**6), seed=st.integers(0, 2**16))
+def test_all_finite_agrees_with_numpy(B, n, strided, value, where, seed):
+    from vicsek_env.core._kernels import all_finite
+
+    a = np.random.default_rng(seed).normal(size=(B, 2 * n if strided else n))
+    if strided:
+        a = a[:, 1::2]
+    if value is not None:
+        a[np.unravel_index(where % a.size, a.shape)] = value
+    assert all_finite(a) is bool(np.isfinite(a).all())
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+@pytest.mark.parametrize("with_headings", [True, False])
+def test_state_in_range_every_edge_value_in_every_place(periodic, with_headings):
+    """Each edge value in each array, at each component of one agent (first, middle, last
+    of a row), against numpy: the hypothesis test above samples these, this one takes all."""
+    from vicsek_env.core._kernels import state_in_range
+
+    rng = np.random.default_rng(3)
+    n, L = 33, 8.0
+    base = (rng.uniform(0.0, L, (2, n, 2)), rng.uniform(-np.pi, np.pi, (2, n)),
+            rng.uniform(0.0, 2.0, (2, n)))
+    for which in range(3):
+        shape = base[which].shape
+        for index in {(0, 0), (1, n // 2), (1, n - 1)}:
+            for comp in ((0, 1) if which == 0 else (None,)):
+                for value in _EDGES:
+                    P, TH, R = (a.copy() for a in base)
+                    place = index if comp is None else (*index, comp)
+                    (P, TH, R)[which][place] = value
+                    want = _in_range_reference(P, TH, R, L, periodic, with_headings)
+                    got = state_in_range(P, TH, R, L, periodic, with_headings)
+                    assert got is want, (which, place, value, shape)

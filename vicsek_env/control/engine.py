@@ -718,7 +718,7 @@ def _dense_step_kernel(P, TILDE, INC, v, R, L, periodic, system_one, use_cells,
     """``_kernels.update_state`` (into P2, TH2) then ``_dense_kernel`` of the new state, in
     one pass per copy. Returns False, having changed nothing the caller keeps, when an
     increment is not finite."""
-    if not np.isfinite(INC).all():
+    if not all_finite(INC):
         return False
     n = TILDE.shape[1]
     obs = _rows(obs)
@@ -735,7 +735,7 @@ def _dense_step_kernel_par(P, TILDE, INC, v, R, L, periodic, system_one, use_cel
                            max_cells_per_axis, K, ego, P2, TH2, obs, tilde, phi, d_theta,
                            max_abs):
     """``_dense_step_kernel`` with the copies spread over the threads (bitwise the same)."""
-    if not np.isfinite(INC).all():
+    if not all_finite(INC):
         return False
     B, n = TILDE.shape
     obs = _rows(obs)

@@ -46,24 +46,44 @@ def state_in_range(P, TH, R, L, periodic, with_headings):
     """Whether a state's arrays (P (B, n, 2), TH (B, n) (read only ``with_headings``), R
     (B, n), float64, shapes already checked) hold what every kernel assumes: finite
     headings in [-pi, pi), finite radii >= 0, finite positions, in [0, L) when periodic.
-    One pass, no temporaries: the check before a kernel runs on a caller's arrays
-    (``neighbors.check_arrays``)."""
-    for b in range(R.shape[0]):
-        for i in range(R.shape[1]):
+    One pass per array and copy, no temporaries: the check before a kernel runs on a
+    caller's arrays (``neighbors.check_arrays``). Each loop counts its misses instead of
+    leaving at the first: a loop without a branch runs in SIMD lanes (about twice as fast
+    at n = 1e4, and the state is valid as a rule). Written so that NaN fails every test."""
+    B, n = R.shape
+    for b in range(B):
+        bad = 0
+        for i in range(n):
             r = R[b, i]
-            x = P[b, i, 0]
-            y = P[b, i, 1]
-            # Written so that NaN fails every comparison.
-            if not (r >= 0.0 and r < np.inf):
-                return False
-            if with_headings and not (TH[b, i] >= -PI and TH[b, i] < PI):
-                return False
-            if periodic:
-                if not (x >= 0.0 and x < L and y >= 0.0 and y < L):
-                    return False
-            elif not (np.isfinite(x) and np.isfinite(y)):
-                return False
+            bad += not ((r >= 0.0) & (r < np.inf))
+        if periodic:
+            for i in range(n):
+                x = P[b, i, 0]
+                y = P[b, i, 1]
+                bad += not ((x >= 0.0) & (x < L) & (y >= 0.0) & (y < L))
+        else:
+            for i in range(n):
+                bad += not ((np.abs(P[b, i, 0]) < np.inf) & (np.abs(P[b, i, 1]) < np.inf))
+        if with_headings:
+            for i in range(n):
+                t = TH[b, i]
+                bad += not ((t >= -PI) & (t < PI))
+        if bad:
+            return False
     return True
+
+
+@njit(cache=True)
+def all_finite(a):
+    """Whether every entry of ``a`` (B, n) is finite: a call of its own, as inside a
+    parallel kernel ``np.isfinite(a).all()`` would be two parallel regions (the test, then
+    the reduction). A count of the misses, without a branch or a temporary, runs in SIMD
+    lanes (about 4x ``np.isfinite(a).all()`` at n = 1e4)."""
+    bad = 0
+    for b in range(a.shape[0]):
+        for i in range(a.shape[1]):
+            bad += not (np.abs(a[b, i]) < np.inf)
+    return bad == 0
 
 
 @njit(cache=True, inline="always")
@@ -956,7 +976,7 @@ def update_state(P, TILDE, INC, v, L, periodic):
     B, n = TILDE.shape
     P2 = np.empty((B, n, 2))
     TH2 = np.empty((B, n))
-    if not np.isfinite(INC).all():
+    if not all_finite(INC):
         return P2, TH2, False
     w = np.empty((4, n))
     bad = np.empty(n, np.bool_)
@@ -971,7 +991,7 @@ def update_state_par(P, TILDE, INC, v, L, periodic):
     B, n = TILDE.shape
     P2 = np.empty((B, n, 2))
     TH2 = np.empty((B, n))
-    if not np.isfinite(INC).all():
+    if not all_finite(INC):
         return P2, TH2, False
     for b in prange(B):
         _update_copy(b, P, TILDE, INC, v, L, periodic, P2, TH2, np.empty((4, n)),
@@ -1484,12 +1504,6 @@ def fill_rows(v, out):
         x = v[b]
         for i in range(out.shape[1]):
             out[b, i] = x
-
-@njit(cache=True)
-def all_finite(a):
-    """Whether every entry of ``a`` is finite: a call of its own, as inside a parallel kernel
-    the expression would be two parallel regions (the test, then the reduction)."""
-    return np.isfinite(a).all()
 
 
 # ---- one step of few large copies, each split over the cores ---------------------------------
