@@ -29,6 +29,7 @@ from numba import njit
 
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.core import kernel_cache
+from vicsek_env.core._kernels import all_finite
 from vicsek_env.core.params import VicsekParams
 
 __all__ = ["CLIP_TOL", "action_bounds", "check_actions", "clip_actions", "clip_normalized",
@@ -56,17 +57,6 @@ def action_bounds(cfg: ControlConfig, params: VicsekParams) -> tuple[np.ndarray,
         return np.array([-m]), np.array([m])
     m = eta - cfg.delta_min
     return np.array([-m, cfg.delta_min]), np.array([m, eta])
-
-
-@njit(cache=True)
-def _all_finite(a: np.ndarray) -> bool:
-    """np.isfinite(a).all() of a 3-d array in one compiled pass (no boolean temporary)."""
-    for b in range(a.shape[0]):
-        for i in range(a.shape[1]):
-            for k in range(a.shape[2]):
-                if not np.isfinite(a[b, i, k]):
-                    return False
-    return True
 
 
 @njit(cache=True)
@@ -100,7 +90,8 @@ def check_actions(actions: Any, B: int, n: int, action_dim: int,
     if a.shape != (B, n, action_dim):
         raise ValueError(f"actions have shape {a.shape}: expected {(B, n, action_dim)}")
     a = a.astype(np.float64, copy=False)
-    if not _all_finite(a):
+    # (B, n a): the core's one finiteness pass (a view unless the caller's layout is odd).
+    if not all_finite(a.reshape(B, -1)):
         bad = tuple(int(x) for x in np.argwhere(~np.isfinite(a))[0])
         raise ValueError(
             f"{label(bad)} = {a[bad]!r} is invalid: it contains NaN or inf (must be finite)"
