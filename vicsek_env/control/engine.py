@@ -316,20 +316,20 @@ def _k_nearest_of(hd, hj, ko, K, bd, be):
     bd, be, nearest first, equal distances by agent index (the earlier candidate): the
     first K of a stable sort by distance, what ``observations._obs_rows`` picks from the
     lists. Few candidates: each one's rank counted (the equal ones before it added where
-    there is a tie); many: the insertion. Returns the number kept. The dense path's; the
-    cell list's candidates come in block order (``_k_nearest_in_block``)."""
+    there is a tie) and the candidate written to slot min(rank, K), slot K a discard (bd,
+    be hold K + 1: no branch on the rank, which a flock's data leaves unpredictable); many:
+    the insertion. Returns the number kept. The dense path's; the cell list's candidates
+    come in block order (``_k_nearest_in_block``)."""
     if ko <= 32:
         for e in range(ko):
             rank, eq = _rank_of(hd, ko, e)
-            if rank < K:
-                if eq > 1:
-                    de = hd[e]
-                    for f in range(e):
-                        rank += hd[f] == de
-                    if rank >= K:
-                        continue
-                bd[rank] = hd[e]
-                be[rank] = hj[e]
+            if eq > 1:  # an exact tie: rare
+                de = hd[e]
+                for f in range(e):
+                    rank += hd[f] == de
+            slot = rank if rank < K else K
+            bd[slot] = hd[e]
+            be[slot] = hj[e]
         return min(ko, K)
     m = 0
     for e in range(ko):
@@ -362,17 +362,15 @@ def _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
 def _k_nearest_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
     """``_k_nearest_of`` for candidates in block order: hj their positions in the block,
     whose agent index order[qi[hj]] breaks a tie (``_lower_ties``; the insertion keeps the
-    keys in bk), so the K are the dense path's."""
+    keys in bk), so the K are the dense path's. bd, be hold K + 1 (slot K: the discard)."""
     if ko <= 32:
         for e in range(ko):
             rank, eq = _rank_of(hd, ko, e)
-            if rank < K:
-                if eq > 1:
-                    rank += _lower_ties(hd, hj, qi, order, ko, e)
-                    if rank >= K:
-                        continue
-                bd[rank] = hd[e]
-                be[rank] = hj[e]
+            if eq > 1:  # an exact tie: rare
+                rank += _lower_ties(hd, hj, qi, order, ko, e)
+            slot = rank if rank < K else K
+            bd[slot] = hd[e]
+            be[slot] = hj[e]
         return min(ko, K)
     return _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk)
 
@@ -423,10 +421,9 @@ def _observe_rows_piece(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w
     ``_dense_step_kernel_intra`` (a function of its own, not inlined into the ``prange``
     body, as ``_kernels._sums_columns``)."""
     n = TH.shape[1]
-    kk = max(K, 1)
     _observe_rows(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w4, np.empty((3, n)),
-                  np.empty(n + 1, np.int64), np.empty(n + 1), np.empty(kk),
-                  np.empty(kk, np.int64), hv, lo, hi)
+                  np.empty(n + 1, np.int64), np.empty(n + 1), np.empty(K + 1),
+                  np.empty(K + 1, np.int64), hv, lo, hi)
 
 
 @njit(cache=True, inline="always")
@@ -580,10 +577,9 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
     dd = np.empty(room)
     cd = np.empty(room)
     cj = np.empty(room, np.int64)
-    kk = max(K, 1)
-    bd = np.empty(kk)
-    be = np.empty(kk, np.int64)
-    bk = np.empty(kk, np.int64)
+    bd = np.empty(K + 1)  # the K nearest and a discard slot (``_k_nearest_in_block``)
+    be = np.empty(K + 1, np.int64)
+    bk = np.empty(K + 1, np.int64)
     seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     inv_n = 1.0 / max(n - 1, 1)
     for gx in range(cx0, cx1):
@@ -640,10 +636,10 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
 def _copy_buffers(n, K):
     """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the displacements
     and squared distances of a row, the candidate neighbours (index, squared distance), the
-    K nearest (distance, index), the arc buffer, the move's flags, the agents' sums, thetã
-    and head columns (``_observe_copy``)."""
+    K nearest (distance, index) and ``_k_nearest_of``'s discard slot (K + 1), the arc
+    buffer, the move's flags, the agents' sums, thetã and head columns (``_observe_copy``)."""
     return (np.empty((4, n)), np.empty((3, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
-            np.empty(max(K, 1)), np.empty(max(K, 1), np.int64), np.empty(2 * n),
+            np.empty(K + 1), np.empty(K + 1, np.int64), np.empty(2 * n),
             np.empty(n, np.bool_), np.empty((5, n)))
 
 
