@@ -243,7 +243,7 @@ def _sums_in_list_order(state: VicsekState, nb, system: str) -> np.ndarray:
 @settings(max_examples=30, deadline=None)
 @given(states(), st.integers(1, 24))
 def test_cell_sums_are_plain_sums_in_list_order_for_any_cell_occupancy(case, crowd):
-    # The block sums run a cell's agents as SIMD lanes, padded to at least 8 with lanes that
+    # The block sums run a cell's agents as SIMD lanes, padded to a multiple of 8 with lanes that
     # hear no one, and add a miss as +0.0: bitwise the plain sum over the list in its order,
     # whatever the cell's occupancy (``crowd`` agents stacked near one point makes cells of
     # 1 to 24 and more).

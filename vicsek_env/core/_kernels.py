@@ -36,9 +36,9 @@ MODE_SUM_I, MODE_SUM_II = 3, 4
 PI = np.pi
 TWO_PI = 2.0 * np.pi
 _BELOW_PI = np.nextafter(np.pi, 0.0)  # System II's mean must stay in [-pi, pi) under rounding
-# The fewest lanes of the block sums' lane loop: LLVM sends a loop of fewer trips to its
-# scalar copy (``_sums_block``).
-_MIN_LANES = 8
+# The block sums' lanes come in whole vectors of this many (``_lanes_for``): LLVM sends a
+# lane loop of fewer trips to its scalar copy, and a remainder of 4 to a 4-lane loop.
+_LANE_VECTOR = 8
 
 
 @njit(cache=True)
@@ -425,8 +425,39 @@ def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1):
     a candidate at squared distance <= br2[k], the displacement taken as the difference,
     then the segment's periodic shift (sx, sy). Called with the literal 0.0 for an
     unwrapped segment, where LLVM folds the shift away (d - 0.0 is d, -0.0 included):
-    10 operations per vector of lanes instead of 12, bitwise the same sums."""
-    for t in range(xv.shape[0]):
+    10 operations per vector of lanes instead of 12, bitwise the same sums.
+
+    Two candidates per pass over the lanes: a lane's sum is a chain through memory (its
+    store, then the next candidate's load of it), and a pair of candidates loads and stores
+    it once, as (a0[k] + s_t) + s_t+1, the same additions in the same order as two passes.
+    With the lanes a multiple of 8 (``_lanes_for``) the pass runs in whole 8-lane vectors."""
+    T = xv.shape[0]
+    t = 0
+    # Both loops as while loops: a range with step 2, or an if for the odd candidate,
+    # compiled to block sums 2 to 4x slower at rho = 4 (LLVM 22, measured).
+    while t + 2 <= T:
+        xq = xv[t]
+        yq = yv[t]
+        uq = uv[t]
+        vq = vv[t]
+        xr = xv[t + 1]
+        yr = yv[t + 1]
+        ur = uv[t + 1]
+        vr = vv[t + 1]
+        for k in range(m):
+            bxk = bx[k]
+            byk = by[k]
+            rk = br2[k]
+            dx = (xq - bxk) - sx
+            dy = (yq - byk) - sy
+            hq = dx * dx + dy * dy <= rk
+            dx = (xr - bxk) - sx
+            dy = (yr - byk) - sy
+            hr = dx * dx + dy * dy <= rk
+            a0[k] = (a0[k] + (uq if hq else 0.0)) + (ur if hr else 0.0)
+            a1[k] = (a1[k] + (vq if hq else 0.0)) + (vr if hr else 0.0)
+        t += 2
+    while t < T:  # the odd candidate, once
         xq = xv[t]
         yq = yv[t]
         uq = uv[t]
@@ -437,6 +468,7 @@ def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1):
             hit = dx * dx + dy * dy <= br2[k]
             a0[k] += uq if hit else 0.0
             a1[k] += vq if hit else 0.0
+        t += 1
 
 
 @njit(cache=True, inline="always")
@@ -472,9 +504,10 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
 
     Each sum runs over p's 3 x 3 block in segment order (``_block_segments``) from +0.0, the
     order the lists hold, so it depends only on the cell order. A cell's agents are the SIMD
-    lanes of the inner loop, padded to a multiple of 4 and to at least 8 with lanes at NaN
-    that hear no one (a NaN distance fails the test): LLVM runs a lane loop of fewer than 8
-    trips in its scalar copy, which at rho = 4 held about 40% of the agents. The
+    lanes of the inner loop, padded to a multiple of 8 with lanes at NaN that hear no one
+    (a NaN distance fails the test): LLVM runs a lane loop of fewer than 8 trips in its
+    scalar copy, which at rho = 4 held about 40% of the agents, and a remainder of 4 lanes
+    in a 4-lane loop. The
     displacement is the dense path's (difference, then one shift of L), so both paths have
     the same neighbour sets. (``_sums_columns`` per range of cell columns: each cell's sums
     are its own, so the ranges may run on different threads.)
@@ -488,6 +521,13 @@ def _ones_for(mode, n):
     """The count column's summand (n,) of ones for the modes that sum System II's half. (Not
     inlined: inside a parallel kernel ``np.ones`` would be a parallel region of its own.)"""
     return np.ones(n if mode != MODE_SUM_I else 0)
+
+
+@njit(cache=True, inline="always")
+def _lanes_for(m):
+    """The lanes of a cell of m >= 1 agents in the block sums: m rounded up to a multiple of
+    ``_LANE_VECTOR``, the rest padded with lanes that hear no one."""
+    return (m + _LANE_VECTOR - 1) // _LANE_VECTOR * _LANE_VECTOR
 
 
 @njit(cache=True, inline="always")
@@ -506,7 +546,7 @@ def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
     start[cx1 my] of out), with scratch of its own; ``ones`` (n,) from ``_ones_for``. A
     function of its own, not inlined: called from a ``prange`` body it keeps the serial
     code's optimisation (inlined there, the run lost about 12% on one thread)."""
-    room = max(_max_occupancy(start, cx0 * my, cx1 * my) + 4, _MIN_LANES)
+    room = _lanes_for(_max_occupancy(start, cx0 * my, cx1 * my))
     bx = np.empty(room)
     by = np.empty(room)
     br2 = np.empty(room)
@@ -525,7 +565,7 @@ def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
             m = start[c0 + 1] - p0
             if m == 0:
                 continue
-            mp = max((m + 3) // 4 * 4, _MIN_LANES)
+            mp = _lanes_for(m)
             for k in range(m):
                 bx[k] = xs[p0 + k]
                 by[k] = ys[p0 + k]
