@@ -279,3 +279,48 @@ def test_cell_sums_in_list_order_at_fixed_occupancies(system, boundary, crowd):
     res = neighbourhood(state, params, plan, lists=True, method="cells")
     want = _sums_in_list_order(state, res.lists, system)
     assert np.array_equal(res.aligned.view(np.uint64), want.view(np.uint64))
+
+
+def _cell_sorted(pos, th, radii, L, periodic):
+    """One copy's agents in cell order, as the block sums read them: (xs, ys, cs, ss, ts,
+    rs, start, mx, my)."""
+    X, Y = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
+    x0, y0, h, mx, my = K._grid(X, Y, radii, L, periodic, _max_cells_per_axis(X.shape[0]))
+    order, start = K._cell_order(X, Y, x0, y0, h, mx, my)
+    xs, ys, rs, cs, ss, ts = K._gather_sorted(order, X, Y, radii, np.cos(th), np.sin(th), th)
+    return xs, ys, cs, ss, ts, rs, start, mx, my
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "open"])
+@pytest.mark.parametrize("crowd", [1, 2, 7, 8, 9, 15, 16, 17, 20, 24, 25, 33, 64])
+def test_both_lane_passes_give_the_same_sums(boundary, crowd):
+    # The block sums take two candidates per lane pass on AVX-512 targets and one elsewhere
+    # (``K.LANE_PAIRS``), with lanes padded to 8 or to 4: both must give the bits of the
+    # default kernel, whichever of them this host runs. One cell of ``crowd`` agents (odd
+    # and even segment lengths, every lane remainder) besides random ones; all three modes.
+    periodic = boundary == "periodic"
+    n, L = 400, 10.0
+    rng = np.random.default_rng(crowd)
+    pos = rng.uniform(0.0, L, size=(n, 2))
+    pos[:crowd] = 5.5 + rng.uniform(0.0, 0.3, size=(crowd, 2))
+    th = rng.uniform(-math.pi, math.pi, size=n)
+    radii = rng.choice([0.0, 0.5, 1.0], size=n)
+    xs, ys, cs, ss, ts, rs, start, mx, my = _cell_sorted(pos, th, radii, L, periodic)
+    ones = np.ones(n)
+    for mode in (K.MODE_SUM_I, K.MODE_SUM_II, K.MODE_SUM):
+        want = np.full((n, 4), np.nan)
+        K._sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, want)
+        for pairs in (True, False):
+            got = np.full((n, 4), np.nan)
+            K._sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, got,
+                               ones, 0, mx, pairs)
+            assert np.array_equal(got.view(np.uint64), want.view(np.uint64)), (mode, pairs)
+
+
+def test_lane_pairs_follow_numbas_target(monkeypatch):
+    from numba.core import config
+
+    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+fma,-avx512f")
+    assert not K._target_has_avx512()
+    monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+avx512f,+avx512dq")
+    assert K._target_has_avx512()

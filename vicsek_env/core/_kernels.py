@@ -36,9 +36,27 @@ MODE_SUM_I, MODE_SUM_II = 3, 4
 PI = np.pi
 TWO_PI = 2.0 * np.pi
 _BELOW_PI = np.nextafter(np.pi, 0.0)  # System II's mean must stay in [-pi, pi) under rounding
-# The block sums' lanes come in whole vectors of this many (``_lanes_for``): LLVM sends a
-# lane loop of fewer trips to its scalar copy, and a remainder of 4 to a 4-lane loop.
-_LANE_VECTOR = 8
+
+
+def _target_has_avx512() -> bool:
+    """Whether numba compiles for a target with AVX-512 (numba's ``CPU_FEATURES`` if set,
+    else the host's): 8-lane float64 vectors and 32 vector registers."""
+    from numba.core import config
+
+    features = config.CPU_FEATURES
+    if features is None:
+        import llvmlite.binding as llvm
+
+        features = llvm.get_host_cpu_features().flatten()
+    return "+avx512f" in features.split(",")
+
+
+# The block sums' lane pass takes two candidates per pass over the lanes, in whole 8-lane
+# vectors, on targets with AVX-512 (``_lane_pass``); elsewhere one, in 4-lane vectors. The
+# sums are bitwise the same either way; only the speed differs (docs/speed.md).
+LANE_PAIRS = _target_has_avx512()
+# The fewest lanes: LLVM sends a lane loop of fewer trips to its scalar copy.
+_MIN_LANES = 8
 
 
 @njit(cache=True)
@@ -419,7 +437,7 @@ def _gather_sorted(order, X, Y, R, C, S, T):
 
 
 @njit(cache=True, inline="always")
-def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1):
+def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1, pairs):
     """One segment's candidates (xv, yv, uv, vv, views from 0: their loads need no
     negative-index wraparound) added into the m lanes' sums a0, a1, in order: a lane hears
     a candidate at squared distance <= br2[k], the displacement taken as the difference,
@@ -427,15 +445,16 @@ def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1):
     unwrapped segment, where LLVM folds the shift away (d - 0.0 is d, -0.0 included):
     10 operations per vector of lanes instead of 12, bitwise the same sums.
 
-    Two candidates per pass over the lanes: a lane's sum is a chain through memory (its
-    store, then the next candidate's load of it), and a pair of candidates loads and stores
-    it once, as (a0[k] + s_t) + s_t+1, the same additions in the same order as two passes.
-    With the lanes a multiple of 8 (``_lanes_for``) the pass runs in whole 8-lane vectors."""
+    With ``pairs``, two candidates per pass over the lanes: a lane's sum is a chain through
+    memory (its store, then the next candidate's load of it), and a pair of candidates
+    loads and stores it once, as (a0[k] + s_t) + s_t+1, the same additions in the same
+    order as two passes. With AVX-512 and the lanes a multiple of 8 (``_lanes_for``) that
+    is 1.3x to 1.6x faster; with AVX2's 16 registers, 0.9x to 1.05x (``LANE_PAIRS``)."""
     T = xv.shape[0]
     t = 0
     # Both loops as while loops: a range with step 2, or an if for the odd candidate,
     # compiled to block sums 2 to 4x slower at rho = 4 (LLVM 22, measured).
-    while t + 2 <= T:
+    while pairs and t + 2 <= T:
         xq = xv[t]
         yq = yv[t]
         uq = uv[t]
@@ -457,7 +476,7 @@ def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1):
             a0[k] = (a0[k] + (uq if hq else 0.0)) + (ur if hr else 0.0)
             a1[k] = (a1[k] + (vq if hq else 0.0)) + (vr if hr else 0.0)
         t += 2
-    while t < T:  # the odd candidate, once
+    while t < T:  # the odd candidate; without pairs, every candidate
         xq = xv[t]
         yq = yv[t]
         uq = uv[t]
@@ -473,7 +492,7 @@ def _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1):
 
 @njit(cache=True, inline="always")
 def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br2, a0, a1,
-               seg_lo, seg_hi, seg_sx, seg_sy):
+               seg_lo, seg_hi, seg_sx, seg_sy, pairs):
     """The sums a0[k] = sum of ua[q], a1[k] = sum of ub[q] over the agents q of cell
     (cx, cy)'s 3 x 3 block that lane k hears (squared distance <= br2[k]), in segment order,
     from +0.0. Candidates are the outer loop, the m lanes the inner one: it carries no value
@@ -491,9 +510,9 @@ def _lane_sums(xs, ys, ua, ub, start, cx, cy, mx, my, periodic, L, m, bx, by, br
         sy = seg_sy[g]
         xv, yv, uv, vv = xs[lo:hi], ys[lo:hi], ua[lo:hi], ub[lo:hi]
         if sx == 0.0 and sy == 0.0:  # all but the border's segments
-            _lane_pass(xv, yv, uv, vv, 0.0, 0.0, m, bx, by, br2, a0, a1)
+            _lane_pass(xv, yv, uv, vv, 0.0, 0.0, m, bx, by, br2, a0, a1, pairs)
         else:
-            _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1)
+            _lane_pass(xv, yv, uv, vv, sx, sy, m, bx, by, br2, a0, a1, pairs)
 
 
 @njit(cache=True)
@@ -504,10 +523,9 @@ def _sums_block(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out):
 
     Each sum runs over p's 3 x 3 block in segment order (``_block_segments``) from +0.0, the
     order the lists hold, so it depends only on the cell order. A cell's agents are the SIMD
-    lanes of the inner loop, padded to a multiple of 8 with lanes at NaN that hear no one
-    (a NaN distance fails the test): LLVM runs a lane loop of fewer than 8 trips in its
-    scalar copy, which at rho = 4 held about 40% of the agents, and a remainder of 4 lanes
-    in a 4-lane loop. The
+    lanes of the inner loop, padded (``_lanes_for``) with lanes at NaN that hear no one (a
+    NaN distance fails the test) to at least 8: LLVM runs a lane loop of fewer than 8 trips
+    in its scalar copy, which at rho = 4 held about 40% of the agents. The
     displacement is the dense path's (difference, then one shift of L), so both paths have
     the same neighbour sets. (``_sums_columns`` per range of cell columns: each cell's sums
     are its own, so the ranges may run on different threads.)
@@ -524,10 +542,14 @@ def _ones_for(mode, n):
 
 
 @njit(cache=True, inline="always")
-def _lanes_for(m):
-    """The lanes of a cell of m >= 1 agents in the block sums: m rounded up to a multiple of
-    ``_LANE_VECTOR``, the rest padded with lanes that hear no one."""
-    return (m + _LANE_VECTOR - 1) // _LANE_VECTOR * _LANE_VECTOR
+def _lanes_for(m, pairs):
+    """The lanes of a cell of m >= 1 agents in the block sums, the rest padded with lanes
+    that hear no one: m rounded up to a multiple of 8 with ``pairs`` (a remainder of 4
+    lanes would run in a 4-lane loop as slow as the 8-lane vectors before it), else to a
+    multiple of 4 and at least ``_MIN_LANES``."""
+    if pairs:
+        return (m + 7) // 8 * 8
+    return max((m + 3) // 4 * 4, _MIN_LANES)
 
 
 @njit(cache=True, inline="always")
@@ -545,8 +567,18 @@ def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
     """``_sums_block`` for the cells of columns cx0 <= cx < cx1 (rows start[cx0 my] to
     start[cx1 my] of out), with scratch of its own; ``ones`` (n,) from ``_ones_for``. A
     function of its own, not inlined: called from a ``prange`` body it keeps the serial
-    code's optimisation (inlined there, the run lost about 12% on one thread)."""
-    room = _lanes_for(_max_occupancy(start, cx0 * my, cx1 * my))
+    code's optimisation (inlined there, the run lost about 12% on one thread). The lane
+    pass as ``LANE_PAIRS`` says (a constant here, so LLVM drops the other loop)."""
+    _sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones,
+                     cx0, cx1, LANE_PAIRS)
+
+
+@njit(cache=True, inline="always")
+def _sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones,
+                     cx0, cx1, pairs):
+    """``_sums_columns`` with the lane pass chosen by ``pairs``: the same bits either way
+    (called with both by the tests, on any host)."""
+    room = _lanes_for(_max_occupancy(start, cx0 * my, cx1 * my), pairs)
     bx = np.empty(room)
     by = np.empty(room)
     br2 = np.empty(room)
@@ -565,7 +597,7 @@ def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
             m = start[c0 + 1] - p0
             if m == 0:
                 continue
-            mp = _lanes_for(m)
+            mp = _lanes_for(m, pairs)
             for k in range(m):
                 bx[k] = xs[p0 + k]
                 by[k] = ys[p0 + k]
@@ -576,13 +608,13 @@ def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
                 br2[k] = -1.0
             if sum_i:
                 _lane_sums(xs, ys, cs, ss, start, cx, cy, mx, my, periodic, L, mp, bx, by, br2,
-                           a0, a1, seg_lo, seg_hi, seg_sx, seg_sy)
+                           a0, a1, seg_lo, seg_hi, seg_sx, seg_sy, pairs)
                 for k in range(m):
                     out[p0 + k, 0] = a0[k]
                     out[p0 + k, 1] = a1[k]
             if sum_ii:
                 _lane_sums(xs, ys, ts, ones, start, cx, cy, mx, my, periodic, L, mp, bx, by,
-                           br2, a0, a1, seg_lo, seg_hi, seg_sx, seg_sy)
+                           br2, a0, a1, seg_lo, seg_hi, seg_sx, seg_sy, pairs)
                 for k in range(m):
                     out[p0 + k, 2] = a0[k]
                     out[p0 + k, 3] = a1[k]
