@@ -324,3 +324,7 @@ def test_lane_pairs_follow_numbas_target(monkeypatch):
     assert not K._target_has_avx512()
     monkeypatch.setattr(config, "CPU_FEATURES", "+avx2,+avx512f,+avx512dq")
     assert K._target_has_avx512()
+    # Unset, numba takes the host's features, all AVX off with NUMBA_ENABLE_AVX=0.
+    monkeypatch.setattr(config, "CPU_FEATURES", None)
+    monkeypatch.setattr(config, "ENABLE_AVX", False)
+    assert not K._target_has_avx512()

@@ -39,15 +39,15 @@ _BELOW_PI = np.nextafter(np.pi, 0.0)  # System II's mean must stay in [-pi, pi) 
 
 
 def _target_has_avx512() -> bool:
-    """Whether numba compiles for a target with AVX-512 (numba's ``CPU_FEATURES`` if set,
-    else the host's): 8-lane float64 vectors and 32 vector registers."""
-    from numba.core import config
+    """Whether numba compiles for a target with AVX-512: 8-lane float64 vectors and 32
+    vector registers. The features are the ones numba's JIT codegen uses: ``CPU_FEATURES``
+    if set, else ``numba.core.codegen.get_host_cpu_features`` (the host's, with
+    ``NUMBA_ENABLE_AVX=0`` applied)."""
+    from numba.core import codegen, config
 
     features = config.CPU_FEATURES
     if features is None:
-        import llvmlite.binding as llvm
-
-        features = llvm.get_host_cpu_features().flatten()
+        features = codegen.get_host_cpu_features()
     return "+avx512f" in features.split(",")
 
 
