@@ -3,8 +3,9 @@
 Core cases (issue 2): one copy at n = 1e2 ... 1e6, density n / L^2 = 4, r = 1, v = 0.03,
 eta = 0.5, periodic, System I, from a fixed seeded state; and a batch of 256 copies of n = 40.
 Figures are agent-updates per second (n x B x steps / s), the median of ``--repeats`` timings,
-for two entry points: ``run_steps`` (T steps in one numba call, the long-run path) and ``step``
-(one call per step, the env's path). When the PyPI package ``pyvicsek`` is installed its
+for two entry points: ``run_steps`` (T steps in one numba call, the long-run path, its working
+arrays kept from one timed call to the next in a ``RunScratch`` as ``vicsek simulate`` keeps
+them) and ``step`` (one call per step, the env's path). When the PyPI package ``pyvicsek`` is installed its
 kernel is timed on the same cases in the same run (its model uses vectorial noise, the same
 neighbour work) and the ratio is printed. ``--load`` runs a busy process on one core during
 the measurements, to show what a shared 2-core machine does to the numbers.
@@ -66,7 +67,7 @@ import numpy as np
 
 from vicsek_env import UniformNoise, VicsekModel, VicsekParams
 from vicsek_env.cli import check_torch_device, parse
-from vicsek_env.core.dynamics import initial_state, run_steps
+from vicsek_env.core.dynamics import RunScratch, initial_state, run_steps
 
 DENSITY = 4.0
 RADIUS = 1.0
@@ -99,10 +100,11 @@ def _fused_run(n: int, B: int, density: float = DENSITY, with_d_theta: bool = Fa
     state = initial_state(params, np.random.default_rng(12345), B)  # VicsekModel's, seed 12345
     T = _steps_for(n, B)
     incs = params.noise.sample(np.random.default_rng(1), (T, B, n))
-    run_steps(state, params, incs[:2], with_d_theta=with_d_theta)  # compile, first sort
+    scratch = RunScratch()  # kept across the timed calls, as a long run keeps it
+    run_steps(state, params, incs[:2], with_d_theta=with_d_theta, scratch=scratch)  # compile
 
     def fused():
-        run_steps(state, params, incs, with_d_theta=with_d_theta)
+        run_steps(state, params, incs, with_d_theta=with_d_theta, scratch=scratch)
 
     return fused, n * B * T, T, params, incs
 
@@ -274,6 +276,12 @@ import numpy as np
 from vicsek_env import UniformNoise, VicsekParams
 from vicsek_env.core.dynamics import initial_state, run_steps
 
+try:  # the run's working arrays kept across the timed calls, where the tree has them
+    from vicsek_env.core.dynamics import RunScratch
+    KEEP = {"scratch": RunScratch()}
+except ImportError:
+    KEEP = {}
+
 
 def rate(n, B, rho, arc, threads, budget=3e6, reps=3):
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
@@ -282,11 +290,11 @@ def rate(n, B, rho, arc, threads, budget=3e6, reps=3):
     s = initial_state(p, np.random.default_rng(12345), B)
     T = max(20, int(budget / (n * B)))
     inc = p.noise.sample(np.random.default_rng(1), (T, B, n))
-    run_steps(s, p, inc[:2], with_d_theta=arc)
+    run_steps(s, p, inc[:2], with_d_theta=arc, **KEEP)
     ts = []
     for _ in range(reps):
         t0 = time.perf_counter()
-        run_steps(s, p, inc, with_d_theta=arc)
+        run_steps(s, p, inc, with_d_theta=arc, **KEEP)
         ts.append(time.perf_counter() - t0)
     return n * B * T / sorted(ts)[len(ts) // 2]
 

@@ -186,3 +186,38 @@ def test_run_steps_is_bit_identical_to_a_step_loop(system, boundary, n):
     np.testing.assert_allclose(phi[-1], order_parameter(whole.headings), atol=1e-12)
     np.testing.assert_allclose(arc[-1], covering_arc(whole.headings), atol=1e-12)
     assert whole.t == state.t + 40
+
+
+def test_a_kept_run_scratch_changes_no_bit():
+    """One ``RunScratch`` through calls of any n, system and boundary (resized, left full of
+    another run's values, or poisoned with NaN and garbage indices) gives the fresh call's
+    bits: every element is written before it is read."""
+    from vicsek_env.core.dynamics import RunScratch
+
+    rng = np.random.default_rng(5)
+    kept = RunScratch()
+    cases = [("I", "periodic", 300), ("II", "periodic", 300), ("II", "open", 300),
+             ("I", "open", 120), ("I", "periodic", 30), ("II", "periodic", 300)]
+    for k, (system, boundary, n) in enumerate(cases):
+        params = VicsekParams(n=n, system=system, boundary=boundary, L=float(np.sqrt(n / 4)),
+                              noise=UniformNoise(0.8))
+        state = make_state(rng, 2, n, params.L, 1.0)
+        inc = params.noise.sample(rng, (9, 2, n))
+        if k == len(cases) - 1:  # poison the kept arrays
+            for a in kept.arrays(n):
+                a[...] = np.nan if a.dtype.kind == "f" else (-7 if a.dtype.kind == "i" else 1)
+        fresh = run_steps(state, params, inc)
+        again = run_steps(state, params, inc, scratch=kept)
+        for a, b in zip((fresh[0].positions, fresh[0].headings, fresh[1], fresh[2]),
+                        (again[0].positions, again[0].headings, again[1], again[2])):
+            np.testing.assert_array_equal(a, b, err_msg=f"{system} {boundary} n={n}")
+
+
+def test_run_scratch_of_the_wrong_type_is_refused():
+    rng = np.random.default_rng(0)
+    params = VicsekParams(n=50, L=4.0)
+    state = make_state(rng, 1, 50, params.L, 1.0)
+    before = state.headings.copy()
+    with pytest.raises(TypeError, match="scratch"):
+        run_steps(state, params, params.noise.sample(rng, (2, 1, 50)), scratch=np.empty(9))
+    np.testing.assert_array_equal(state.headings, before)

@@ -96,9 +96,9 @@ def test_cell_run_in_pieces_is_the_serial_run(system_one, periodic, pieces):
         arc = np.empty((T, 1))
         args = (0, x, y, th, R, inc, 0.05, L, periodic, system_one, 64, phi, arc, True)
         if split:
-            K._run_copy_cells_par(*args, pieces)
+            K._run_copy_cells_par(*args, pieces, K.run_scratch(n))
         else:
-            K._run_copy_cells(*args)
+            K._run_copy_cells(*args, K.run_scratch(n))
         return [x, y, th, phi, arc]
 
     out = {(split, k): with_threads(k, lambda: run(split))  # noqa: B023 (called at once)

@@ -6,6 +6,7 @@ Nothing here imports gymnasium, pettingzoo, torch, ray or stable-baselines3: the
 """
 
 from vicsek_env.core.dynamics import (
+    RunScratch,
     VicsekModel,
     VicsekState,
     aligned_headings,
@@ -43,6 +44,7 @@ __all__ = [
     "initial_state",
     "noisy_step",
     "run_steps",
+    "RunScratch",
     "step",
     "wrap_angle",
     "order_parameter",

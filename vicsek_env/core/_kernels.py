@@ -329,8 +329,15 @@ def _grid(xs, ys, rs, L, periodic, max_cells_per_axis):
 def _cell_order(xs, ys, x0, y0, h, mx, my):
     """Counting sort by cell: (order (n,), start (mx*my + 1,)); order[k] = k-th agent."""
     n = xs.shape[0]
+    order = np.empty(n, np.int64)
+    return order, _cell_order_into(xs, ys, x0, y0, h, mx, my, np.empty(n, np.int64), order)
+
+
+@njit(cache=True)
+def _cell_order_into(xs, ys, x0, y0, h, mx, my, cell, order):
+    """``_cell_order`` into the caller's cell (n,) (scratch) and order (n,); returns start."""
+    n = xs.shape[0]
     ncell = mx * my
-    cell = np.empty(n, np.int64)
     start = np.zeros(ncell + 1, np.int64)
     for i in range(n):
         cx = min(max(int((xs[i] - x0) / h), 0), mx - 1)
@@ -341,12 +348,11 @@ def _cell_order(xs, ys, x0, y0, h, mx, my):
     for c in range(ncell):
         start[c + 1] += start[c]
     fillp = start[:-1].copy()
-    order = np.empty(n, np.int64)
     for i in range(n):
         c = cell[i]
         order[fillp[c]] = i
         fillp[c] += 1
-    return order, start
+    return start
 
 
 @njit(cache=True, inline="always")
@@ -565,10 +571,11 @@ def _max_occupancy(start, c0, c1):
 def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones, cx0,
                   cx1):
     """``_sums_block`` for the cells of columns cx0 <= cx < cx1 (rows start[cx0 my] to
-    start[cx1 my] of out), with scratch of its own; ``ones`` (n,) from ``_ones_for``. A
-    function of its own, not inlined: called from a ``prange`` body it keeps the serial
-    code's optimisation (inlined there, the run lost about 12% on one thread). The lane
-    pass as ``LANE_PAIRS`` says (a constant here, so LLVM drops the other loop)."""
+    start[cx1 my] of out), with scratch of its own; ``ones`` (n,) of ones (``_ones_for``),
+    read only in System II's modes. A function of its own, not inlined: called from a
+    ``prange`` body it keeps the serial code's optimisation (inlined there, the run lost
+    about 12% on one thread). The lane pass as ``LANE_PAIRS`` says (a constant here, so
+    LLVM drops the other loop)."""
     _sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones,
                      cx0, cx1, LANE_PAIRS)
 
@@ -1368,10 +1375,39 @@ def _move_piece(row, perm, out, system_one, v, L, periodic, xs, ys, xs2, ys2, ts
               cs2[lo:hi], ss2[lo:hi], xs2[lo:hi], ys2[lo:hi], bad[lo:hi])
 
 
+RUN_ROWS = 15  # the (RUN_ROWS, n) float rows of a run's scratch, named in ``_cells_run``
+
+
+def run_scratch_shapes(n: int) -> tuple:
+    """(shape, dtype) of each array of ``_cells_run``'s scratch for n agents: the float
+    rows, thetã's two columns (``buf``), the sums, the integer rows (the two permutations,
+    the counting sort's cells and order), the move's flags."""
+    return (((RUN_ROWS, n), np.float64), ((2 * n,), np.float64), ((n, 4), np.float64),
+            ((4, n), np.int64), ((n,), np.bool_))
+
+
+@njit(cache=True)
+def run_scratch(n):
+    """``_cells_run``'s scratch for n agents (``run_scratch_shapes``), allocated here: the
+    path of the copies run in parallel, one scratch per copy."""
+    return (np.empty((RUN_ROWS, n)), np.empty(2 * n), np.empty((n, 4)),
+            np.empty((4, n), np.int64), np.empty(n, np.bool_))
+
+
+@njit(cache=True)
+def _fill(a, value):
+    """a[:] = value, as a loop of its own (not inlined: in a parallel kernel an array
+    expression would be a parallel region of its own)."""
+    for p in range(a.shape[0]):
+        a[p] = value
+
+
 @njit(cache=True, inline="always")
 def _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis, phi,
-               arc, with_arc, pieces):
-    """T steps of copy b kept in cell order between steps.
+               arc, with_arc, pieces, scratch):
+    """T steps of copy b kept in cell order between steps, in ``scratch``
+    (``run_scratch``; every element is written before it is read, so any earlier contents,
+    another copy's or another call's, change nothing).
 
     The agents are stored permuted by cell (``perm[p]`` is the agent in slot p) and re-sorted
     every step; as they move little per step the re-sort touches memory almost in order, so
@@ -1387,34 +1423,28 @@ def _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_a
     """
     n = X.shape[1]
     T = INCS.shape[0]
-    xs = X[b].copy()
-    ys = Y[b].copy()
-    ts = TH[b].copy()
-    rs = R[b].copy()
-    cs = np.empty(n)
-    ss = np.empty(n)
+    # Scratch from the caller: at large n, fresh arrays here cost a page fault per 4 KiB
+    # each call (numba's allocations get no huge pages), ~1.8 us each on this VM.
+    rows, buf, out, ints, bad = scratch
+    xs, ys, ts, rs, cs, ss = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]
+    xs2, ys2, ts2, rs2, cs2, ss2 = rows[6], rows[7], rows[8], rows[9], rows[10], rows[11]
+    inc, tilde, ones = rows[12], rows[13], rows[14]
+    perm, perm2, cell, order = ints[0], ints[1], ints[2], ints[3]
     for p in range(n):
+        xs[p] = X[b, p]
+        ys[p] = Y[b, p]
+        ts[p] = TH[b, p]
+        rs[p] = R[b, p]
         ss[p], cs[p] = sin_cos(ts[p])
-    perm = np.arange(n)
-    xs2 = np.empty(n)
-    ys2 = np.empty(n)
-    ts2 = np.empty(n)
-    rs2 = np.empty(n)
-    cs2 = np.empty(n)
-    ss2 = np.empty(n)
-    perm2 = np.empty(n, np.int64)
-    out = np.empty((n, 4))
-    inc = np.empty(n)
-    tilde = np.empty(n)
-    bad = np.empty(n, np.bool_)
-    buf = np.empty(2 * n)
+        perm[p] = p
     mode = MODE_SUM_I if system_one else MODE_SUM_II
-    ones = _ones_for(mode, n)
+    if mode != MODE_SUM_I:
+        _fill(ones, 1.0)  # the count column's summand (read only by System II's sums)
     x0, y0, h, mx, my = _grid(xs, ys, rs, L, periodic, max_cells_per_axis)
     for t in range(T):
         if not periodic:
             x0, y0, h, mx, my = _grid(xs, ys, rs, L, periodic, max_cells_per_axis)
-        order, start = _cell_order(xs, ys, x0, y0, h, mx, my)
+        start = _cell_order_into(xs, ys, x0, y0, h, mx, my, cell, order)
         # Two parallel regions per step (each ends in a barrier, which waits for a thread
         # that another job keeps off its core): by ranges of cells, the within-cell sort
         # and the permutation of their slots into the free arrays; by ranges of cell
@@ -1472,21 +1502,21 @@ def arc_split_all(TH, pieces):
 
 @njit(cache=True)
 def _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
-                    phi, arc, with_arc):
+                    phi, arc, with_arc, scratch):
     """``_cells_run`` of copy b on this thread (one piece per stage)."""
     _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis, phi,
-               arc, with_arc, 1)
+               arc, with_arc, 1, scratch)
 
 
 @njit(cache=True, parallel=True)
 def _run_copy_cells_par(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
-                        phi, arc, with_arc, pieces):
+                        phi, arc, with_arc, pieces, scratch):
     """``_cells_run`` of copy b with each stage's ``pieces`` pieces on every core: bitwise
     ``_run_copy_cells``. (``pieces`` is an argument: with the global ``INTRA_PIECES`` read
     here, numba 0.68 compiled the inlined ``prange`` loops wrong: wrong values, then a
     segfault.)"""
     _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis, phi,
-               arc, with_arc, pieces)
+               arc, with_arc, pieces, scratch)
 
 
 @njit(cache=True)
@@ -1521,47 +1551,49 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
 
 @njit(cache=True, nogil=True)
 def _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_cells_per_axis,
-              phi, arc, with_arc):
+              phi, arc, with_arc, scratch):
     if use_cells[b]:
         _run_copy_cells(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_axis,
-                        phi, arc, with_arc)
+                        phi, arc, with_arc, scratch)
     else:
         _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, with_arc)
 
 
 @njit(cache=True)
 def run_all(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_cells_per_axis,
-            phi, arc, with_arc):
+            phi, arc, with_arc, scratch):
     """T fused steps of every copy, in place on X, Y, TH (B, n); increments INCS (T, B, n).
 
     phi, arc (T, B) are measured after each step (arc, d_theta, only when ``with_arc``).
     Copies are independent, so each runs its T steps in turn (``run_all_par``: on every
-    core, bitwise the same).
+    core, bitwise the same), the cell-list copies in ``scratch`` (``run_scratch``, n agents).
     """
     for b in range(X.shape[0]):
         _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
-                  max_cells_per_axis, phi, arc, with_arc)
+                  max_cells_per_axis, phi, arc, with_arc, scratch)
 
 
 @njit(cache=True, parallel=True)
 def run_all_par(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells, max_cells_per_axis,
                 phi, arc, with_arc):
-    """``run_all`` with the copies spread over the threads (one copy per iteration)."""
+    """``run_all`` with the copies spread over the threads (one copy per iteration, each
+    with a scratch of its own)."""
+    n = X.shape[1]
     for b in prange(X.shape[0]):
         _run_copy(b, X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
-                  max_cells_per_axis, phi, arc, with_arc)
+                  max_cells_per_axis, phi, arc, with_arc, run_scratch(n if use_cells[b] else 0))
 
 
 @njit(cache=True)
 def run_all_intra(X, Y, TH, R, INCS, v, L, periodic, system_one, use_cells,
-                  max_cells_per_axis, phi, arc, with_arc):
+                  max_cells_per_axis, phi, arc, with_arc, scratch):
     """``run_all`` with the copies in turn and each cell-list copy's stages spread over the
     threads (``_run_copy_cells_par``): the path for fewer copies than threads at large n.
     Bitwise ``run_all``."""
     for b in range(X.shape[0]):
         if use_cells[b]:
             _run_copy_cells_par(b, X, Y, TH, R, INCS, v, L, periodic, system_one,
-                                max_cells_per_axis, phi, arc, with_arc, INTRA_PIECES)
+                                max_cells_per_axis, phi, arc, with_arc, INTRA_PIECES, scratch)
         else:
             _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc,
                             with_arc)

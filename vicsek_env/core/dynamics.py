@@ -59,6 +59,7 @@ __all__ = [
     "noisy_step",
     "initial_state",
     "VicsekModel",
+    "RunScratch",
 ]
 
 PI = math.pi
@@ -479,9 +480,31 @@ def step(
     return _update(state, tilde, inc, params, threads), tilde
 
 
+class RunScratch:
+    """Working arrays of ``run_steps``' cell-list copies (about 200 bytes per agent), kept
+    from one call to the next: a long run in many calls (``vicsek simulate``: one per noise
+    chunk, every 8 steps at n = 1e6) then writes the same pages each call instead of
+    faulting fresh ones in (numpy's large arrays get huge pages, numba's do not: at
+    n = 1e6 about 90 ms a call as numba's, 13 as numpy's, none when kept). Resized when n
+    changes. Every element is written before it is read, so what a call leaves in it
+    changes no result. The kernels hold the GIL, so threads sharing one take turns."""
+
+    __slots__ = ("_arrays",)
+
+    def __init__(self) -> None:
+        self._arrays: tuple[np.ndarray, ...] | None = None
+
+    def arrays(self, n: int) -> tuple[np.ndarray, ...]:
+        """The scratch for n agents (``_kernels.run_scratch_shapes``)."""
+        if self._arrays is None or self._arrays[-1].shape[0] != n:
+            self._arrays = tuple(np.empty(shape, dtype)
+                                 for shape, dtype in _kernels.run_scratch_shapes(n))
+        return self._arrays
+
+
 def run_steps(
     state: VicsekState, params: VicsekParams, increments: np.ndarray, method: Method = "auto",
-    *, with_d_theta: bool = True,
+    *, with_d_theta: bool = True, scratch: RunScratch | None = None,
 ) -> tuple[VicsekState, np.ndarray, np.ndarray]:
     """T steps with increments (T, B, n) in one call: (final state, phi (T, B), d_theta (T, B)).
 
@@ -491,8 +514,11 @@ def run_steps(
     (``check_state``). From ``RUN_MIN_WORK`` agent-updates the call uses every core: the
     copies spread over them, or, with fewer copies than threads and at least
     ``INTRA_MIN_N`` agents, each copy's stages (``use_intra_threads``); bitwise the same
-    as one thread either way.
+    as one thread either way. ``scratch``: working arrays to keep across calls
+    (``RunScratch``; a fresh one per call by default); it changes no result.
     """
+    if scratch is not None and not isinstance(scratch, RunScratch):
+        raise TypeError(f"scratch = {scratch!r} is invalid: must be a RunScratch or None")
     state = check_state(state, params)
     check_method(method)
     inc = check_array("increments", increments, (None,) + state.headings.shape)
@@ -503,14 +529,15 @@ def run_steps(
         phi = np.empty((T, state.B))
         arc = np.full((T, state.B), np.nan)
         work = T * state.B * state.n
-        if use_intra_threads(state.B, state.n, work):  # few large copies: each on every core
-            run = _kernels.run_all_intra
-        elif use_threads(state.B, work, RUN_MIN_WORK):  # the copies spread over the cores
-            run = _kernels.run_all_par
-        else:
-            run = _kernels.run_all
-        run(X, Y, TH, R, inc, float(params.v), L, periodic, params.system == "I", use_cells, mc,
-            phi, arc, with_d_theta)
+        args = (X, Y, TH, R, inc, float(params.v), L, periodic, params.system == "I",
+                use_cells, mc, phi, arc, with_d_theta)
+        intra = use_intra_threads(state.B, state.n, work)  # few large copies: each on every core
+        if intra or not use_threads(state.B, work, RUN_MIN_WORK):  # the copies in turn
+            scratch = RunScratch() if scratch is None else scratch
+            run = _kernels.run_all_intra if intra else _kernels.run_all
+            run(*args, scratch.arrays(state.n if use_cells.any() else 0))
+        else:  # the copies spread over the cores, each with a scratch of its own
+            _kernels.run_all_par(*args)
         return VicsekState(np.stack((X, Y), axis=-1), TH, state.radii, state.t + T), phi, arc
     phi = np.empty((T, state.B))
     arc = np.empty((T, state.B))

@@ -37,7 +37,13 @@ from vicsek_env.cli import (
     check_output_file,
     fail,
 )
-from vicsek_env.core.dynamics import VicsekModel, VicsekState, initial_state, run_steps
+from vicsek_env.core.dynamics import (
+    RunScratch,
+    VicsekModel,
+    VicsekState,
+    initial_state,
+    run_steps,
+)
 from vicsek_env.core.graph import n_weak_components_batch
 from vicsek_env.core.metrics import covering_arc, order_parameter
 from vicsek_env.core.noise import GaussianNoise, UniformNoise
@@ -435,6 +441,7 @@ def _run(params, steps, key, cdir, resume, B, n, *, rng_seed, progress, chunk, c
                           f"{exc.strerror or exc}{where}") from None
 
     t = state.t
+    scratch = RunScratch()  # run_steps' working arrays, kept from one chunk to the next
     if ck_every and saved is None:
         commit(0)
     bar = None
@@ -450,7 +457,7 @@ def _run(params, steps, key, cdir, resume, B, n, *, rng_seed, progress, chunk, c
                     t_next = min(t_next, _next_multiple(t, k))
             T = t_next - t
             inc = params.noise.sample(rng, (T, B, n))
-            state, phi, dth = run_steps(state, params, inc)  # phi, dth: (T, B)
+            state, phi, dth = run_steps(state, params, inc, scratch=scratch)  # phi, dth: (T, B)
             del inc
             first = _next_multiple(t, stride) - (t + 1)  # index of the first recorded time
             if first < T:
