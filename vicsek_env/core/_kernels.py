@@ -584,7 +584,9 @@ def _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out,
 def _sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones,
                      cx0, cx1, pairs):
     """``_sums_columns`` with the lane pass chosen by ``pairs``: the same bits either way
-    (called with both by the tests, on any host)."""
+    (called with both by the tests, on any host). ``out`` is (n, 4), or (n, 2) for the modes
+    of one half (``MODE_SUM_I``, ``MODE_SUM_II``: its two sums in columns 0 and 1; the
+    fused run passes the transpose of two rows, so that thetã reads them as rows)."""
     room = _lanes_for(_max_occupancy(start, cx0 * my, cx1 * my), pairs)
     bx = np.empty(room)
     by = np.empty(room)
@@ -594,9 +596,11 @@ def _sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
     seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
     sum_i = mode != MODE_SUM_II
     sum_ii = mode != MODE_SUM_I
-    for p in range(start[cx0 * my], start[cx1 * my]):
-        for k in range(4):
-            out[p, k] = 0.0
+    c2 = out.shape[1] - 2  # System II's two columns
+    if c2:  # of four, two may stay unwritten (two of two are all written below)
+        for p in range(start[cx0 * my], start[cx1 * my]):
+            for k in range(4):
+                out[p, k] = 0.0
     for cx in range(cx0, cx1):
         for cy in range(my):
             c0 = cx * my + cy
@@ -623,8 +627,8 @@ def _sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, o
                 _lane_sums(xs, ys, ts, ones, start, cx, cy, mx, my, periodic, L, mp, bx, by,
                            br2, a0, a1, seg_lo, seg_hi, seg_sx, seg_sy, pairs)
                 for k in range(m):
-                    out[p0 + k, 2] = a0[k]
-                    out[p0 + k, 3] = a1[k]
+                    out[p0 + k, c2] = a0[k]
+                    out[p0 + k, c2 + 1] = a1[k]
 
 
 @njit(cache=True)
@@ -1360,38 +1364,42 @@ def _permute_piece(order, perm, xs, ys, rs, cs, ss, ts, xs2, ys2, rs2, cs2, ss2,
 
 
 @njit(cache=True)
-def _move_piece(row, perm, out, system_one, v, L, periodic, xs, ys, xs2, ys2, ts2, cs2, ss2,
-                inc, tilde, bad, buf, lo, hi):
+def _move_piece(row, perm, sums, system_one, v, L, periodic, xs, ys, xs2, ys2, ts2, cs2, ss2,
+                inc, tilde, bad, lo, hi):
     """Slots lo <= p < hi of a step's update: their increments row[perm[p]], thetã from the
-    sums out (``_aligned_row``) and the move (``_move_row``) of xs, ys into xs2, ys2, ts2,
-    cs2, ss2 (the arrays the sums do not read, so another piece's sums may still run)."""
+    step's two sums as rows (2, n) (``_aligned_cols``: ``_aligned_row``'s operation) and the
+    move (``_move_row``) of xs, ys into xs2, ys2, ts2, cs2, ss2 (the arrays the sums do not
+    read, so another piece's sums may still run)."""
     # The increments in slot order, gathered in a loop of loads only: at large n each is a
     # cache miss, and this loop keeps many in flight (the update loop, long with its trig,
     # would wait for them one or two at a time).
     for p in range(lo, hi):
         inc[p] = row[perm[p]]
-    _aligned_row(out[lo:hi], system_one, tilde[lo:hi], buf[2 * lo: 2 * hi])
+    if system_one:  # u: the sum of sines, w: of cosines
+        _aligned_cols(sums[1, lo:hi], sums[0, lo:hi], True, tilde[lo:hi])
+    else:  # u: the sum of headings, w: the count
+        _aligned_cols(sums[0, lo:hi], sums[1, lo:hi], False, tilde[lo:hi])
     _move_row(tilde[lo:hi], inc[lo:hi], xs[lo:hi], ys[lo:hi], v, L, periodic, ts2[lo:hi],
               cs2[lo:hi], ss2[lo:hi], xs2[lo:hi], ys2[lo:hi], bad[lo:hi])
 
 
-RUN_ROWS = 15  # the (RUN_ROWS, n) float rows of a run's scratch, named in ``_cells_run``
+RUN_ROWS = 17  # the (RUN_ROWS, n) float rows of a run's scratch, named in ``_cells_run``
 
 
 def run_scratch_shapes(n: int) -> tuple:
     """(shape, dtype) of each array of ``_cells_run``'s scratch for n agents: the float
-    rows, thetã's two columns (``buf``), the sums, the integer rows (the two permutations,
+    rows (the sums among them), d_theta's buffer, the integer rows (the two permutations,
     the counting sort's cells and order), the move's flags."""
-    return (((RUN_ROWS, n), np.float64), ((2 * n,), np.float64), ((n, 4), np.float64),
-            ((4, n), np.int64), ((n,), np.bool_))
+    return (((RUN_ROWS, n), np.float64), ((2 * n,), np.float64), ((4, n), np.int64),
+            ((n,), np.bool_))
 
 
 @njit(cache=True)
 def run_scratch(n):
     """``_cells_run``'s scratch for n agents (``run_scratch_shapes``), allocated here: the
     path of the copies run in parallel, one scratch per copy."""
-    return (np.empty((RUN_ROWS, n)), np.empty(2 * n), np.empty((n, 4)),
-            np.empty((4, n), np.int64), np.empty(n, np.bool_))
+    return (np.empty((RUN_ROWS, n)), np.empty(2 * n), np.empty((4, n), np.int64),
+            np.empty(n, np.bool_))
 
 
 @njit(cache=True)
@@ -1425,10 +1433,14 @@ def _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_a
     T = INCS.shape[0]
     # Scratch from the caller: at large n, fresh arrays here cost a page fault per 4 KiB
     # each call (numba's allocations get no huge pages), ~1.8 us each on this VM.
-    rows, buf, out, ints, bad = scratch
+    rows, buf, ints, bad = scratch
     xs, ys, ts, rs, cs, ss = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]
     xs2, ys2, ts2, rs2, cs2, ss2 = rows[6], rows[7], rows[8], rows[9], rows[10], rows[11]
     inc, tilde, ones = rows[12], rows[13], rows[14]
+    # The step's two sums as rows, written through the transpose (n, 2): thetã reads
+    # them as rows, with no (n, 4) block to clear, copy out and stream at large n.
+    sums = rows[15:17]
+    out = sums.T
     perm, perm2, cell, order = ints[0], ints[1], ints[2], ints[3]
     for p in range(n):
         xs[p] = X[b, p]
@@ -1469,8 +1481,8 @@ def _cells_run(b, X, Y, TH, R, INCS, v, L, periodic, system_one, max_cells_per_a
             cx0, cx1 = _piece(k, cols, mx)
             _sums_columns(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, out, ones,
                           cx0, cx1)
-            _move_piece(row, perm, out, system_one, v, L, periodic, xs, ys, xs2, ys2, ts2,
-                        cs2, ss2, inc, tilde, bad, buf, start[cx0 * my], start[cx1 * my])
+            _move_piece(row, perm, sums, system_one, v, L, periodic, xs, ys, xs2, ys2, ts2,
+                        cs2, ss2, inc, tilde, bad, start[cx0 * my], start[cx1 * my])
         xs, xs2 = xs2, xs
         ys, ys2 = ys2, ys
         ts, ts2 = ts2, ts
