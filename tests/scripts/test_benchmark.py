@@ -19,9 +19,14 @@ def test_interleaved_ratios_time_every_case_in_each_round():
     calls: list[str] = []
     real = b.run_steps
 
-    def counting(state, params, inc, with_d_theta=False):
-        calls.append(f"{params.n} {params.L:.3f} {with_d_theta} {inc.shape[0]}")
-        return real(state, params, inc, with_d_theta=with_d_theta)
+    scratches: dict[str, set] = {}
+
+    def counting(state, params, inc, with_d_theta=False, scratch=None):
+        case = f"{params.n} {params.L:.3f} {with_d_theta}"
+        calls.append(f"{case} {inc.shape[0]}")
+        scratches.setdefault(case, set()).add(id(scratch))
+        assert isinstance(scratch, b.RunScratch)  # kept as a long run keeps it
+        return real(state, params, inc, with_d_theta=with_d_theta, scratch=scratch)
 
     b.run_steps = counting
     out = b.interleaved_ratios(3, max_n=10**4)
@@ -36,6 +41,8 @@ def test_interleaved_ratios_time_every_case_in_each_round():
     timed = [c for c in calls if not c.endswith(" 2")]
     assert len(timed) == 3 * len(n1e4)
     assert timed[: len(n1e4)] * 3 == timed
+    # Each case's warm-up and timed calls share one scratch, as a long run's chunks do.
+    assert all(len(ids) == 1 for ids in scratches.values()) and len(scratches) == len(n1e4)
 
 
 @pytest.mark.parametrize("flag, value", [("--repeats", "0"), ("--rounds", "0"),
