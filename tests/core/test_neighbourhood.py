@@ -315,6 +315,15 @@ def test_both_lane_passes_give_the_same_sums(boundary, crowd):
             K._sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode, got,
                                ones, 0, mx, pairs)
             assert np.array_equal(got.view(np.uint64), want.view(np.uint64)), (mode, pairs)
+            if mode == K.MODE_SUM:
+                continue
+            # One half's two sums into an (n, 2) block, as the fused run writes them (the
+            # transpose of two rows): its columns are that half's of the (n, 4) block.
+            half = want[:, :2] if mode == K.MODE_SUM_I else want[:, 2:]
+            rows = np.full((2, n), np.nan)
+            K._sums_columns_as(xs, ys, cs, ss, ts, rs, start, mx, my, L, periodic, mode,
+                               rows.T, ones, 0, mx, pairs)
+            assert np.array_equal(rows.T.view(np.uint64), half.view(np.uint64)), (mode, pairs)
 
 
 def test_lane_pairs_follow_numbas_target(monkeypatch):

@@ -213,6 +213,16 @@ def test_a_kept_run_scratch_changes_no_bit():
             np.testing.assert_array_equal(a, b, err_msg=f"{system} {boundary} n={n}")
 
 
+def test_both_run_scratch_allocators_agree():
+    """``run_scratch`` (numba's, per parallel copy) and ``run_scratch_shapes`` (numpy's, for
+    ``RunScratch``) describe one layout: a row added to one and not the other fails here."""
+    from vicsek_env.core import _kernels as K
+
+    for n in (0, 1, 37):
+        got = [(a.shape, a.dtype) for a in K.run_scratch(n)]
+        assert got == [(shape, np.dtype(dt)) for shape, dt in K.run_scratch_shapes(n)]
+
+
 def test_run_scratch_of_the_wrong_type_is_refused():
     rng = np.random.default_rng(0)
     params = VicsekParams(n=50, L=4.0)
