@@ -495,10 +495,11 @@ class RunScratch:
         self._arrays: tuple[np.ndarray, ...] | None = None
 
     def arrays(self, n: int) -> tuple[np.ndarray, ...]:
-        """The scratch for n agents (``_kernels.run_scratch_shapes``)."""
-        if self._arrays is None or self._arrays[-1].shape[0] != n:
-            self._arrays = tuple(np.empty(shape, dtype)
-                                 for shape, dtype in _kernels.run_scratch_shapes(n))
+        """The scratch for n agents (``_kernels.run_scratch_shapes``), reallocated when any
+        array's shape differs from the layout's for n (not only one array's length)."""
+        layout = _kernels.run_scratch_shapes(n)
+        if self._arrays is None or [a.shape for a in self._arrays] != [s for s, _ in layout]:
+            self._arrays = tuple(np.empty(shape, dtype) for shape, dtype in layout)
         return self._arrays
 
 
