@@ -92,6 +92,7 @@ from vicsek_env.core._kernels import (
     _update_copy,
     _update_range,
     all_finite,
+    held,
 )
 from vicsek_env.core._trig import cos_sin, sin_cos, sin_cos_small
 from vicsek_env.core.dynamics import (
@@ -223,6 +224,7 @@ def _record_hit(b, hit, reached, first_hit, t):
     if hit[b] and not reached[b]:
         reached[b] = True
         first_hit[b] = t[b]
+    held((hit, reached, first_hit, t))  # released after the branch (``held``)
 
 
 @njit(cache=True)
@@ -295,6 +297,7 @@ def _sq_dists(xs, ys, xi, yi, L, half, periodic, D):
             D[0, j] = dx
             D[1, j] = dy
             D[2, j] = dx * dx + dy * dy
+    held((xs, ys, D))  # the arrays released after both loops (``_kernels.held``)
 
 
 @njit(cache=True, inline="always")
@@ -330,10 +333,12 @@ def _k_nearest_of(hd, hj, ko, K, bd, be):
             slot = rank if rank < K else K
             bd[slot] = hd[e]
             be[slot] = hj[e]
-        return min(ko, K)
-    m = 0
-    for e in range(ko):
-        m = _push_nearest(bd, be, be, m, K, hd[e], hj[e], hj[e])
+        m = min(ko, K)
+    else:
+        m = 0
+        for e in range(ko):
+            m = _push_nearest(bd, be, be, m, K, hd[e], hj[e], hj[e])
+    held((hd, hj, bd, be))  # one exit, the arrays released there (``_kernels.held``)
     return m
 
 
@@ -371,8 +376,11 @@ def _k_nearest_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
             slot = rank if rank < K else K
             bd[slot] = hd[e]
             be[slot] = hj[e]
-        return min(ko, K)
-    return _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk)
+        m = min(ko, K)
+    else:
+        m = _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk)
+    held((hd, hj, qi, order, bd, be, bk))  # one exit, the arrays released there
+    return m
 
 
 @njit(cache=True, inline="always")
@@ -666,6 +674,8 @@ def _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axi
     else:
         _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
                       max_abs, w4, D, hj, hd, bd, be, buf, hv)
+    held((TH, R, use_cells, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf,
+          hv))  # released after the branch (``_kernels.held``)
 
 
 @njit(cache=True, inline="always")

@@ -16,6 +16,7 @@ from numba import njit, prange
 
 from vicsek_env.control.config import ControlConfig
 from vicsek_env.core import kernel_cache
+from vicsek_env.core._kernels import held
 from vicsek_env.core._trig import cos_sin, sin_cos
 from vicsek_env.core.dynamics import VicsekState, use_threads
 from vicsek_env.core.neighbors import Neighbors
@@ -159,20 +160,20 @@ def _nearest_prefilter(hd, hj, ko, K, r2):
     2 ko: in a flock's core ko is 20 to 60, while the squared distances of agents spread
     evenly over a disc are uniform on [0, r2], so about PREFILTER_SHARE K remain. Used by
     every K-nearest pick: the engine's fused passes and ``_obs_rows``."""
-    if ko <= max(PREFILTER_MIN, 2 * K):
-        return ko
-    tau = r2 * (PREFILTER_SHARE * K / ko)
-    inside = 0
-    for e in range(ko):  # a count first (SIMD lanes): a failed filter changes nothing
-        inside += hd[e] <= tau
-    if inside < K:
-        return ko
-    m = 0
-    for e in range(ko):  # branch-free; m <= e, so in place
-        d = hd[e]
-        hd[m] = d
-        hj[m] = hj[e]
-        m += d <= tau
+    m = ko
+    if ko > max(PREFILTER_MIN, 2 * K):
+        tau = r2 * (PREFILTER_SHARE * K / ko)
+        inside = 0
+        for e in range(ko):  # a count first (SIMD lanes): a failed filter changes nothing
+            inside += hd[e] <= tau
+        if inside >= K:
+            m = 0
+            for e in range(ko):  # branch-free; m <= e, so in place
+                d = hd[e]
+                hd[m] = d
+                hj[m] = hj[e]
+                m += d <= tau
+    held((hd, hj))  # one exit, the arrays released there (``_kernels.held``)
     return m
 
 
@@ -181,21 +182,22 @@ def _push_nearest(bd, be, bk, m, K, d, e, key):
     """Offer candidate e at squared distance d with tie key ``key`` (its agent index) to the
     K nearest so far (bd, be, bk sorted nearest first, equal distances by key; m filled).
     Returns the new fill m. ``bk`` may be ``be`` where every candidate is its own key."""
+    pos = -1
     if m < K:
         pos = m
         m += 1
     elif d < bd[K - 1] or (d == bd[K - 1] and key < bk[K - 1]):
         pos = K - 1
-    else:
-        return m
-    while pos > 0 and (bd[pos - 1] > d or (bd[pos - 1] == d and bk[pos - 1] > key)):
-        bd[pos] = bd[pos - 1]
-        be[pos] = be[pos - 1]
-        bk[pos] = bk[pos - 1]
-        pos -= 1
-    bd[pos] = d
-    be[pos] = e
-    bk[pos] = key
+    if pos >= 0:
+        while pos > 0 and (bd[pos - 1] > d or (bd[pos - 1] == d and bk[pos - 1] > key)):
+            bd[pos] = bd[pos - 1]
+            be[pos] = be[pos - 1]
+            bk[pos] = bk[pos - 1]
+            pos -= 1
+        bd[pos] = d
+        be[pos] = e
+        bk[pos] = key
+    held((bd, be, bk))  # one exit, the arrays released there (``_kernels.held``)
     return m
 
 

@@ -105,6 +105,19 @@ def all_finite(a):
 
 
 @njit(cache=True, inline="always")
+def held(arrays):
+    """Nothing: a last use of each array of the tuple ``arrays``, unconditional, at the exit
+    of an ``inline`` helper. numba releases an array variable after its last use. When, in
+    a helper with two or more array arguments, that use sits inside a branch, the reference
+    count pruner (numba's LLVM pass) keeps the increment and decrement numba puts around
+    the inlined body: two atomic operations per array per call, about 25 ns a call (27
+    against 0.3 in ``tests/core/test_refcounts.py``), which in the per-agent loop was a
+    quarter of the engine's observation pass. Called on the helper's array arguments just
+    before its one return, it moves every release to the exit, where the pruner removes
+    each pair."""
+
+
+@njit(cache=True, inline="always")
 def _min_image(d, L, half):
     # Positions lie in [0, L), so |d| < L and one shift of L is the minimal image. Written as
     # a select (no branch) so the dense loop pipelines; the shift is subtracted after the
@@ -383,16 +396,18 @@ def _add_column(start, base, cy, my, sx, periodic, L, seg_lo, seg_hi, seg_sx, se
         seg_hi[nseg] = start[base + cy + 2]
         seg_sx[nseg] = sx
         seg_sy[nseg] = 0.0
-        return nseg + 1
-    for ddy in range(-1, 2):
-        ncy, sy = _neighbour_cell(cy, ddy, my, periodic, L)
-        if ncy < 0:
-            continue
-        seg_lo[nseg] = start[base + ncy]
-        seg_hi[nseg] = start[base + ncy + 1]
-        seg_sx[nseg] = sx
-        seg_sy[nseg] = sy
         nseg += 1
+    else:
+        for ddy in range(-1, 2):
+            ncy, sy = _neighbour_cell(cy, ddy, my, periodic, L)
+            if ncy < 0:
+                continue
+            seg_lo[nseg] = start[base + ncy]
+            seg_hi[nseg] = start[base + ncy + 1]
+            seg_sx[nseg] = sx
+            seg_sy[nseg] = sy
+            nseg += 1
+    held((start, seg_lo, seg_hi, seg_sx, seg_sy))  # one exit, released there (``held``)
     return nseg
 
 
@@ -820,6 +835,7 @@ def _move_row(tilde, inc, px, py, v, L, periodic, th_out, c_out, s_out, x_out, y
                 s_out[p] = s
                 x_out[p] = x
                 y_out[p] = y
+    held((tilde, inc, px, py, th_out, c_out, s_out, x_out, y_out, bad))  # (``held``)
 
 
 @njit(cache=True, inline="always")
@@ -848,6 +864,7 @@ def _aligned_cols(u, w, system_one, out):
     else:
         for p in range(u.shape[0]):
             out[p] = min(max(u[p] / w[p], -PI), _BELOW_PI)
+    held((u, w, out))  # released after both loops (``held``)
 
 
 @njit(cache=True, inline="always")
@@ -1547,15 +1564,17 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
+    # The rows as views made once: a view made in the loop is a reference count taken and
+    # dropped every step (atomic operations; see ``held``).
+    x, y, th, c, s, sums = Xb[0], Yb[0], THb[0], Cb[0], Sb[0], acc[0]
     for t in range(T):
         _visit_dense(0, Xb, Yb, THb, Cb, Sb, Rb, L, periodic, mode, acc, e1, e1, e1, e2, False,
                      0)
-        _aligned_row(acc[0], system_one, tilde, buf)
-        _move_row(tilde, INCS[t, b], Xb[0], Yb[0], v, L, periodic, THb[0], Cb[0], Sb[0], Xb[0],
-                  Yb[0], bad)
-        phi[t, b] = order_of(Cb[0], Sb[0])
+        _aligned_row(sums, system_one, tilde, buf)
+        _move_row(tilde, INCS[t, b], x, y, v, L, periodic, th, c, s, x, y, bad)
+        phi[t, b] = order_of(c, s)
         if with_arc:
-            arc[t, b] = _arc(THb[0], buf)
+            arc[t, b] = _arc(th, buf)
     X[b] = Xb[0]
     Y[b] = Yb[0]
     TH[b] = THb[0]
