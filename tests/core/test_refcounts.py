@@ -44,23 +44,22 @@ def _branchy_held(a, c, k):
     return s
 
 
+def _loop_over(helper):
+    """A driver that calls helper(a, c, k) in a loop."""
+
+    @njit
+    def driver(a, c, reps):
+        t = 0.0
+        for r in range(reps):
+            t += helper(a, c, r % 8)
+        return t
+
+    return driver
+
+
 def test_the_pattern_and_its_cure():
     """Without ``held`` the loop keeps its reference counts; with it, none are left."""
-
-    @njit
-    def plain(a, c, reps):
-        t = 0.0
-        for r in range(reps):
-            t += _branchy(a, c, r % 8)
-        return t
-
-    @njit
-    def cured(a, c, reps):
-        t = 0.0
-        for r in range(reps):
-            t += _branchy_held(a, c, r % 8)
-        return t
-
+    plain, cured = _loop_over(_branchy), _loop_over(_branchy_held)
     a = np.ones(16)
     assert _driver_refops(plain, a, a, 10) > 0  # the pattern (if numba fixes it, drop `held`)
     assert _driver_refops(cured, a, a, 10) == 0
