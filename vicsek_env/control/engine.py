@@ -674,8 +674,6 @@ def _observe_any(b, TH, R, L, periodic, system_one, use_cells, max_cells_per_axi
     else:
         _observe_copy(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, phi, d_theta,
                       max_abs, w4, D, hj, hd, bd, be, buf, hv)
-    held((TH, R, use_cells, obs, tilde, phi, d_theta, max_abs, w4, D, hj, hd, bd, be, buf,
-          hv))  # released after the branch (``_kernels.held``)
 
 
 @njit(cache=True, inline="always")

@@ -1564,17 +1564,15 @@ def _run_copy_dense(b, X, Y, TH, R, INCS, v, L, periodic, system_one, phi, arc, 
     e1 = np.zeros(1, np.int64)
     e2 = np.zeros((1, 2))
     mode = MODE_SUM_I if system_one else MODE_SUM_II
-    # The rows as views made once: a view made in the loop is a reference count taken and
-    # dropped every step (atomic operations; see ``held``).
-    x, y, th, c, s, sums = Xb[0], Yb[0], THb[0], Cb[0], Sb[0], acc[0]
     for t in range(T):
         _visit_dense(0, Xb, Yb, THb, Cb, Sb, Rb, L, periodic, mode, acc, e1, e1, e1, e2, False,
                      0)
-        _aligned_row(sums, system_one, tilde, buf)
-        _move_row(tilde, INCS[t, b], x, y, v, L, periodic, th, c, s, x, y, bad)
-        phi[t, b] = order_of(c, s)
+        _aligned_row(acc[0], system_one, tilde, buf)
+        _move_row(tilde, INCS[t, b], Xb[0], Yb[0], v, L, periodic, THb[0], Cb[0], Sb[0], Xb[0],
+                  Yb[0], bad)
+        phi[t, b] = order_of(Cb[0], Sb[0])
         if with_arc:
-            arc[t, b] = _arc(th, buf)
+            arc[t, b] = _arc(THb[0], buf)
     X[b] = Xb[0]
     Y[b] = Yb[0]
     TH[b] = THb[0]
