@@ -118,3 +118,32 @@ def test_push_nearest_and_distances_add_no_refcounts():
     d = np.random.default_rng(0).random(16)
     assert _driver_refops(push, np.empty(5), np.empty(5, np.int64), d, 20) == 0
     assert _driver_refops(dists, np.linspace(0, 4, 9), np.empty((3, 9)), 3, True) == 0
+
+
+def test_per_cell_and_per_copy_helpers_add_no_refcounts():
+    """A block's column of cells (three per cell) and the hit record (once per copy): the
+    same branch shape as the picks. (The drivers take every array as an argument: an
+    allocation inside would add its own release. ``held`` in ``_sq_dists``, the block pick,
+    the prefilter, ``_move_row`` and ``_aligned_cols`` shows only inside the engine's
+    passes, not in a driver of its own: see docs/speed.md.)"""
+    from vicsek_env.core import _kernels
+
+    @njit
+    def column(start, lo, hi, sx, sy, reps, periodic):
+        m = 0
+        for r in range(reps):
+            m += _kernels._add_column(start, 0, r % 3, 3, 0.0, periodic, 5.0, lo, hi, sx, sy, 0)
+        return m
+
+    @njit
+    def hits(hit, reached, first, t, reps):
+        for r in range(reps):
+            engine._record_hit(r % hit.shape[0], hit, reached, first, t)
+        return first[0]
+
+    B = 4
+    seg = np.empty(9, np.int64)
+    assert _driver_refops(column, np.arange(10, dtype=np.int64), seg, seg.copy(), np.empty(9),
+                          np.empty(9), 3, True) == 0
+    assert _driver_refops(hits, np.ones(B, np.bool_), np.zeros(B, np.bool_),
+                          np.zeros(B, np.int64), np.arange(B, dtype=np.int64), 3) == 0
