@@ -82,15 +82,16 @@ def test_k_nearest_picks_add_no_refcounts(ko):
     def dense(hd, hj, ko, K, bd, be, reps):
         m = 0
         for _ in range(reps):
-            m += engine._k_nearest_of(hd, hj, obs_mod._nearest_prefilter(hd, hj, ko, K, 1.0),
-                                      K, bd, be)
+            m += engine._k_nearest(hd, hj, hj, hj,
+                                   obs_mod._nearest_prefilter(hd, hj, ko, K, 1.0), K, bd, be,
+                                   be, True)
         return m
 
     @njit
     def block(hd, hj, qi, order, ko, K, bd, be, bk, reps):
         m = 0
         for _ in range(reps):
-            m += engine._k_nearest_in_block(hd, hj, qi, order, ko, K, bd, be, bk)
+            m += engine._k_nearest(hd, hj, qi, order, ko, K, bd, be, bk, False)
         return m
 
     hd, hj = _pick_data(ko)

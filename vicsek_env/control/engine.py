@@ -314,72 +314,61 @@ def _rank_of(hd, ko, e):
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_of(hd, hj, ko, K, bd, be):
-    """The K nearest of the ko candidates (hd distances, hj agent indices, increasing) into
-    bd, be, nearest first, equal distances by agent index (the earlier candidate): the
-    first K of a stable sort by distance, what ``observations._obs_rows`` picks from the
-    lists. Few candidates: each one's rank counted (the equal ones before it added where
-    there is a tie) and the candidate written to slot min(rank, K), slot K a discard (bd,
-    be hold K + 1: no branch on the rank, which a flock's data leaves unpredictable); many:
-    the insertion. Returns the number kept. The dense path's; the cell list's candidates
-    come in block order (``_k_nearest_in_block``)."""
-    if ko <= 32:
-        for e in range(ko):
-            rank, eq = _rank_of(hd, ko, e)
-            if eq > 1:  # an exact tie: rare
-                de = hd[e]
-                for f in range(e):
-                    rank += hd[f] == de
-            slot = rank if rank < K else K
-            bd[slot] = hd[e]
-            be[slot] = hj[e]
-        m = min(ko, K)
-    else:
-        m = 0
-        for e in range(ko):
-            m = _push_nearest(bd, be, be, m, K, hd[e], hj[e], hj[e])
-    held((hd, hj, bd, be))  # one exit, the arrays released there (``_kernels.held``)
-    return m
+def _tie_key(hj, qi, order, e, by_index):
+    """Candidate e's tie key, its agent index: hj[e] itself when ``by_index`` (the dense
+    path's candidates are agent indices), else order[qi[hj[e]]] (the cell list's are
+    positions in the 3 x 3 block, qi their slots, order the slots' agents)."""
+    return hj[e] if by_index else order[qi[hj[e]]]
 
 
-@njit(cache=True)
-def _lower_ties(hd, hj, qi, order, ko, e):
-    """How many of the ko block candidates lie at candidate e's distance with a lower agent
-    index (order[qi[hj]]): a call, out of the hot loop, since exact ties are rare."""
+@njit(cache=True, inline="always")
+def _lower_ties(hd, hj, qi, order, ko, e, by_index):
+    """How many of the ko candidates lie at candidate e's distance with a lower tie key
+    (``_tie_key``); exact ties are rare. (Inlined, as the insertion: as calls from the
+    pick, the cell pass ran 0.93x to 1.02x of the twin picks they replace, inlined 1.00x
+    to 1.07x.)"""
     de = hd[e]
-    ke = order[qi[hj[e]]]
+    ke = _tie_key(hj, qi, order, e, by_index)
     lower = 0
     for f in range(ko):
-        lower += (hd[f] == de) & (order[qi[hj[f]]] < ke)
+        lower += (hd[f] == de) & (_tie_key(hj, qi, order, f, by_index) < ke)
     return lower
 
 
-@njit(cache=True)
-def _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
-    """The insertion of ``_k_nearest_in_block`` (many candidates), keys by agent index."""
+@njit(cache=True, inline="always")
+def _insert_nearest(hd, hj, qi, order, ko, K, bd, be, bk, by_index):
+    """The insertion of ``_k_nearest`` (many candidates), the keys (``_tie_key``) in bk."""
     m = 0
     for e in range(ko):
-        m = _push_nearest(bd, be, bk, m, K, hd[e], hj[e], order[qi[hj[e]]])
+        m = _push_nearest(bd, be, bk, m, K, hd[e], hj[e], _tie_key(hj, qi, order, e, by_index))
     return m
 
 
 @njit(cache=True, inline="always")
-def _k_nearest_in_block(hd, hj, qi, order, ko, K, bd, be, bk):
-    """``_k_nearest_of`` for candidates in block order: hj their positions in the block,
-    whose agent index order[qi[hj]] breaks a tie (``_lower_ties``; the insertion keeps the
-    keys in bk), so the K are the dense path's. bd, be hold K + 1 (slot K: the discard)."""
+def _k_nearest(hd, hj, qi, order, ko, K, bd, be, bk, by_index):
+    """The K nearest of the ko candidates (hd squared distances, hj the candidates) into
+    bd, be, nearest first, equal distances by agent index (``_tie_key``): the first K of a
+    stable sort by (distance, agent index), what ``observations._obs_rows`` picks from the
+    lists. Returns the number kept. The dense path passes its agent indices as hj with
+    ``by_index`` (qi, order unused, bk = be: every candidate is its own key); the cell list
+    its block positions (and the block's slots qi, the slots' agents order).
+
+    Few candidates: each one's rank counted (the lower keys at its distance added where
+    there is a tie, ``_lower_ties``) and the candidate written to slot min(rank, K), slot
+    K a discard (bd, be hold K + 1: no branch on the rank, which a flock's data leaves
+    unpredictable); many: the insertion (``_insert_nearest``)."""
     if ko <= 32:
         for e in range(ko):
             rank, eq = _rank_of(hd, ko, e)
             if eq > 1:  # an exact tie: rare
-                rank += _lower_ties(hd, hj, qi, order, ko, e)
+                rank += _lower_ties(hd, hj, qi, order, ko, e, by_index)
             slot = rank if rank < K else K
             bd[slot] = hd[e]
             be[slot] = hj[e]
         m = min(ko, K)
     else:
-        m = _insert_in_block(hd, hj, qi, order, ko, K, bd, be, bk)
-    held((hd, hj, qi, order, bd, be, bk))  # one exit, the arrays released there
+        m = _insert_nearest(hd, hj, qi, order, ko, K, bd, be, bk, by_index)
+    held((hd, hj, qi, order, bd, be, bk))  # one exit, the arrays released there (``held``)
     return m
 
 
@@ -499,7 +488,8 @@ def _observe_rows(b, TH, R, L, periodic, system_one, K, ego, obs, tilde, w4, D, 
             hv[1, i] = cnt
         # The K nearest others, as ``observations._obs_rows`` picks them from the lists;
         # the candidates are agent indices, their own tie keys.
-        m = _k_nearest_of(hd, hj, _nearest_prefilter(hd, hj, ko, K, r2), K, bd, be)
+        m = _k_nearest(hd, hj, hj, hj, _nearest_prefilter(hd, hj, ko, K, r2), K, bd, be, be,
+                       True)
         r = b * n + i
         ci = cs[i]
         si = ss[i]
@@ -569,7 +559,7 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
     the sums, then per cell its 3 x 3 block gathered once, and per agent its squared
     distances to all of it (a loop with no carried value: SIMD lanes), its neighbours picked
     out in block order (the order the lists hold, ``_kernels._scan_sorted``) and their K
-    nearest by ``_k_nearest_in_block`` (ties by agent index): the K the list path picks,
+    nearest by ``_k_nearest`` (ties by agent index): the K the list path picks,
     with the offsets the lists hold, bitwise. Scratch of its own (``room`` >= a block's
     agents + 1); a function of its own, not inlined, as ``_kernels._sums_columns``."""
     p0 = start[cx0 * my]
@@ -585,7 +575,7 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
     dd = np.empty(room)
     cd = np.empty(room)
     cj = np.empty(room, np.int64)
-    bd = np.empty(K + 1)  # the K nearest and a discard slot (``_k_nearest_in_block``)
+    bd = np.empty(K + 1)  # the K nearest and a discard slot (``_k_nearest``)
     be = np.empty(K + 1, np.int64)
     bk = np.empty(K + 1, np.int64)
     seg_lo, seg_hi, seg_sx, seg_sy = _segment_buffers()
@@ -622,8 +612,8 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
                 for e in range(ko):
                     cd[e] = dd[cj[e]]
                 i = order[p]
-                m = (_k_nearest_in_block(cd, cj, qi, order,
-                                         _nearest_prefilter(cd, cj, ko, K, r2), K, bd, be, bk)
+                m = (_k_nearest(cd, cj, qi, order, _nearest_prefilter(cd, cj, ko, K, r2), K,
+                                bd, be, bk, False)
                      if K > 0 else 0)
                 r = b * n + i
                 ci = C[i]
@@ -644,7 +634,7 @@ def _observe_columns(b, order, start, mx, my, L, periodic, system_one, K, ego, o
 def _copy_buffers(n, K):
     """The scratch of one copy's pass: the agents' (x, y, cos, sin) rows, the displacements
     and squared distances of a row, the candidate neighbours (index, squared distance), the
-    K nearest (distance, index) and ``_k_nearest_of``'s discard slot (K + 1), the arc
+    K nearest (distance, index) and ``_k_nearest``'s discard slot (K + 1), the arc
     buffer, the move's flags, the agents' sums, thetã and head columns (``_observe_copy``)."""
     return (np.empty((4, n)), np.empty((3, n)), np.empty(n + 1, np.int64), np.empty(n + 1),
             np.empty(K + 1), np.empty(K + 1, np.int64), np.empty(2 * n),
