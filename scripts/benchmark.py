@@ -492,8 +492,9 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
             return _model_rate(what[1], what[2])
         return _engine_rate(what[1] if k > 1 else False, 300)
 
-    busy = _start_busy() if load else None
     rows = THREAD_ROWS if rows is None else rows
+    _compile_threaded(rows)
+    busy = _start_busy() if load else None
     runs: dict = {name: ([], []) for name in rows}
     try:
         for _ in range(rounds):
@@ -513,6 +514,35 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
                         "max": max(per_round)}
     return {"threading_layer": _layer(), "load": load, "rounds": rounds, "rows": rates,
             "ratios_2_over_1": ratios}
+
+
+def _compile_threaded(rows: dict) -> None:
+    """Compile (or load) the threaded forms of the step-by-step rows before any timing.
+    Their default picks a form per step from the load (``threading_layer.cores_crowded``),
+    so a warm-up under a passing burst may leave the split kernel cold, and its first
+    compile (some 20 s after an edit: the cache keys on every kernel source) would land in
+    one timed loop. ``threads=True`` forces the split; the ``run`` rows need nothing (their
+    timing is the median of 3 calls)."""
+    import numba
+
+    from vicsek_env import VicsekParams, make
+    from vicsek_env.core.dynamics import VicsekModel
+
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        for what in rows.values():
+            if what[0] == "model":
+                m = VicsekModel(VicsekParams(n=what[1], L=(what[1] / 4.0) ** 0.5), seed=0,
+                                threads=True)
+                m.step()
+            elif what[0] == "env":
+                n = what[1]
+                env = make("vicsek/order-v1", n=n, L=5.0 * (n / 40) ** 0.5, eta=0.5,
+                           threads=True)
+                env.reset(seed=0)
+                env.step({a: env.action_space(a).sample() for a in env.agents})
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
 
 def _model_rate(n: int, steps: int, rho: float = 4.0) -> float:

@@ -103,6 +103,38 @@ def test_thread_scaling_times_the_step_by_step_model():
     assert all(w[0] == "model" for k, w in b.THREAD_ROWS.items() if "VicsekModel" in k)
 
 
+def test_thread_scaling_compiles_the_threaded_forms_before_any_timing(monkeypatch):
+    """The step-by-step rows pick their form per step from the load, so the warm-up forces
+    the threaded one (``threads=True``), once, before the first timed call: a cold split
+    kernel would otherwise compile inside one timed loop."""
+    import vicsek_env.core.dynamics as dyn
+    import vicsek_env.envs.parallel_env as penv
+
+    b = _benchmark()
+    events: list[str] = []
+    real_compile = b._compile_threaded
+
+    def compile_threaded(rows):
+        events.append("compile")
+        real_compile(rows)
+
+    b._compile_threaded = compile_threaded
+    b._model_rate = lambda n, steps: events.append("timed") or 1.0
+    asked: list = []
+    real_form = dyn.threaded_form
+    monkeypatch.setattr(dyn, "threaded_form",
+                        lambda B, n, threads: asked.append(threads) or real_form(B, n, threads))
+    b.thread_scaling(False, rounds=2, rows={"model": ("model", 500, 5)})
+    assert events == ["compile", "timed", "timed", "timed", "timed"]
+    assert True in asked  # the warm-up's model asked for the threaded form
+    made: list = []
+    real_engine = penv.ControlledVicsek
+    monkeypatch.setattr(penv, "ControlledVicsek",
+                        lambda *a, **kw: made.append(kw.get("threads")) or real_engine(*a, **kw))
+    real_compile({"env": ("env", 60, 2)})
+    assert made == [True]
+
+
 def test_env_rows_report_every_env_key_for_a_tree():
     """The env rows' snippet, run in a subprocess at a tree as ``--baseline-rev`` runs it,
     reports every row of ENV_KEYS (the crowded n = 1000 row included), each a rate > 0."""
