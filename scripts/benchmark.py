@@ -343,11 +343,7 @@ def _interleaved(rev: str, rounds: int, label: str, measure) -> tuple[str, dict]
     into a temporary worktree, removed afterwards), interleaved A, B, A, B, ... ``rounds``
     times. Returns (the revision's sha, {"A": [...], "B": [...]})."""
     here = Path(__file__).resolve().parent.parent
-    sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", f"{rev}^{{commit}}"],
-                         capture_output=True, text=True, check=True).stdout.strip()
-    tree = Path(tempfile.mkdtemp(prefix="vicsek-baseline-")) / "tree"
-    subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(tree), sha],
-                   capture_output=True, text=True, check=True)
+    sha, tree, cleanup = _worktree(here, rev)
     runs: dict = {"A": [], "B": []}
     try:
         for r in range(rounds):
@@ -355,10 +351,206 @@ def _interleaved(rev: str, rounds: int, label: str, measure) -> tuple[str, dict]
                 runs[side].append(measure(root))
             print(f"  {label} round {r + 1}/{rounds}", file=sys.stderr)
     finally:
+        cleanup()
+    return sha, runs
+
+
+def _worktree(here: Path, rev: str):
+    """(sha, path, cleanup) of git revision ``rev`` of the repository at ``here`` checked
+    out into a temporary worktree; ``cleanup()`` removes it."""
+    sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    tree = Path(tempfile.mkdtemp(prefix="vicsek-baseline-")) / "tree"
+    subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(tree), sha],
+                   capture_output=True, text=True, check=True)
+
+    def cleanup() -> None:
         subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(tree)],
                        capture_output=True, text=True)
         subprocess.run(["git", "-C", str(here), "worktree", "prune"], capture_output=True)
-    return sha, runs
+
+    return sha, tree, cleanup
+
+
+#: A worker of ``paired_compare``: the env snippet's builders, each row's env or engine built
+#: once (on its first block) and stepped on from block to block; reads "ROW STEPS" lines,
+#: answers each with the rate of that block (a JSON line).
+PAIRED_WORKER = ENV_SNIPPET.split("if __name__")[0] + r"""
+
+def _env_runner(n, warm):
+    env = vicsek_env.make(order_id(), n=n, L=5.0 * (n / 40) ** 0.5, max_steps=10**9, **ORDER)
+    env.reset(seed=0)
+    for k, a in enumerate(env.possible_agents):
+        env.action_space(a).seed(k)
+    acts = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(16)]
+    done = [0]
+
+    def run(m):
+        for _ in range(m):
+            env.step(acts[done[0] % 16])
+            done[0] += 1
+            if not env.agents:
+                env.reset()
+
+    run(warm)
+    return run, 1
+
+
+def _engine_runner(B=64, n=40):
+    eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B)
+    rng = np.random.default_rng(0)
+    eng.reset(rng)
+    acts = [rng.uniform(eng.action_low, eng.action_high, size=(B, n, eng.action_dim))
+            for _ in range(8)]
+    done = [0]
+
+    def run(m):
+        for _ in range(m):
+            eng.step(acts[done[0] % 8], rng)
+            done[0] += 1
+
+    run(10)
+    return run, B * n
+
+
+def _vecenv_runner(B=64, n=40):
+    try:
+        from vicsek_env.envs.vec_env import VicsekVecEnv
+    except ImportError:  # revisions before the layered package
+        from vicsek_env.vec_env import VicsekVecEnv
+    venv = VicsekVecEnv(order_id(), B, n=n, seed=0, **ORDER)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-0.3, 0.3, size=(B * n, 1)) for _ in range(8)]
+    done = [0]
+
+    def run(m):
+        for _ in range(m):
+            venv.step(acts[done[0] % 8])
+            done[0] += 1
+
+    run(10)
+    return run, B * n
+
+
+import os  # noqa: E402
+
+if len(sys.argv) > 1 and hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, {int(sys.argv[1])})  # both workers on one core: see _Worker
+RUNNERS = {"env_steps_per_s": lambda: _env_runner(40, 50),
+           "env_steps_per_s_n1000": lambda: _env_runner(1000, 50),
+           "env_steps_per_s_n1000_crowded": lambda: _env_runner(1000, 600),
+           "engine_agent_steps_per_s": _engine_runner,
+           "vecenv_agent_steps_per_s": _vecenv_runner}
+built = {}
+print(json.dumps({"ready": True}), flush=True)
+for line in sys.stdin:
+    key, m = line.split()
+    try:
+        if key not in built:
+            built[key] = RUNNERS[key]()
+        run, per = built[key]
+        t0 = time.perf_counter()
+        run(int(m))
+        print(json.dumps({"rate": int(m) * per / (time.perf_counter() - t0)}), flush=True)
+    except ImportError:  # the VecEnv's row without stable-baselines3 (extra ``train``)
+        print(json.dumps({"rate": None}), flush=True)
+"""
+
+
+def _shared_core() -> list[str]:
+    """The worker's argument that pins it to this process's first core (Linux): the two
+    workers take turns, and on a shared VM the cores run at different speeds (each shares
+    its physical core with other tenants), so two workers left on two cores compare the
+    cores as much as the trees (the same tree against itself read 1.13x to 1.17x at
+    n = 1000 unpinned)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return []
+    return [str(min(os.sched_getaffinity(0)))]
+
+
+class _Worker:
+    """One ``PAIRED_WORKER`` process on the package of ``tree``."""
+
+    def __init__(self, tree: Path) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", PAIRED_WORKER, *_shared_core()],
+            env=dict(os.environ, PYTHONPATH=str(tree)),
+            cwd=tempfile.gettempdir(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            text=True)
+        self._answer()  # the imports done
+
+    def _answer(self) -> dict:
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"a benchmark worker exited with {self.proc.wait()}")
+        return json.loads(line)
+
+    def rate(self, key: str, steps: int) -> float | None:
+        self.proc.stdin.write(f"{key} {steps}\n")
+        self.proc.stdin.flush()
+        return self._answer()["rate"]
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def paired_blocks(env_steps: int, engine_steps: int) -> dict:
+    """The steps of one block of each env row in ``paired_compare``: the rows' own counts
+    (``env_rows``)."""
+    k = max(50, env_steps // 10)
+    return {"env_steps_per_s": env_steps, "env_steps_per_s_n1000": k,
+            "env_steps_per_s_n1000_crowded": k, "engine_agent_steps_per_s": engine_steps,
+            "vecenv_agent_steps_per_s": engine_steps}
+
+
+def paired_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -> dict:
+    """The controlled-env rows of this tree (A) and of git revision ``rev`` (B), each in a
+    worker of its own that keeps its envs from block to block; per round and row one block
+    on each side, in turn (A, B, then B, A the next round), one side running at a time.
+    Each block takes a fraction of a second, so a phase of the host that lasts longer
+    slows both sides of a pair alike; ``baseline_compare``'s rounds are a fresh process
+    per side, tens of seconds apart. Medians per side, A / B, and the median of the
+    per-round ratios."""
+    blocks = paired_blocks(env_steps, engine_steps)
+    runs: dict = {"A": [], "B": []}
+
+    def measure(workers: dict) -> None:
+        for r in range(rounds):
+            got: dict = {"A": {}, "B": {}}
+            for key, m in blocks.items():
+                for side in ("AB" if r % 2 == 0 else "BA"):
+                    rate = workers[side].rate(key, m)
+                    if rate is not None:
+                        got[side][key] = rate
+            for side in runs:
+                runs[side].append(got[side])
+            print(f"  paired round {r + 1}/{rounds}", file=sys.stderr)
+
+    here = Path(__file__).resolve().parent.parent
+    sha, tree, cleanup = _worktree(here, rev)
+    workers: dict = {}
+    try:
+        # Each tree's kernels compiled (or loaded) and cached in a process of their own
+        # first: a worker that compiles them itself ran the n = 1000 step 1.07x to 1.18x
+        # slower than one that loads them (the same tree against itself), for good.
+        for root in (here, tree):
+            _env_rows_in(root, 50, 2)
+        workers = {"A": _Worker(here), "B": _Worker(tree)}
+        for key, m in blocks.items():  # build and warm every row before the first round
+            for w in workers.values():
+                w.rate(key, max(1, m // 10))
+        measure(workers)
+    finally:
+        for w in workers.values():
+            w.close()
+        cleanup()
+    keys = [k for k in ENV_UNITS if all(k in x for side in runs for x in runs[side])]
+    out = {**_ab_summary(rev, sha, rounds, runs, keys), "method": "paired", "runs": runs}
+    out["ratio_per_round_median"] = {
+        k: statistics.median(a[k] / b[k] for a, b in zip(runs["A"], runs["B"])) for k in keys}
+    return out
 
 
 def _ab_summary(rev: str, sha: str, rounds: int, runs: dict, keys) -> dict:
@@ -765,6 +957,10 @@ class Args:
     """also time the controlled-env rows of git revision REV, interleaved"""
     rounds: int = 5
     """rounds of --baseline-rev (A, B in turn) and of --threads (1, 2 threads in turn)"""
+    paired: bool = False
+    """with --baseline-rev: the env rows in two long-lived workers (this tree, REV) that
+    take turns in blocks of a fraction of a second, so that the host's slow phases hit both
+    sides alike (``paired_compare``; take 15 rounds or more)"""
     core_ab_max_n: int = 10**6
     """largest n of the A/B core rows of --baseline-rev"""
     skip_core_ab: bool = False
@@ -792,6 +988,9 @@ class Args:
             if value < low:
                 raise ValueError(f"--{name.replace('_', '-')} = {value} is invalid: must be "
                                  f">= {low}")
+        if self.paired and not self.baseline_rev:
+            raise ValueError("--paired is invalid without --baseline-rev: it says how the "
+                             "A/B of that revision runs")
         self.check_torchrl_device()
 
     def check_torchrl_device(self) -> None:
@@ -842,8 +1041,9 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print("  measured the controlled env, n=40", file=sys.stderr)
     if args.baseline_rev:
-        result["baseline"] = baseline_compare(args.baseline_rev, args.rounds, args.env_steps,
-                                              args.engine_steps)
+        compare = paired_compare if args.paired else baseline_compare
+        result["baseline"] = compare(args.baseline_rev, args.rounds, args.env_steps,
+                                     args.engine_steps)
         if not args.skip_core_ab:
             result["core_baseline"] = core_baseline_compare(args.baseline_rev, args.rounds,
                                                             args.core_ab_max_n)
@@ -898,12 +1098,18 @@ def main(argv: list[str] | None = None) -> int:
                   "agent-steps/s (observations and rewards included)")
     if "baseline" in result:
         bl = result["baseline"]
+        paired = bl.get("method") == "paired"
+        how = "paired blocks in two workers" if paired else "interleaved"
         print(f"\nA/B, this tree (A) vs {bl['rev']} ({bl['sha'][:10]}) (B), {bl['rounds']} "
-              "interleaved rounds, medians:")
+              f"{how} rounds, medians:")
         for key, unit in ENV_UNITS.items():
+            if key not in bl["current"]:
+                continue
             a, b = bl["current"][key], bl["baseline"][key]
+            per_round = (f", per round {bl['ratio_per_round_median'][key]:.3f}x" if paired
+                         else "")
             print(f"  {key:<29} A {a:>10.4g}   B {b:>10.4g}   A/B "
-                  f"{bl['ratio_current_over_baseline'][key]:.2f}x  ({unit})")
+                  f"{bl['ratio_current_over_baseline'][key]:.2f}x{per_round}  ({unit})")
     if "core_baseline" in result:
         cb = result["core_baseline"]
         print(f"\nA/B core rows (run_steps, agent-updates/s), this tree (A) vs {cb['rev']} "

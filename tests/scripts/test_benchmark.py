@@ -58,6 +58,16 @@ def test_bad_counts_are_refused_before_any_timing(flag, value, capsys):
     assert len(err) == 1 and flag in err[0] and value in err[0]
 
 
+def test_paired_without_a_baseline_is_refused_before_any_timing(capsys):
+    b = _benchmark()
+    b.core_case = None  # would raise TypeError if main got as far as timing
+    with pytest.raises(SystemExit) as exc:
+        b.main(["--paired"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--paired" in err[0] and "--baseline-rev" in err[0]
+
+
 def test_thread_scaling_times_one_and_two_threads_in_turn():
     import numba
 
@@ -133,6 +143,62 @@ def test_thread_scaling_compiles_the_threaded_forms_before_any_timing(monkeypatc
                         lambda *a, **kw: made.append(kw.get("threads")) or real_engine(*a, **kw))
     real_compile({"env": ("env", 60, 2)})
     assert made == [True]
+
+
+def test_paired_compare_takes_turns_in_blocks_after_warming_every_row():
+    """Two workers, one per tree: each row built and warmed on both before the first round,
+    then per round one block per row on each side, A first and B first in turn; the VecEnv
+    row left out where a side cannot build it (no stable-baselines3)."""
+    from pathlib import Path
+
+    b = _benchmark()
+    calls: list[tuple] = []
+
+    class FakeWorker:
+        def __init__(self, tree):
+            self.side = "A" if tree == Path(b.__file__).resolve().parent.parent else "B"
+
+        def rate(self, key, steps):
+            calls.append((self.side, key, steps))
+            if key == "vecenv_agent_steps_per_s" and self.side == "B":
+                return None
+            return 100.0 if self.side == "A" else 50.0
+
+        def close(self):
+            calls.append((self.side, "closed", 0))
+
+    cleaned: list = []
+    b._Worker = FakeWorker
+    b._worktree = lambda here, rev: ("f" * 40, Path("/nonexistent"), lambda: cleaned.append(1))
+    compiled: list = []
+    b._env_rows_in = lambda root, env_steps, engine_steps: compiled.append(root) or {}
+    out = b.paired_compare("HEAD~1", 2, 200, 10)
+    blocks = b.paired_blocks(200, 10)
+    assert len(compiled) == 2 and cleaned == [1]
+    warm = [(s, k, max(1, m // 10)) for k, m in blocks.items() for s in "AB"]
+    timed = [(s, k, m) for r in range(2) for k, m in blocks.items()
+             for s in ("AB" if r % 2 == 0 else "BA")]
+    assert calls == warm + timed + [("A", "closed", 0), ("B", "closed", 0)]
+    keys = [k for k in blocks if k != "vecenv_agent_steps_per_s"]
+    assert set(out["ratio_current_over_baseline"]) == set(keys)
+    assert all(v == 2.0 for v in out["ratio_per_round_median"].values())
+    assert out["method"] == "paired" and len(out["runs"]["A"]) == 2
+
+
+def test_paired_worker_answers_each_block_with_its_rate():
+    """The worker itself, on this tree: one JSON answer per "ROW STEPS" line, its env kept
+    from block to block."""
+    from pathlib import Path
+
+    b = _benchmark()
+    w = b._Worker(Path(b.__file__).resolve().parent.parent)
+    try:
+        rates = [w.rate("env_steps_per_s", 5) for _ in range(2)]
+        rates.append(w.rate("engine_agent_steps_per_s", 2))
+    finally:
+        w.close()
+    assert all(isinstance(r, float) and r > 0 for r in rates)
+    assert w.proc.returncode == 0
 
 
 def test_env_rows_report_every_env_key_for_a_tree():
