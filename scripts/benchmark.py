@@ -192,44 +192,50 @@ def order_id():
         return "vicsek/order-v0"
 
 
-def env_steps_per_s(steps, n=40, warm=50):
-    # The id's density at every n (L = 5 at n = 40; n = 1000 at L = 25, issue 12's case).
-    # ``warm`` steps run first: the flock crowds as it orders (at n = 1000 the mean degree
-    # is 5 at reset, 12 after 300 steps, 18 after 600), and the observation pass with it.
+def env_runner(n=40, warm=50):
+    # (run(m): m more steps of one env, env-steps per step). The id's density at every n
+    # (L = 5 at n = 40; n = 1000 at L = 25, issue 12's case). ``warm`` steps run first:
+    # the flock crowds as it orders (at n = 1000 the mean degree is 5 at reset, 12 after
+    # 300 steps, 18 after 600), and the observation pass with it.
     env = vicsek_env.make(order_id(), n=n, L=5.0 * (n / 40) ** 0.5, max_steps=10**9, **ORDER)
     env.reset(seed=0)
     for k, a in enumerate(env.possible_agents):
         env.action_space(a).seed(k)
     # Random actions from the action spaces, drawn before timing: the policy costs nothing.
     acts = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(16)]
+    done = [0]
 
     def run(m):
-        for k in range(m):
-            env.step(acts[k % 16])
+        for _ in range(m):
+            env.step(acts[done[0] % 16])
+            done[0] += 1
             if not env.agents:
                 env.reset()
 
     run(warm)
-    t0 = time.perf_counter()
-    run(steps)
-    return steps / (time.perf_counter() - t0)
+    return run, 1
 
 
-def engine_agent_steps_per_s(steps, B=64, n=40, **engine_kw):
+def engine_runner(B=64, n=40, **engine_kw):
+    # (run(m), agent-steps per step) of one batched engine, warmed by 10 steps.
     eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B, **engine_kw)
     rng = np.random.default_rng(0)
     eng.reset(rng)
     acts = [rng.uniform(eng.action_low, eng.action_high, size=(B, n, eng.action_dim))
             for _ in range(8)]
-    for k in range(10):
-        eng.step(acts[k % 8], rng)
-    t0 = time.perf_counter()
-    for k in range(steps):
-        eng.step(acts[k % 8], rng)
-    return steps * B * n / (time.perf_counter() - t0)
+    done = [0]
+
+    def run(m):
+        for _ in range(m):
+            eng.step(acts[done[0] % 8], rng)
+            done[0] += 1
+
+    run(10)
+    return run, B * n
 
 
-def vecenv_agent_steps_per_s(steps, B=64, n=40):
+def vecenv_runner(B=64, n=40):
+    # (run(m), agent-steps per step) of one VecEnv, warmed by 10 steps.
     try:
         from vicsek_env.envs.vec_env import VicsekVecEnv
     except ImportError:  # revisions before the layered package
@@ -239,12 +245,34 @@ def vecenv_agent_steps_per_s(steps, B=64, n=40):
     venv.reset()
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-0.3, 0.3, size=(B * n, 1)) for _ in range(8)]
-    for k in range(10):
-        venv.step(acts[k % 8])
+    done = [0]
+
+    def run(m):
+        for _ in range(m):
+            venv.step(acts[done[0] % 8])
+            done[0] += 1
+
+    run(10)
+    return run, B * n
+
+
+def rate_of(runner, steps):
+    run, per = runner
     t0 = time.perf_counter()
-    for k in range(steps):
-        venv.step(acts[k % 8])
-    return steps * B * n / (time.perf_counter() - t0)
+    run(steps)
+    return steps * per / (time.perf_counter() - t0)
+
+
+def env_steps_per_s(steps, n=40, warm=50):
+    return rate_of(env_runner(n, warm), steps)
+
+
+def engine_agent_steps_per_s(steps, B=64, n=40, **engine_kw):
+    return rate_of(engine_runner(B, n, **engine_kw), steps)
+
+
+def vecenv_agent_steps_per_s(steps, B=64, n=40):
+    return rate_of(vecenv_runner(B, n), steps)
 
 
 def env_rows(env_steps, engine_steps):
@@ -377,71 +405,15 @@ def _worktree(here: Path, rev: str):
 #: answers each with the rate of that block (a JSON line).
 PAIRED_WORKER = ENV_SNIPPET.split("if __name__")[0] + r"""
 
-def _env_runner(n, warm):
-    env = vicsek_env.make(order_id(), n=n, L=5.0 * (n / 40) ** 0.5, max_steps=10**9, **ORDER)
-    env.reset(seed=0)
-    for k, a in enumerate(env.possible_agents):
-        env.action_space(a).seed(k)
-    acts = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(16)]
-    done = [0]
-
-    def run(m):
-        for _ in range(m):
-            env.step(acts[done[0] % 16])
-            done[0] += 1
-            if not env.agents:
-                env.reset()
-
-    run(warm)
-    return run, 1
-
-
-def _engine_runner(B=64, n=40):
-    eng = ControlledVicsek(VicsekParams(n=n, L=5.0), ControlConfig(), batch=B)
-    rng = np.random.default_rng(0)
-    eng.reset(rng)
-    acts = [rng.uniform(eng.action_low, eng.action_high, size=(B, n, eng.action_dim))
-            for _ in range(8)]
-    done = [0]
-
-    def run(m):
-        for _ in range(m):
-            eng.step(acts[done[0] % 8], rng)
-            done[0] += 1
-
-    run(10)
-    return run, B * n
-
-
-def _vecenv_runner(B=64, n=40):
-    try:
-        from vicsek_env.envs.vec_env import VicsekVecEnv
-    except ImportError:  # revisions before the layered package
-        from vicsek_env.vec_env import VicsekVecEnv
-    venv = VicsekVecEnv(order_id(), B, n=n, seed=0, **ORDER)
-    venv.reset()
-    rng = np.random.default_rng(0)
-    acts = [rng.uniform(-0.3, 0.3, size=(B * n, 1)) for _ in range(8)]
-    done = [0]
-
-    def run(m):
-        for _ in range(m):
-            venv.step(acts[done[0] % 8])
-            done[0] += 1
-
-    run(10)
-    return run, B * n
-
-
-import os  # noqa: E402
+import os
 
 if len(sys.argv) > 1 and hasattr(os, "sched_setaffinity"):
-    os.sched_setaffinity(0, {int(sys.argv[1])})  # both workers on one core: see _Worker
-RUNNERS = {"env_steps_per_s": lambda: _env_runner(40, 50),
-           "env_steps_per_s_n1000": lambda: _env_runner(1000, 50),
-           "env_steps_per_s_n1000_crowded": lambda: _env_runner(1000, 600),
-           "engine_agent_steps_per_s": _engine_runner,
-           "vecenv_agent_steps_per_s": _vecenv_runner}
+    os.sched_setaffinity(0, {int(sys.argv[1])})  # both workers on one core: see _shared_core
+RUNNERS = {"env_steps_per_s": lambda: env_runner(40, 50),
+           "env_steps_per_s_n1000": lambda: env_runner(1000, 50),
+           "env_steps_per_s_n1000_crowded": lambda: env_runner(1000, 600),
+           "engine_agent_steps_per_s": engine_runner,
+           "vecenv_agent_steps_per_s": vecenv_runner}
 built = {}
 print(json.dumps({"ready": True}), flush=True)
 for line in sys.stdin:
@@ -449,10 +421,7 @@ for line in sys.stdin:
     try:
         if key not in built:
             built[key] = RUNNERS[key]()
-        run, per = built[key]
-        t0 = time.perf_counter()
-        run(int(m))
-        print(json.dumps({"rate": int(m) * per / (time.perf_counter() - t0)}), flush=True)
+        print(json.dumps({"rate": rate_of(built[key], int(m))}), flush=True)
     except ImportError:  # the VecEnv's row without stable-baselines3 (extra ``train``)
         print(json.dumps({"rate": None}), flush=True)
 """
@@ -460,10 +429,8 @@ for line in sys.stdin:
 
 def _shared_core() -> list[str]:
     """The worker's argument that pins it to this process's first core (Linux): the two
-    workers take turns, and on a shared VM the cores run at different speeds (each shares
-    its physical core with other tenants), so two workers left on two cores compare the
-    cores as much as the trees (the same tree against itself read 1.13x to 1.17x at
-    n = 1000 unpinned)."""
+    workers take turns, so one core serves both, and a core slowed by another tenant of a
+    shared VM slows both sides alike instead of one."""
     if not hasattr(os, "sched_getaffinity"):
         return []
     return [str(min(os.sched_getaffinity(0)))]
@@ -1099,9 +1066,9 @@ def main(argv: list[str] | None = None) -> int:
     if "baseline" in result:
         bl = result["baseline"]
         paired = bl.get("method") == "paired"
-        how = "paired blocks in two workers" if paired else "interleaved"
+        how = "rounds of paired blocks in two workers" if paired else "interleaved rounds"
         print(f"\nA/B, this tree (A) vs {bl['rev']} ({bl['sha'][:10]}) (B), {bl['rounds']} "
-              f"{how} rounds, medians:")
+              f"{how}, medians:")
         for key, unit in ENV_UNITS.items():
             if key not in bl["current"]:
                 continue
