@@ -275,13 +275,27 @@ def vecenv_agent_steps_per_s(steps, B=64, n=40):
     return rate_of(vecenv_runner(B, n), steps)
 
 
+#: Each env row's runner (``rate_of``'s first argument), built on demand.
+ROW_RUNNERS = {"env_steps_per_s": lambda: env_runner(40, 50),
+               "env_steps_per_s_n1000": lambda: env_runner(1000, 50),
+               "env_steps_per_s_n1000_crowded": lambda: env_runner(1000, 600),
+               "engine_agent_steps_per_s": engine_runner,
+               "vecenv_agent_steps_per_s": vecenv_runner}
+
+
+def row_steps(env_steps, engine_steps):
+    # The steps of one timing of each row (the n = 1000 rows: a tenth of n = 40's, >= 50).
+    k = max(50, env_steps // 10)
+    return {"env_steps_per_s": env_steps, "env_steps_per_s_n1000": k,
+            "env_steps_per_s_n1000_crowded": k, "engine_agent_steps_per_s": engine_steps,
+            "vecenv_agent_steps_per_s": engine_steps}
+
+
 def env_rows(env_steps, engine_steps):
     # One timing of each row that needs no extra (the VecEnv's needs ``train``).
-    k = max(50, env_steps // 10)  # the n = 1000 rows' steps
-    return {"env_steps_per_s": env_steps_per_s(env_steps),
-            "env_steps_per_s_n1000": env_steps_per_s(k, 1000),
-            "env_steps_per_s_n1000_crowded": env_steps_per_s(k, 1000, warm=600),
-            "engine_agent_steps_per_s": engine_agent_steps_per_s(engine_steps)}
+    steps = row_steps(env_steps, engine_steps)
+    return {key: rate_of(ROW_RUNNERS[key](), m) for key, m in steps.items()
+            if key != "vecenv_agent_steps_per_s"}
 
 
 if __name__ == "__main__":
@@ -353,8 +367,7 @@ def _env_rows_in(tree: Path, env_steps: int, engine_steps: int) -> dict:
 
 def controlled_case(repeats: int, env_steps: int, engine_steps: int) -> dict:
     """The controlled-env rows in this process: medians of ``repeats`` timings."""
-    ns: dict = {}
-    exec(compile(ENV_SNIPPET, "<env-snippet>", "exec"), ns)
+    ns = _definitions(ENV_SNIPPET)
     runs = [ns["env_rows"](env_steps, engine_steps) for _ in range(repeats)]
     out = {"n": 40, "engine_B": 64,
            **{k: statistics.median(r[k] for r in runs) for k in runs[0]}}
@@ -409,18 +422,13 @@ import os
 
 if len(sys.argv) > 1 and hasattr(os, "sched_setaffinity"):
     os.sched_setaffinity(0, {int(sys.argv[1])})  # both workers on one core: see _shared_core
-RUNNERS = {"env_steps_per_s": lambda: env_runner(40, 50),
-           "env_steps_per_s_n1000": lambda: env_runner(1000, 50),
-           "env_steps_per_s_n1000_crowded": lambda: env_runner(1000, 600),
-           "engine_agent_steps_per_s": engine_runner,
-           "vecenv_agent_steps_per_s": vecenv_runner}
 built = {}
 print(json.dumps({"ready": True}), flush=True)
 for line in sys.stdin:
     key, m = line.split()
     try:
         if key not in built:
-            built[key] = RUNNERS[key]()
+            built[key] = ROW_RUNNERS[key]()
         print(json.dumps({"rate": rate_of(built[key], int(m))}), flush=True)
     except ImportError:  # the VecEnv's row without stable-baselines3 (extra ``train``)
         print(json.dumps({"rate": None}), flush=True)
@@ -464,12 +472,16 @@ class _Worker:
 
 
 def paired_blocks(env_steps: int, engine_steps: int) -> dict:
-    """The steps of one block of each env row in ``paired_compare``: the rows' own counts
-    (``env_rows``)."""
-    k = max(50, env_steps // 10)
-    return {"env_steps_per_s": env_steps, "env_steps_per_s_n1000": k,
-            "env_steps_per_s_n1000_crowded": k, "engine_agent_steps_per_s": engine_steps,
-            "vecenv_agent_steps_per_s": engine_steps}
+    """The steps of one block of each env row in ``paired_compare``: one timing's (the env
+    snippet's ``row_steps``)."""
+    return _definitions(ENV_SNIPPET)["row_steps"](env_steps, engine_steps)
+
+
+def _definitions(snippet: str) -> dict:
+    """The names a snippet defines (run in this process, its ``__main__`` part left out)."""
+    ns: dict = {}
+    exec(compile(snippet.split("if __name__")[0], "<snippet>", "exec"), ns)
+    return ns
 
 
 def paired_compare(rev: str, rounds: int, env_steps: int, engine_steps: int) -> dict:
@@ -635,10 +647,8 @@ def thread_scaling(load: bool, rounds: int = 5, rows: dict | None = None) -> dic
     whole column."""
     import numba
 
-    ns: dict = {}
-    exec(compile(CORE_SNIPPET.split("if __name__")[0], "<core-snippet>", "exec"), ns)
-    env_ns: dict = {}
-    exec(compile(ENV_SNIPPET.split("if __name__")[0], "<env-snippet>", "exec"), env_ns)
+    ns = _definitions(CORE_SNIPPET)
+    env_ns = _definitions(ENV_SNIPPET)
 
     def timed(what, k: int) -> float:
         numba.set_num_threads(min(k, numba.config.NUMBA_NUM_THREADS))
@@ -721,9 +731,7 @@ def _model_rate(n: int, steps: int, rho: float = 4.0) -> float:
 
 def _engine_rate(mode, steps: int, B: int = 64, n: int = 40) -> float:
     """Agent-steps/s of ``ControlledVicsek(threads=mode)``: the env snippet's own timing."""
-    ns: dict = {}
-    exec(compile(ENV_SNIPPET.split("if __name__")[0], "<env-snippet>", "exec"), ns)
-    return ns["engine_agent_steps_per_s"](steps, B, n, threads=mode)
+    return _definitions(ENV_SNIPPET)["engine_agent_steps_per_s"](steps, B, n, threads=mode)
 
 
 def _layer() -> str:
